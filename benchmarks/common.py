@@ -1,0 +1,71 @@
+"""Shared by the benchmarks: timing, the machine/version record, and the JSON writer."""
+
+from __future__ import annotations
+
+import datetime
+import importlib.metadata
+import json
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+RESULTS = Path(__file__).parent / "results"
+PACKAGES = ["liftjax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax", "distrax"]
+
+
+def device_name() -> str:
+    d = jax.devices()[0]
+    if d.platform == "cpu":
+        return f"cpu ({platform.processor() or platform.machine()}, {_cpu_count()} cores)"
+    return f"{d.platform} {d.device_kind} x{jax.device_count()}"
+
+
+def _cpu_count() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0))
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            out[name] = "absent"
+    return out
+
+
+def timed(fn, *args, repeats: int = 3) -> tuple[float, float]:
+    """(compile+first-call seconds, best of `repeats` seconds) for a jitted fn."""
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    first = time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return first, best
+
+
+def write(name: str, payload: dict) -> Path:
+    """Writes benchmarks/results/NAME-<platform>.json with device, versions and command."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    platform_tag = jax.devices()[0].platform
+    record = {
+        "benchmark": name,
+        "device": device_name(),
+        "versions": versions(),
+        "command": "python " + shlex.join(sys.argv),
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        **payload,
+    }
+    path = RESULTS / f"{name}-{platform_tag}.json"
+    path.write_text(json.dumps(record, indent=2) + "\n")
+    print(f"wrote {path}")
+    return path

@@ -1,0 +1,35 @@
+"""The `liftjax` command line: one subcommand per job; `liftjax SUBCOMMAND --help` for each."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from liftjax import __version__, demo
+from liftjax.errors import UserError
+
+SUBCOMMANDS = [demo]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="liftjax", description="LIFT experiments (EMG decoder fine-tuning from a teacher) in JAX/MJX."
+    )
+    parser.add_argument("--version", action="version", version=f"liftjax {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="SUBCOMMAND", required=True)
+    for module in SUBCOMMANDS:
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except UserError as e:
+        print(f"liftjax {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,36 @@
+"""Shared fixtures: compiled env functions are built once per test session."""
+
+import os
+
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+
+import jax
+import pytest
+
+from liftjax import envs
+
+
+class Compiled:
+    """An env with jitted single and vmapped reset/step."""
+
+    def __init__(self, env):
+        self.env = env
+        self.reset = jax.jit(env.reset)
+        self.step = jax.jit(env.step)
+        self.vreset = jax.jit(jax.vmap(env.reset))
+        self.vstep = jax.jit(jax.vmap(env.step))
+
+
+@pytest.fixture(scope="session", params=["gripper", "arm"])
+def reach(request):
+    return Compiled(envs.make("FetchReach", robot=request.param, episode_length=5))
+
+
+@pytest.fixture(scope="session")
+def gripper():
+    return Compiled(envs.make("FetchReach", robot="gripper", episode_length=5))
+
+
+@pytest.fixture(scope="session")
+def user_env():
+    return Compiled(envs.UserNoise(envs.make("FetchReach", robot="gripper", episode_length=50)))
