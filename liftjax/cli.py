@@ -6,9 +6,10 @@ import argparse
 import sys
 
 from liftjax import __version__, demo
+from liftjax.emg import cli as emg_cli
 from liftjax.errors import UserError
 
-SUBCOMMANDS = [demo]
+SUBCOMMANDS = [demo, emg_cli]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,146 @@
+"""The Myo Armband Dataset (MAD): raw recordings -> 8-channel MAV features with 3-DOF labels.
+
+Layout (see the dataset's README): <root>/PreTrainingDataset/<Person>/training0/classe_<i>.dat
+and <root>/EvaluationDataset/<Person>/{training0,Test0,Test1}/classe_<i>.dat, each raw
+little-endian int16 with 8 interleaved channels at 200 Hz; gesture class = i % 7.
+People are addressed as "pretrain/<Person>" or "eval/<Person>".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+
+import numpy as np
+
+from liftjax.errors import UserError
+
+N_CHANNELS = 8
+N_CLASSES = 7
+WINDOW = 200  # samples (1 s at 200 Hz)
+HOP = 50  # samples: windows overlap by 150
+RECORDING_STRENGTH = 0.8
+SUBSETS = {"pretrain": "PreTrainingDataset", "eval": "EvaluationDataset"}
+CLASS_NAMES = ("neutral", "radial deviation", "wrist flexion", "ulnar deviation",
+               "wrist extension", "hand close", "hand open")
+# Class -> unit 3-DOF direction: radial/ulnar deviation = +-x, flexion/extension = +-y,
+# hand close/open = +-z.
+CLASS_DIRECTIONS = np.array(
+    [[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float32
+)
+CLASS_ACTIONS = RECORDING_STRENGTH * CLASS_DIRECTIONS  # (7, 3)
+
+
+@dataclasses.dataclass(frozen=True)
+class Person:
+    """One person's windows: features (n, 8) MAV in [0, 1], labels (n,) class ids."""
+
+    name: str
+    features: np.ndarray
+    labels: np.ndarray
+
+    @property
+    def actions(self) -> np.ndarray:
+        """(n, 3) continuous action label of each window."""
+        return CLASS_ACTIONS[self.labels]
+
+    def windows_per_class(self) -> list[int]:
+        return np.bincount(self.labels, minlength=N_CLASSES).tolist()
+
+
+@dataclasses.dataclass(frozen=True)
+class EMGData:
+    """People by name, where they came from, and whether they are synthetic."""
+
+    people: dict[str, Person]
+    source: str
+    synthetic: bool = False
+
+    def select(self, names: list[str]) -> list[Person]:
+        missing = [n for n in names if n not in self.people]
+        if missing:
+            raise UserError(f"person {missing[0]!r} not found in {self.source}; "
+                            f"known: {', '.join(sorted(self.people))}")
+        return [self.people[n] for n in names]
+
+    def info(self) -> dict:
+        people = {n: {"windows_per_class": p.windows_per_class(), "windows": len(p.labels)}
+                  for n, p in self.people.items()}
+        return {"source": self.source, "synthetic": self.synthetic, "people": people,
+                "total_windows": sum(v["windows"] for v in people.values()),
+                "window": WINDOW, "hop": HOP, "feature": "MAV", "channels": N_CHANNELS}
+
+
+def read_recording(path: Path) -> np.ndarray:
+    """(samples, 8) float32 in [-1, 1] from one raw int16 file."""
+    size = path.stat().st_size
+    if size % (2 * N_CHANNELS):
+        raise UserError(f"{path}: size {size} bytes is not a multiple of 16 (8 int16 channels)")
+    raw = np.fromfile(path, dtype="<i2").reshape(-1, N_CHANNELS).astype(np.float32)
+    return (raw + 128.0) / 255.0 * 2.0 - 1.0  # [-128, 127] -> [-1, 1]
+
+
+def mav_windows(emg: np.ndarray, window: int = WINDOW, hop: int = HOP) -> np.ndarray:
+    """Mean absolute value per channel of each window of one recording: (n_windows, 8)."""
+    if len(emg) < window:
+        return np.zeros((0, emg.shape[1]), np.float32)
+    csum = np.concatenate([np.zeros((1, emg.shape[1])), np.cumsum(np.abs(emg), 0, dtype=np.float64)])
+    starts = np.arange(0, len(emg) - window + 1, hop)
+    return ((csum[starts + window] - csum[starts]) / window).astype(np.float32)
+
+
+def _class_files(folder: Path) -> list[tuple[int, Path]]:
+    files = []
+    for f in folder.glob("classe_*.dat"):
+        m = re.fullmatch(r"classe_(\d+)\.dat", f.name)
+        if m:
+            files.append((int(m.group(1)), f))
+    return sorted(files)
+
+
+def load_person(root: Path, name: str) -> Person:
+    """All sessions of one person ("pretrain/Female0", "eval/Male3") as MAV windows."""
+    subset, _, person = name.partition("/")
+    if subset not in SUBSETS or not person:
+        raise UserError(f"person {name!r}: expected 'pretrain/<Person>' or 'eval/<Person>'")
+    pdir = root / SUBSETS[subset] / person
+    if not pdir.is_dir():
+        raise UserError(f"person {name!r} not found: no folder {pdir}")
+    feats, labels = [], []
+    for session in sorted(d for d in pdir.iterdir() if d.is_dir()):
+        for index, f in _class_files(session):
+            w = mav_windows(read_recording(f))
+            feats.append(w)
+            labels.append(np.full(len(w), index % N_CLASSES, np.int32))
+    if not feats:
+        raise UserError(f"person {name!r}: no classe_<i>.dat files under {pdir}")
+    p = Person(name, np.concatenate(feats), np.concatenate(labels))
+    empty = [CLASS_NAMES[c] for c, n in enumerate(p.windows_per_class()) if n == 0]
+    if empty:
+        raise UserError(f"person {name!r} ({pdir}): class {empty[0]!r} has no windows")
+    return p
+
+
+def _natural(path: Path):
+    """Sort key: Male2 before Male10."""
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", path.name)]
+
+
+def list_people(root: Path) -> list[str]:
+    """Every person in the dataset at root, as "subset/Person" names."""
+    root = Path(root)
+    if not root.is_dir():
+        raise UserError(f"EMG dataset folder not found: {root}")
+    names = [f"{key}/{d.name}" for key, sub in SUBSETS.items() if (root / sub).is_dir()
+             for d in sorted((root / sub).iterdir(), key=_natural) if d.is_dir()]
+    if not names:
+        raise UserError(f"{root}: no PreTrainingDataset/ or EvaluationDataset/ people found")
+    return names
+
+
+def load(root: str | Path, people: list[str] | None = None) -> EMGData:
+    """The MAD at root (all people unless named)."""
+    root = Path(root).expanduser()
+    names = people if people is not None else list_people(root)
+    return EMGData({n: load_person(root, n) for n in names}, source=str(root))

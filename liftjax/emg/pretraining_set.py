@@ -1,0 +1,93 @@
+"""The pre-training set: recorded windows plus KNN augmentations per person, split by person.
+
+The target user (whose recordings simulate the new user in fine-tuning) is held out
+entirely; validation people are held out from training; the feature normaliser's mean and
+std come from the training set only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+
+from liftjax.emg.dataset import EMGData
+from liftjax.emg.simulator import augment, feature_bank
+
+N_AUGMENT = 1000
+N_VALIDATION = 3
+
+
+@dataclasses.dataclass(frozen=True)
+class Normalizer:
+    """Per-channel standardisation of MAV features: (x - mean) / std."""
+
+    mean: np.ndarray
+    std: np.ndarray
+
+    def __call__(self, x):
+        return (x - self.mean) / self.std
+
+    @classmethod
+    def fit(cls, x: np.ndarray) -> "Normalizer":
+        return cls(x.mean(0).astype(np.float32), np.maximum(x.std(0), 1e-6).astype(np.float32))
+
+
+@dataclasses.dataclass(frozen=True)
+class Split:
+    target: str
+    validation: list[str]
+    train: list[str]
+
+
+@dataclasses.dataclass(frozen=True)
+class PretrainingSet:
+    """Raw (unnormalised) features and action labels, with the split and the normaliser."""
+
+    split: Split
+    train_x: np.ndarray
+    train_y: np.ndarray
+    val_x: np.ndarray
+    val_y: np.ndarray
+    normalizer: Normalizer
+    synthetic: bool
+
+    def counts(self) -> dict:
+        return {"train": len(self.train_x), "validation": len(self.val_x),
+                "total": len(self.train_x) + len(self.val_x)}
+
+
+def default_split(data: EMGData, target: str | None = None, validation: list[str] | None = None) -> Split:
+    """Target: the first evaluation person unless given; validation: the last 3 other
+    evaluation people unless given; everyone else trains."""
+    names = list(data.people)
+    evals = [n for n in names if n.startswith("eval/")] or names
+    target = target or evals[0]
+    data.select([target])
+    if validation is None:
+        validation = [n for n in evals if n != target][-N_VALIDATION:]
+    data.select(validation)
+    if target in validation:
+        raise ValueError(f"target {target!r} is also a validation person")
+    train = [n for n in names if n != target and n not in validation]
+    return Split(target, list(validation), train)
+
+
+def _person_samples(key, person, n_augment):
+    x, y = augment(key, feature_bank(person), n_augment) if n_augment else (np.zeros((0, 8)), np.zeros((0, 3)))
+    return (np.concatenate([person.features, np.asarray(x)]),
+            np.concatenate([person.actions, np.asarray(y)]))
+
+
+def build(key: jax.Array, data: EMGData, split: Split, n_augment: int = N_AUGMENT) -> PretrainingSet:
+    keys = dict(zip(data.people, jax.random.split(key, len(data.people))))
+
+    def gather(names):
+        parts = [_person_samples(keys[n], data.people[n], n_augment) for n in names]
+        return (np.concatenate([p[0] for p in parts]).astype(np.float32),
+                np.concatenate([p[1] for p in parts]).astype(np.float32))
+
+    train_x, train_y = gather(split.train)
+    val_x, val_y = gather(split.validation)
+    return PretrainingSet(split, train_x, train_y, val_x, val_y, Normalizer.fit(train_x), data.synthetic)

@@ -1,0 +1,38 @@
+"""A synthetic MAD-shaped dataset, used only when no dataset path is configured.
+
+Each synthetic person mixes the 3 DOF into the 8 channels with their own random non-negative
+weights (one muscle pattern per movement direction), on top of a resting level, with
+multiplicative log-normal noise: MAV magnitudes like the real armband's (rest ~0.01, active
+~0.05-0.35). Window counts per class match a MAD pre-training person (4 repetitions of ~17).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from liftjax.emg.dataset import CLASS_DIRECTIONS, N_CHANNELS, N_CLASSES, EMGData, Person
+
+SOURCE = "synthetic (no EMG dataset configured)"
+WINDOWS_PER_CLASS = 68
+PEOPLE = [f"pretrain/Synth{i}" for i in range(10)] + [f"eval/Synth{i}" for i in range(4)]
+
+
+def synthetic_person(name: str, seed: int) -> Person:
+    rng = np.random.default_rng(seed)
+    rest = rng.uniform(0.005, 0.02, N_CHANNELS)
+    # (6 directions, 8 channels): each movement activates a few channels strongly
+    patterns = rng.gamma(0.6, 0.12, (6, N_CHANNELS))
+    feats, labels = [], []
+    for c in range(N_CLASSES):
+        d = CLASS_DIRECTIONS[c]
+        drive = np.concatenate([np.maximum(d, 0), np.maximum(-d, 0)]) @ patterns
+        level = rest + drive
+        noise = rng.lognormal(0.0, 0.25, (WINDOWS_PER_CLASS, N_CHANNELS))
+        feats.append((level * noise).clip(0, 1).astype(np.float32))
+        labels.append(np.full(WINDOWS_PER_CLASS, c, np.int32))
+    return Person(name, np.concatenate(feats), np.concatenate(labels))
+
+
+def load(seed: int = 0) -> EMGData:
+    people = {n: synthetic_person(n, seed * 1000 + i) for i, n in enumerate(PEOPLE)}
+    return EMGData(people, source=SOURCE, synthetic=True)
