@@ -80,7 +80,7 @@ def main() -> None:
     p.add_argument("--sizes", nargs="+", type=int,
                    default=[1, 64, 1024, 4096, 16384, 65536] if gpu else [1, 16, 64, 256, 1024])
     p.add_argument("--arm-max", type=int, default=None, help="largest batch for the arm (CPU default 256)")
-    p.add_argument("--steps", type=int, default=100 if gpu else 20, help="control steps per rollout")
+    p.add_argument("--steps", type=int, default=50 if gpu else 20, help="control steps per rollout")
     p.add_argument("--peer-python", default=None)
     args = p.parse_args()
     arm_max = args.arm_max or (max(args.sizes) if gpu else 256)

@@ -7,9 +7,10 @@ import sys
 
 from liftjax import __version__, demo
 from liftjax.emg import cli as emg_cli
+from liftjax.users import cli as users_cli
 from liftjax.errors import UserError
 
-SUBCOMMANDS = [demo, emg_cli]
+SUBCOMMANDS = [demo, emg_cli, users_cli]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,62 @@
+"""Teacher/user SAC training: wall time and env steps/s, with the teacher quality bar.
+
+    python benchmarks/teacher_training.py --steps 150000 600000 --envs 128 --out runs/teachers
+
+Each run trains pi(a|s,z) on the user-noise FetchReach with `liftjax teacher train`'s code,
+saves a checkpoint under --out, and evaluates the teacher (z = 0, alpha = 1) over 1,000
+episodes of 50 steps, sampling and with the mode.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks import common  # noqa: E402
+from liftjax import envs  # noqa: E402
+from liftjax.users import checkpoint  # noqa: E402
+from liftjax.users.cli import train  # noqa: E402
+from liftjax.users.evaluate import evaluate  # noqa: E402
+from liftjax.users.policy import Policy, UserType, make_networks  # noqa: E402
+from liftjax.users.sac import SACConfig  # noqa: E402
+
+
+def teacher_quality(path: Path, episodes: int = 1000) -> dict:
+    params, meta = checkpoint.load(path)
+    env = envs.UserNoise(envs.make("FetchReach", robot=meta["robot"], episode_length=50))
+    policy = Policy(make_networks(meta["obs_size"], meta["hidden"]))
+    teacher = UserType(jnp.zeros(()), jnp.zeros(()), jnp.ones(()))
+    out = {}
+    for name, sample in (("sample", True), ("mode", False)):
+        m = jax.jit(lambda k: evaluate(policy, params, env, k, teacher, jnp.zeros(2), episodes, sample))(
+            jax.random.PRNGKey(1))
+        out[name] = {n: float(v) for n, v in m.items()}
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--steps", nargs="+", type=int, default=[150_000])
+    p.add_argument("--envs", type=int, default=128)
+    p.add_argument("--robot", default="gripper")
+    p.add_argument("--out", default="runs/teachers")
+    args = p.parse_args()
+    rows = []
+    for steps in args.steps:
+        cfg = SACConfig(robot=args.robot, total_env_steps=steps, n_envs=args.envs, updates_per_step=args.envs)
+        path = Path(args.out) / f"teacher_{args.robot}_{steps}"
+        record = train(cfg, path)
+        rows.append({"robot": args.robot, "n_envs": args.envs, "utd": 1.0, "checkpoint": str(path),
+                     **record, "teacher_eval": teacher_quality(path)})
+        print(json.dumps(rows[-1]), flush=True)
+        common.write(f"teacher_training_{args.robot}", {"results": rows})
+
+
+if __name__ == "__main__":
+    main()

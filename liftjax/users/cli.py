@@ -1,0 +1,123 @@
+"""`liftjax teacher train` and `liftjax teacher eval`."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from liftjax import envs
+from liftjax.users import checkpoint
+from liftjax.users.evaluate import evaluate
+from liftjax.users.policy import Policy, UserType, make_networks
+from liftjax.users.sac import SACConfig, make_train
+
+GRID = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def train(cfg: SACConfig, out, seed: int = 0) -> dict:
+    """Trains, saves a checkpoint at `out` and returns the training record."""
+    fn = jax.jit(make_train(cfg)[0])
+    t0 = time.perf_counter()
+    compiled = fn.lower(jax.random.PRNGKey(seed)).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ts, metrics = jax.block_until_ready(compiled(jax.random.PRNGKey(seed)))
+    train_s = time.perf_counter() - t0
+    m = jax.tree_util.tree_map(np.asarray, metrics)
+    n = max(1, len(m["reward"]) // 10)
+    frames = cfg.iterations * cfg.n_envs
+    record = {
+        "env_steps": frames, "grad_steps": int(len(m["reward"]) * cfg.updates_per_step),
+        "compile_s": compile_s, "train_s": train_s, "env_steps_per_s": frames / train_s,
+        "device": str(jax.devices()[0].device_kind), "seed": seed,
+        "final_alpha": float(m["alpha"][-1]),
+        "reward_first_tenth": float(m["reward"][:n].mean()), "reward_last_tenth": float(m["reward"][-n:].mean()),
+    }
+    meta = {"robot": cfg.robot, "obs_size": 18, "hidden": list(cfg.hidden),
+            "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},
+            "training": record}
+    checkpoint.save(out, ts.policy(), meta)
+    return record
+
+
+def eval_table(policy, params, env, key, episodes, alpha, true_noise, sample):
+    """The figure-4/5 table: every (b, k) in GRID^2 as one vmapped program."""
+    b, k = np.meshgrid(GRID, GRID, indexing="ij")
+    users = UserType(jnp.asarray(k.ravel()), jnp.asarray(b.ravel()), jnp.full(b.size, alpha))
+    fn = jax.jit(jax.vmap(lambda u, kk: evaluate(policy, params, env, kk, u, true_noise, episodes, sample)))
+    out = jax.device_get(fn(users, jax.random.split(key, b.size)))
+    return [{"b": float(bb), "k": float(kk), **{m: float(v[i]) for m, v in out.items()}}
+            for i, (bb, kk) in enumerate(zip(b.ravel(), k.ravel()))]
+
+
+def register(sub) -> None:
+    p = sub.add_parser("teacher", help="train or evaluate the conditioned SAC user/teacher policy")
+    tsub = p.add_subparsers(dest="teacher_command", metavar="ACTION", required=True)
+    t = tsub.add_parser("train", help="train pi(a|s,z) with SAC on the user-noise FetchReach")
+    t.add_argument("--robot", choices=sorted(envs.fetch_reach.ROBOTS), default="gripper")
+    t.add_argument("--steps", type=int, default=SACConfig.total_env_steps, help="env steps (frames)")
+    t.add_argument("--envs", type=int, default=SACConfig.n_envs, help="parallel envs")
+    t.add_argument("--utd", type=float, default=1.0, help="gradient steps per env step")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", required=True, help="checkpoint directory to write")
+    t.set_defaults(func=_train)
+    e = tsub.add_parser("eval", help="success, distance, return, action size and teacher MAE of a user")
+    e.add_argument("--checkpoint", default=None, help="checkpoint dir (default: the shipped teacher)")
+    e.add_argument("--robot", choices=sorted(envs.fetch_reach.ROBOTS), default=None,
+                   help="robot (default: the checkpoint's)")
+    e.add_argument("--episodes", type=int, default=1000)
+    e.add_argument("--episode-length", type=int, default=50)
+    e.add_argument("--k", type=float, default=0.0, help="believed noise slope")
+    e.add_argument("--b", type=float, default=0.0, help="believed noise bias")
+    e.add_argument("--alpha", type=float, default=1.0, help="expertise variance scale")
+    e.add_argument("--noise-k", type=float, default=None, help="true noise slope (default: --k)")
+    e.add_argument("--noise-b", type=float, default=None, help="true noise bias (default: --b)")
+    e.add_argument("--mode", action="store_true", help="act with the policy's mode instead of sampling")
+    e.add_argument("--table", action="store_true", help="the b x k grid {0,.25,.5,.75,1}^2 (Fig. 4/5)")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--json", action="store_true")
+    e.set_defaults(func=_eval)
+
+
+def _train(args) -> int:
+    cfg = SACConfig(robot=args.robot, total_env_steps=args.steps, n_envs=args.envs,
+                    updates_per_step=max(1, round(args.utd * args.envs)))
+    record = train(cfg, args.out, args.seed)
+    print(json.dumps({"checkpoint": str(args.out), **record}))
+    return 0
+
+
+def _eval(args) -> int:
+    params, meta = checkpoint.load(args.checkpoint, robot=args.robot)
+    env = envs.UserNoise(envs.make("FetchReach", robot=meta["robot"], episode_length=args.episode_length))
+    policy = Policy(make_networks(meta["obs_size"], meta["hidden"]))
+    key = jax.random.PRNGKey(args.seed)
+    sample = not args.mode
+    if args.table:
+        noise = jnp.array([args.noise_k or 0.0, args.noise_b or 0.0])
+        out = {"true_noise": noise.tolist(), "alpha": args.alpha,
+               "rows": eval_table(policy, params, env, key, args.episodes, args.alpha, noise, sample)}
+    else:
+        user = UserType(jnp.asarray(args.k), jnp.asarray(args.b), jnp.asarray(args.alpha))
+        noise = jnp.array([args.k if args.noise_k is None else args.noise_k,
+                           args.b if args.noise_b is None else args.noise_b])
+        m = jax.jit(lambda kk: evaluate(policy, params, env, kk, user, noise, args.episodes, sample))(key)
+        out = {"k": args.k, "b": args.b, "alpha": args.alpha, "true_noise": noise.tolist(),
+               "episodes": args.episodes, "episode_length": args.episode_length,
+               **{n: float(v) for n, v in m.items()}}
+    if args.json:
+        print(json.dumps(out))
+    elif args.table:
+        print(f"{'b':>5} {'k':>5} {'return':>8} {'success':>8} {'|a|':>6} {'MAE(user,teacher)':>18}")
+        for r in out["rows"]:
+            print(f"{r['b']:5.2f} {r['k']:5.2f} {r['return']:8.3f} {r['success_rate']:8.3f} "
+                  f"{r['action_magnitude']:6.3f} {r['teacher_mae']:18.3f}")
+    else:
+        for n, v in out.items():
+            print(f"{n:>16}: {v}")
+    return 0

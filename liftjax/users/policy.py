@@ -1,0 +1,99 @@
+"""The conditioned policy pi(a | s, z): the teacher (z = 0) and simulated users (k, b, alpha).
+
+The network is brax's SAC policy (3 x 256 ReLU, tanh-squashed Normal). Its input is the
+18-d user observation: the env's 16-d observation and z = (k, b). A user's std is scaled per
+dimension by rho(s), 1 at distance-to-goal d_min along that dimension and alpha at d_max or
+more, linear in between (the paper's state-dependent variance scaling, eq. 6-9).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import distrax
+import jax
+import jax.numpy as jnp
+from brax.training.acme import running_statistics
+from brax.training.agents.sac import networks as sac_networks
+from flax import linen, struct
+
+HIDDEN = (256, 256, 256)
+MIN_STD = 0.001  # brax's NormalTanhDistribution
+ATANH_CLIP = 1.0 - 1e-6
+
+
+def make_networks(obs_size: int, hidden=HIDDEN) -> sac_networks.SACNetworks:
+    return sac_networks.make_sac_networks(
+        obs_size, 3, preprocess_observations_fn=running_statistics.normalize,
+        hidden_layer_sizes=tuple(hidden), activation=linen.relu)
+
+
+@struct.dataclass
+class PolicyParams:
+    """What the users and the teacher need: the observation normaliser and policy weights."""
+
+    normalizer: running_statistics.RunningStatisticsState
+    policy: dict
+
+
+@struct.dataclass
+class UserType:
+    """A batch of simulated users (any leading shape): belief slope k, bias b, expertise alpha."""
+
+    k: jax.Array
+    b: jax.Array
+    alpha: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class Policy:
+    """Pure functions of (PolicyParams, observation) for the teacher and users.
+
+    `obs` is the env's 16-d observation (unbatched; vmap for batches); actions are in (-1, 1)^3.
+    """
+
+    networks: sac_networks.SACNetworks
+    d_min: float = 0.0
+    d_max: float = 0.15
+
+    def gaussian(self, params: PolicyParams, obs: jax.Array, z: jax.Array):
+        """(loc, scale) of the pre-tanh Normal for observation (16,) and belief z (2,)."""
+        logits = self.networks.policy_network.apply(params.normalizer, params.policy,
+                                                    jnp.concatenate([obs, z]))
+        loc, raw = jnp.split(logits, 2, axis=-1)
+        return loc, jax.nn.softplus(raw) + MIN_STD
+
+    def variance_scale(self, obs: jax.Array, alpha: jax.Array) -> jax.Array:
+        """rho(s) (3,): 1 at d_min, alpha at d_max or more, per dimension."""
+        d = jnp.abs(obs[13:16] - obs[0:3])
+        t = jnp.clip((d - self.d_min) / (self.d_max - self.d_min), 0.0, 1.0)
+        return 1.0 + (alpha - 1.0) * t
+
+    def distribution(self, params, obs, z, rho=1.0) -> distrax.Distribution:
+        loc, scale = self.gaussian(params, obs, z)
+        base = distrax.MultivariateNormalDiag(loc, scale * rho)
+        return distrax.Transformed(base, distrax.Block(distrax.Tanh(), ndims=1))
+
+    # -- teacher: z = 0, no variance scaling ----------------------------------------------
+    def teacher_mode(self, params, obs):
+        return jnp.tanh(self.gaussian(params, obs, jnp.zeros(2))[0])
+
+    def teacher_log_prob(self, params, obs, action):
+        """log pi(a | s) of the teacher, for a in (-1, 1)^3 (clipped just inside)."""
+        loc, scale = self.gaussian(params, obs, jnp.zeros(2))
+        a = jnp.clip(action, -ATANH_CLIP, ATANH_CLIP)
+        pre = jnp.arctanh(a)
+        normal = distrax.MultivariateNormalDiag(loc, scale).log_prob(pre)
+        return normal - jnp.sum(jnp.log1p(-jnp.square(a)), axis=-1)
+
+    # -- users --------------------------------------------------------------------------
+    def user_mode(self, params, obs, user: UserType):
+        return jnp.tanh(self.gaussian(params, obs, jnp.stack([user.k, user.b]))[0])
+
+    def user_action(self, key, params, obs, user: UserType, sample: bool = True):
+        """The user's intended action (3,): a draw from pi(. | s, z) with std x rho(s), or its mode."""
+        if not sample:
+            return self.user_mode(params, obs, user)
+        loc, scale = self.gaussian(params, obs, jnp.stack([user.k, user.b]))
+        rho = self.variance_scale(obs, user.alpha)
+        return jnp.tanh(loc + scale * rho * jax.random.normal(key, loc.shape))

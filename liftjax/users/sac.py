@@ -1,0 +1,168 @@
+"""Meta-RL SAC for the conditioned user policy, from brax's SAC networks, losses and replay buffer.
+
+`make_train(config)` returns a pure `train(key) -> (TrainState, metrics)` (jit-able whole):
+n_envs user-noise envs (beliefs z drawn per episode from z_range^2) step in lockstep; every
+env step adds n_envs transitions and runs `updates_per_step` gradient steps of batch 256, so
+the update-to-data ratio is updates_per_step / n_envs. Episodes end by truncation and reset
+with a fresh key (new goal and belief). Paper settings: 3 x 256 ReLU for policy and critic,
+lr 3e-4, batch 256, discount 0.99, automatic temperature from 1.0, episode length 100.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import optax
+from brax.training import replay_buffers
+from brax.training.acme import running_statistics, specs
+from brax.training.agents.sac import losses as sac_losses
+from brax.training.types import Transition
+from flax import struct
+
+from liftjax import envs
+from liftjax.users.policy import PolicyParams, make_networks
+
+
+@dataclasses.dataclass(frozen=True)
+class SACConfig:
+    robot: str = "gripper"
+    total_env_steps: int = 150_000
+    n_envs: int = 64
+    updates_per_step: int = 64  # gradient steps per lockstep env step (UTD 1 at 64 envs)
+    random_steps: int = 5_000  # uniform-action frames before learning (the original's 5k)
+    batch_size: int = 256
+    learning_rate: float = 3e-4
+    discount: float = 0.99
+    reward_scaling: float = 1.0
+    tau: float = 0.005  # the original's polyak 0.995
+    replay_size: int = 1_000_000
+    episode_length: int = 100
+    hidden: tuple = (256, 256, 256)
+    z_range: tuple = (-0.2, 1.2)
+    log_every: int = 50  # lockstep env steps between logged metrics
+
+    @property
+    def iterations(self) -> int:
+        return max(1, self.total_env_steps // self.n_envs)
+
+
+@struct.dataclass
+class TrainState:
+    policy_params: dict
+    q_params: dict
+    target_q_params: dict
+    log_alpha: jax.Array
+    policy_opt: optax.OptState
+    q_opt: optax.OptState
+    alpha_opt: optax.OptState
+    normalizer: running_statistics.RunningStatisticsState
+
+    def policy(self) -> PolicyParams:
+        return PolicyParams(self.normalizer, self.policy_params)
+
+
+def make_env(cfg: SACConfig) -> envs.UserNoise:
+    return envs.UserNoise(envs.make("FetchReach", robot=cfg.robot, episode_length=cfg.episode_length),
+                          z_range=cfg.z_range)
+
+
+def make_train(cfg: SACConfig):
+    env = make_env(cfg)
+    obs_size = env.observation_size
+    nets = make_networks(obs_size, cfg.hidden)
+    dist = nets.parametric_action_distribution
+    alpha_loss, critic_loss, actor_loss = sac_losses.make_losses(
+        nets, reward_scaling=cfg.reward_scaling, discounting=cfg.discount, action_size=3)
+    opt = optax.adam(cfg.learning_rate)
+    dummy = Transition(
+        observation=jnp.zeros(obs_size), action=jnp.zeros(3), reward=jnp.zeros(()),
+        discount=jnp.zeros(()), next_observation=jnp.zeros(obs_size),
+        extras={"state_extras": {"truncation": jnp.zeros(())}, "policy_extras": {}})
+    buffer = replay_buffers.UniformSamplingQueue(cfg.replay_size, dummy, cfg.batch_size)
+    v_reset, v_step = jax.vmap(env.reset), jax.vmap(env.step)
+
+    def init(key) -> TrainState:
+        kp, kq = jax.random.split(key)
+        policy_params = nets.policy_network.init(kp)
+        q_params = nets.q_network.init(kq)
+        log_alpha = jnp.zeros(())  # temperature 1.0
+        normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.float32))
+        return TrainState(policy_params, q_params, q_params, log_alpha, opt.init(policy_params),
+                          opt.init(q_params), opt.init(log_alpha), normalizer)
+
+    def sgd_step(ts: TrainState, batch: Transition, key):
+        ka, kc, kp = jax.random.split(key, 3)
+        a_loss, g = jax.value_and_grad(alpha_loss)(ts.log_alpha, ts.policy_params, ts.normalizer, batch, ka)
+        upd, alpha_opt = opt.update(g, ts.alpha_opt)
+        log_alpha = optax.apply_updates(ts.log_alpha, upd)
+        alpha = jnp.exp(log_alpha)
+        c_loss, g = jax.value_and_grad(critic_loss)(ts.q_params, ts.policy_params, ts.normalizer,
+                                                    ts.target_q_params, alpha, batch, kc)
+        upd, q_opt = opt.update(g, ts.q_opt)
+        q_params = optax.apply_updates(ts.q_params, upd)
+        p_loss, g = jax.value_and_grad(actor_loss)(ts.policy_params, ts.normalizer, q_params, alpha, batch, kp)
+        upd, policy_opt = opt.update(g, ts.policy_opt)
+        policy_params = optax.apply_updates(ts.policy_params, upd)
+        target = jax.tree_util.tree_map(lambda t, q: (1 - cfg.tau) * t + cfg.tau * q, ts.target_q_params, q_params)
+        ts = ts.replace(policy_params=policy_params, q_params=q_params, target_q_params=target,
+                        log_alpha=log_alpha, policy_opt=policy_opt, q_opt=q_opt, alpha_opt=alpha_opt)
+        return ts, {"alpha_loss": a_loss, "critic_loss": c_loss, "actor_loss": p_loss, "alpha": alpha}
+
+    def env_step(ts: TrainState, env_state, key, random: bool):
+        ka, kr = jax.random.split(key)
+        if random:
+            action = jax.random.uniform(ka, (cfg.n_envs, 3), minval=-1.0, maxval=1.0)
+        else:
+            logits = nets.policy_network.apply(ts.normalizer, ts.policy_params, env_state.obs)
+            action = dist.sample(logits, ka)
+        nxt = v_step(env_state, action)
+        tr = Transition(observation=env_state.obs, action=action, reward=nxt.reward,
+                        discount=jnp.ones(cfg.n_envs), next_observation=nxt.obs,
+                        extras={"state_extras": {"truncation": nxt.info["truncation"]}, "policy_extras": {}})
+        fresh = v_reset(jax.random.split(kr, cfg.n_envs))
+        done = nxt.done.astype(bool)
+        reset = jax.tree_util.tree_map(
+            lambda f, n: jnp.where(done.reshape(done.shape + (1,) * (n.ndim - 1)), f, n), fresh, nxt)
+        ts = ts.replace(normalizer=running_statistics.update(ts.normalizer, env_state.obs))
+        return ts, reset, tr, nxt
+
+    def train(key):
+        k_init, k_env, k_buf, k_loop = jax.random.split(key, 4)
+        ts = init(k_init)
+        env_state = v_reset(jax.random.split(k_env, cfg.n_envs))
+        buf = buffer.init(k_buf)
+        n_random = max(1, cfg.random_steps // cfg.n_envs)
+
+        def prefill(carry, key):
+            ts, env_state, buf = carry
+            ts, env_state, tr, _ = env_step(ts, env_state, key, random=True)
+            return (ts, env_state, buffer.insert(buf, tr)), None
+
+        k_pre, k_loop = jax.random.split(k_loop)
+        (ts, env_state, buf), _ = jax.lax.scan(prefill, (ts, env_state, buf), jax.random.split(k_pre, n_random))
+
+        def iteration(carry, key):
+            ts, env_state, buf = carry
+            k_env, k_sgd = jax.random.split(key)
+            ts, env_state, tr, nxt = env_step(ts, env_state, k_env, random=False)
+            buf = buffer.insert(buf, tr)
+
+            def update(carry, key):
+                ts, buf = carry
+                buf, batch = buffer.sample(buf)
+                ts, m = sgd_step(ts, batch, key)
+                return (ts, buf), m
+
+            (ts, buf), m = jax.lax.scan(update, (ts, buf), jax.random.split(k_sgd, cfg.updates_per_step))
+            m = jax.tree_util.tree_map(jnp.mean, m)
+            m["reward"] = nxt.reward.mean()
+            m["success"] = nxt.info["is_success"].mean()
+            return (ts, env_state, buf), m
+
+        n_iter = max(1, cfg.iterations - n_random)
+        (ts, _, _), metrics = jax.lax.scan(iteration, (ts, env_state, buf), jax.random.split(k_loop, n_iter))
+        return ts, metrics
+
+    return train, init
