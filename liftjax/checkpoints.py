@@ -1,0 +1,68 @@
+"""Checkpoint directories: orbax for the arrays (`params/`), `meta.json` for everything else.
+
+Every loader goes through `read`, which turns a missing, corrupt or mismatched checkpoint
+into a UserError that names the path.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import json
+from pathlib import Path
+from typing import Any, Callable
+
+import jax
+import orbax.checkpoint as ocp
+
+from liftjax.errors import UserError
+
+META = "meta.json"
+PARAMS = "params"
+
+
+def versions() -> dict:
+    out = {}
+    for name in ("liftjax", "jax", "brax", "mujoco", "mujoco-mjx", "flax", "orbax-checkpoint"):
+        try:
+            out[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            out[name] = "absent"
+    return out
+
+
+def write(path: str | Path, tree: Any, meta: dict) -> Path:
+    path = Path(path).expanduser().resolve()
+    path.mkdir(parents=True, exist_ok=True)
+    with ocp.StandardCheckpointer() as ckpt:
+        ckpt.save(path / PARAMS, jax.device_get(tree), force=True)
+    (path / META).write_text(json.dumps({**meta, "versions": versions()}, indent=2) + "\n")
+    return path
+
+
+def read_meta(path: Path, what: str, required: tuple[str, ...]) -> dict:
+    meta_file = path / META
+    if not meta_file.is_file():
+        raise UserError(f"{what} checkpoint not found: {meta_file} does not exist")
+    try:
+        meta = json.loads(meta_file.read_text())
+        for key in required:
+            meta[key]
+    except (ValueError, KeyError, TypeError) as e:
+        raise UserError(f"{what} checkpoint {path}: corrupt {META} ({type(e).__name__}: {e})") from e
+    return meta
+
+
+def read(path: str | Path, what: str, required: tuple[str, ...], template: Callable[[dict], Any],
+         check: Callable[[dict], None] = lambda meta: None):
+    """(tree, meta) from a checkpoint dir; `template(meta)` gives the tree's structure and
+    `check(meta)` raises UserError for a checkpoint made for something else."""
+    path = Path(path).expanduser().resolve()
+    meta = read_meta(path, what, required)
+    check(meta)
+    try:
+        with ocp.StandardCheckpointer() as ckpt:
+            tree = ckpt.restore(path / PARAMS, template(meta))
+    except Exception as e:  # orbax raises many types for a damaged directory
+        first = str(e).splitlines()[0] if str(e) else ""
+        raise UserError(f"{what} checkpoint {path}: cannot restore {PARAMS}/ ({type(e).__name__}: {first})") from e
+    return tree, meta

@@ -1,0 +1,155 @@
+"""Experiment configuration as plain data: one flat namespace of dotted keys with defaults.
+
+A sweep cell is a dict of these keys. Keys in TRACED become arrays inside one compiled
+program (vmapped); every other key is static: cells that differ in one run as separate
+programs. `resolve(values)` validates a dict of overrides (unknown keys get the nearest
+valid name suggested, wrong types are named) and returns the full cell.
+"""
+
+from __future__ import annotations
+
+import difflib
+from typing import Any
+
+from liftjax.errors import UserError
+from liftjax.lift.finetune import FinetuneConfig
+from liftjax.lift.losses import LossConfig
+from liftjax.lift.pretrain import PretrainConfig
+
+# key -> (default, type, help). Types: float, int, bool, str, "path" (str or None), "pair", "ints".
+SCHEMA: dict[str, tuple[Any, Any, str]] = {
+    # traced: one compiled program covers every value
+    "seed": (0, int, "fine-tuning seed of the cell (rollouts, negatives, batches)"),
+    "noise": (0.0, float, "user's believed decoder noise bias b"),
+    "noise_slope": (0.0, float, "user's believed decoder noise slope k"),
+    "alpha": (1.0, float, "user expertise: std scale at d_max distance to goal (1 = teacher-like)"),
+    "beta": (0.5, float, "teacher-term weight beta"),
+    "lam": (0.5, float, "pre-training loss weight lambda"),
+    "copy_teacher": (False, bool, "method: false = LIFT, true = copy-the-teacher baseline"),
+    "lr": (1e-3, float, "fine-tuning learning rate"),
+    # static: the data, the teacher, pre-training
+    "data": (None, "path", "MyoArmbandDataset folder (null: the synthetic stand-in)"),
+    "target": (None, "path", "target person, e.g. eval/Female0 (null: first eval person)"),
+    "validation": (None, "names", "validation people (null: the last 3 other eval people)"),
+    "teacher": (None, "path", "teacher checkpoint dir (null: the shipped one)"),
+    "robot": ("gripper", str, "FetchReach robot: gripper or arm"),
+    "pretrain_seed": (0, int, "seed of the augmentation and pre-training"),
+    "pretrain_epochs": (50, int, "pre-training epochs"),
+    "pretrain_lr": (3e-4, float, "pre-training learning rate"),
+    "pretrain_batch_size": (128, int, "pre-training batch size"),
+    "n_augment": (1000, int, "augmentations per person in the pre-training set"),
+    # static: networks and losses
+    "hidden": ([256, 256, 256], "ints", "hidden sizes of decoder and critic"),
+    "n_negatives": (50, int, "InfoNCE negatives per row"),
+    "entropy_weight": (0.01, float, "entropy bonus weight in the teacher term"),
+    "matmul_dtype": ("float32", str, "critic matmul dtype: float32 or bfloat16"),
+    "critic_kernel": ("xla", str, "InfoNCE critic implementation: xla"),
+    # static: the interactive sessions
+    "n_sessions": (5, int, "interactive sessions"),
+    "samples_per_session": (2000, int, "env steps collected per session"),
+    "episode_length": (100, int, "FetchReach episode length during sessions"),
+    "epochs": (20, int, "passes over the session's training share per session"),
+    "max_steps": (2000, int, "cap on gradient steps per session"),
+    "train_ratio": (0.8, float, "share of the samples trained on"),
+    "batch_size": (256, int, "fine-tuning batch size (and the labelled batch beside it)"),
+    "grad_clip": (2.0, float, "global-norm gradient clip"),
+    "aggregate": (True, bool, "aggregate sessions (false: keep only the latest)"),
+    "sample_intent": (True, bool, "users sample intended actions (false: the policy mode)"),
+    "noise_drift": ([0.0, 0.0], "pair", "(offset, std) Gaussian drift of b between sessions"),
+    "alpha_drift": ([0.0, 0.0], "pair", "(offset, std) Gaussian drift of alpha between sessions"),
+    "noise_range": ([0.0, 1.0], "pair", "bounds b drifts within"),
+    "alpha_range": ([1.0, 3.0], "pair", "bounds alpha drifts within"),
+    "d_min": (0.0, float, "distance (m) at which the user's std scale is 1"),
+    "d_max": (0.15, float, "distance (m) from which the user's std scale is alpha"),
+}
+TRACED = ("seed", "noise", "noise_slope", "alpha", "beta", "lam", "copy_teacher", "lr")
+CHOICES = {"robot": ("gripper", "arm"), "matmul_dtype": ("float32", "bfloat16"), "critic_kernel": ("xla",)}
+
+
+def _check(key: str, value: Any) -> Any:
+    default, kind, _ = SCHEMA[key]
+    bad = UserError(f"{key}: expected {_kind_name(kind)}, got {value!r}")
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise bad
+    elif kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad
+    elif kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad
+        value = float(value)
+    elif kind is str:
+        if not isinstance(value, str):
+            raise bad
+    elif kind == "path":
+        if value is not None and not isinstance(value, str):
+            raise bad
+    elif kind == "names":
+        if value is not None and not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+            raise bad
+    elif kind in ("pair", "ints"):
+        ok_item = (lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0) if kind == "ints" else \
+                  (lambda v: isinstance(v, (int, float)) and not isinstance(v, bool))
+        if not (isinstance(value, (list, tuple)) and all(ok_item(v) for v in value)
+                and (kind == "ints" and len(value) > 0 or len(value) == 2)):
+            raise bad
+        value = [int(v) if kind == "ints" else float(v) for v in value]
+    if key in CHOICES and value not in CHOICES[key]:
+        raise UserError(f"{key}: {value!r} is not one of {', '.join(CHOICES[key])}")
+    return value
+
+
+def _kind_name(kind) -> str:
+    return {bool: "true or false", int: "an integer", float: "a number", str: "a string",
+            "path": "a path or null", "names": "a list of names or null",
+            "pair": "a list of two numbers", "ints": "a list of positive integers"}[kind]
+
+
+def unknown_key(key: str, known=None) -> UserError:
+    known = list(SCHEMA) if known is None else known
+    near = difflib.get_close_matches(key, known, n=1, cutoff=0.5)
+    hint = f"; did you mean {near[0]!r}?" if near else ""
+    return UserError(f"unknown parameter {key!r}{hint}")
+
+
+def resolve(values: dict) -> dict:
+    cell = {k: v[0] for k, v in SCHEMA.items()}
+    for key, value in values.items():
+        if key not in SCHEMA:
+            raise unknown_key(key)
+        cell[key] = _check(key, value)
+    return cell
+
+
+def loss_config(cell: dict) -> LossConfig:
+    return LossConfig(hidden=tuple(cell["hidden"]), n_negatives=cell["n_negatives"],
+                      entropy_weight=cell["entropy_weight"], matmul_dtype=cell["matmul_dtype"])
+
+
+def pretrain_config(cell: dict) -> PretrainConfig:
+    return PretrainConfig(epochs=cell["pretrain_epochs"], learning_rate=cell["pretrain_lr"],
+                          batch_size=cell["pretrain_batch_size"], loss=loss_config(cell))
+
+
+def finetune_config(cell: dict) -> FinetuneConfig:
+    try:
+        return FinetuneConfig(
+            robot=cell["robot"], n_sessions=cell["n_sessions"], samples_per_session=cell["samples_per_session"],
+            episode_length=cell["episode_length"], epochs=cell["epochs"], max_steps=cell["max_steps"],
+            train_ratio=cell["train_ratio"], batch_size=cell["batch_size"], grad_clip=cell["grad_clip"],
+            aggregate=cell["aggregate"], sample_intent=cell["sample_intent"],
+            noise_drift=tuple(cell["noise_drift"]), alpha_drift=tuple(cell["alpha_drift"]),
+            noise_range=tuple(cell["noise_range"]), alpha_range=tuple(cell["alpha_range"]),
+            d_min=cell["d_min"], d_max=cell["d_max"], loss=loss_config(cell))
+    except ValueError as e:
+        raise UserError(str(e)) from e
+
+
+def static_key(cell: dict) -> tuple:
+    """What must match for two cells to share a compiled program."""
+    return tuple((k, repr(cell[k])) for k in SCHEMA if k not in TRACED)
+
+
+PRETRAIN_KEYS = ("data", "target", "validation", "pretrain_seed", "pretrain_epochs", "pretrain_lr",
+                 "pretrain_batch_size", "n_augment", "hidden", "n_negatives", "entropy_weight", "matmul_dtype")

@@ -1,0 +1,198 @@
+"""Interactive fine-tuning for one simulated user, as one pure function (paper section 2.3).
+
+`make_finetune(config, teacher, pretrained, pt_data)` returns
+`finetune(key, user, hparams) -> metrics`, pure, jit-able and vmap-able over every argument:
+
+- `user` (`SimUser`): beliefs k, b, expertise alpha, and the target person's feature bank
+  (normalised) from which the EMG simulator draws.
+- `hparams`: beta, lam, copy_teacher (0 = LIFT, 1 = copy-the-teacher) and lr, all arrays,
+  so both methods and every beta/lambda share one compiled program.
+
+Each of `n_sessions` sessions rolls out the current decoder with the user in FetchReach
+(`samples_per_session` steps as parallel episodes of `episode_length`): the user samples an
+intended action a from pi(.|s, z=(k,b)) with std scaled by rho(s), the simulator turns a into
+EMG features x, and the decoder's mode u drives the env. Samples aggregate over sessions
+(or only the latest are kept); then min(max_steps, epochs x ceil(train_ratio x n / batch))
+Adam steps (the original's Lightning schedule: `epochs` passes over a random train_ratio
+share of the samples, capped at max_steps) continue from the previous session's weights.
+A final rollout is the validation. Between sessions b and alpha may drift (Gaussian, with
+an offset and a std, clipped to their ranges: the original's noise_drift / alpha_drift).
+
+`metrics` has a leading axis of n_sessions + 1 (the sessions, then the validation): intent MAE
+(decoder mode vs intended action), mean reward, teacher_mae (teacher mode vs intended action),
+the mean training losses of the steps that followed that session's rollout (over the finite
+steps; zero for the validation), and `diverged`: from the first step whose loss, gradients or update were not
+finite (it was skipped) or the first rollout whose metrics were not, onward. A metric that is
+not finite only ever appears with `diverged` set.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from liftjax import emg, envs
+from liftjax.lift import optim
+from liftjax.lift.losses import LossConfig, finetune_loss
+from liftjax.lift.pretrain import decode, networks
+from liftjax.users.policy import Policy, PolicyParams, UserType
+
+LOSS_KEYS = ("loss", "mi", "kl", "teacher_nll", "pt_loss", "pt_mi", "pt_kl", "sl")
+
+
+@dataclasses.dataclass(frozen=True)
+class FinetuneConfig:
+    robot: str = "gripper"
+    n_sessions: int = 5
+    samples_per_session: int = 2000
+    episode_length: int = 100
+    epochs: int = 20
+    max_steps: int = 2000
+    train_ratio: float = 0.8
+    batch_size: int = 256
+    grad_clip: float | None = 2.0
+    aggregate: bool = True
+    sample_intent: bool = True  # users sample their intended action (False: its mode)
+    noise_drift: tuple = (0.0, 0.0)  # (offset, std) added to b between sessions
+    alpha_drift: tuple = (0.0, 0.0)  # (offset, std) added to alpha between sessions
+    noise_range: tuple = (0.0, 1.0)
+    alpha_range: tuple = (1.0, 3.0)
+    d_min: float = 0.0
+    d_max: float = 0.15
+    loss: LossConfig = LossConfig()
+
+    def __post_init__(self):
+        if self.samples_per_session % self.episode_length:
+            raise ValueError(f"samples_per_session ({self.samples_per_session}) must be a multiple "
+                             f"of episode_length ({self.episode_length})")
+
+    def session_sizes(self) -> list[int]:
+        """Samples available to the training after each session's rollout."""
+        n = self.samples_per_session
+        return [n * (s + 1) if self.aggregate else n for s in range(self.n_sessions)]
+
+    def session_steps(self) -> list[int]:
+        return [min(self.max_steps, self.epochs * math.ceil(self.train_ratio * n / self.batch_size))
+                for n in self.session_sizes()]
+
+
+@struct.dataclass
+class SimUser:
+    """One simulated user (add a leading axis for a batch)."""
+
+    k: jax.Array
+    b: jax.Array
+    alpha: jax.Array
+    bank: emg.FeatureBank
+
+
+def hparams(beta=0.5, lam=0.5, copy_teacher=0.0, lr=1e-3) -> dict:
+    return {"beta": jnp.asarray(beta, jnp.float32), "lam": jnp.asarray(lam, jnp.float32),
+            "copy_teacher": jnp.asarray(copy_teacher, jnp.float32), "lr": jnp.asarray(lr, jnp.float32)}
+
+
+def _finite_mean(v: jax.Array) -> jax.Array:
+    """Mean over the finite entries (skipped, non-finite steps are left out); 0 if none."""
+    ok = jnp.isfinite(v)
+    return jnp.sum(jnp.where(ok, v, 0.0)) / jnp.maximum(jnp.sum(ok), 1)
+
+
+def _stats_finite(stats: dict) -> jax.Array:
+    return jnp.all(jnp.asarray([jnp.isfinite(v) for v in stats.values()]))
+
+
+def _drift(key, value, drift, bounds):
+    offset, std = drift
+    return jnp.clip(value + offset + std * jax.random.normal(key), *bounds)
+
+
+def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pretrained: dict,
+                  pt_data: tuple[jax.Array, jax.Array]):
+    """pt_data: the normalised labelled pre-training set (x (M, 8), y (M, 3))."""
+    policy, teacher_params = teacher
+    policy = dataclasses.replace(policy, d_min=cfg.d_min, d_max=cfg.d_max)
+    env = envs.make("FetchReach", robot=cfg.robot, episode_length=cfg.episode_length)
+    decoder, _ = networks(cfg.loss)
+    tx = optim.make(cfg.grad_clip)
+    pt_x, pt_y = jnp.asarray(pt_data[0]), jnp.asarray(pt_data[1])
+    n_envs = cfg.samples_per_session // cfg.episode_length
+    capacity = cfg.samples_per_session * (cfg.n_sessions if cfg.aggregate else 1)
+    teacher_log_prob = lambda obs, a: policy.teacher_log_prob(teacher_params, obs, a)  # noqa: E731
+
+    def rollout(key, params, user: SimUser):
+        """One session: (obs (n, 16), x (n, 8), intended (n, 3)) and its MAE/reward stats."""
+        k_reset, k_run = jax.random.split(key)
+        state = jax.vmap(env.reset)(jax.random.split(k_reset, n_envs))
+        utype = UserType(user.k, user.b, user.alpha)
+
+        def step(state, key):
+            k_act, k_emg = jax.random.split(key)
+            obs = state.obs
+            intended = jax.vmap(lambda kk, o: policy.user_action(kk, teacher_params, o, utype, cfg.sample_intent))(
+                jax.random.split(k_act, n_envs), obs)
+            x = emg.simulate(k_emg, user.bank, intended)
+            decoded = decode(decoder, params, x)
+            teacher_a = jax.vmap(lambda o: policy.teacher_mode(teacher_params, o))(obs)
+            nxt = jax.vmap(env.step)(state, decoded)
+            return nxt, (obs, x, intended, decoded, teacher_a, nxt.reward)
+
+        _, (obs, x, intended, decoded, teacher_a, reward) = jax.lax.scan(
+            step, state, jax.random.split(k_run, cfg.episode_length))
+        flat = lambda v: v.reshape((-1,) + v.shape[2:])  # noqa: E731
+        stats = {"mae": jnp.mean(jnp.abs(decoded - intended)), "reward": jnp.mean(reward),
+                 "teacher_mae": jnp.mean(jnp.abs(teacher_a - intended))}
+        return (flat(obs), flat(x), flat(intended)), stats
+
+    def train_session(key, params, buf_x, buf_obs, n_valid: int, n_steps: int, hp):
+        """n_steps guarded Adam steps on a random train_ratio share of the first n_valid rows."""
+        k_perm, k_steps = jax.random.split(key)
+        n_train = max(1, int(cfg.train_ratio * n_valid))
+        train_idx = jax.random.permutation(k_perm, n_valid)[:n_train]
+        opt_state = tx.init(params)
+
+        def step(carry, key):
+            params, opt_state, diverged = carry
+            k_ft, k_pt, k_loss = jax.random.split(key, 3)
+            rows = train_idx[jax.random.randint(k_ft, (cfg.batch_size,), 0, n_train)]
+            pt_rows = jax.random.randint(k_pt, (cfg.batch_size,), 0, pt_x.shape[0])
+            ft, pt = (buf_x[rows], buf_obs[rows]), (pt_x[pt_rows], pt_y[pt_rows])
+            (loss, parts), grads = jax.value_and_grad(finetune_loss, has_aux=True)(
+                params, decoder, cfg.loss, teacher_log_prob, ft, pt, hp, k_loss)
+            params, opt_state, finite = optim.apply(tx, params, opt_state, grads, loss, hp["lr"])
+            return (params, opt_state, diverged | ~finite), parts
+
+        (params, _, diverged), parts = jax.lax.scan(step, (params, opt_state, jnp.zeros((), bool)),
+                                                    jax.random.split(k_steps, n_steps))
+        losses = {k: _finite_mean(v) for k, v in parts.items()}
+        return params, losses, diverged
+
+    def finetune(key, user: SimUser, hp: dict) -> dict:
+        params = pretrained
+        buf_x = jnp.zeros((capacity, 8))
+        buf_obs = jnp.zeros((capacity, envs.fetch_reach.OBS_SIZE))
+        diverged = jnp.zeros((), bool)
+        per_session = []
+        keys = jax.random.split(key, cfg.n_sessions + 1)
+        for s, (n_valid, n_steps) in enumerate(zip(cfg.session_sizes(), cfg.session_steps())):
+            k_roll, k_train, k_drift_b, k_drift_a = jax.random.split(keys[s], 4)
+            (obs, x, _), stats = rollout(k_roll, params, user)
+            diverged = diverged | ~_stats_finite(stats)
+            start = s * cfg.samples_per_session if cfg.aggregate else 0
+            buf_x = jax.lax.dynamic_update_slice(buf_x, x, (start, 0))
+            buf_obs = jax.lax.dynamic_update_slice(buf_obs, obs, (start, 0))
+            params, losses, div = train_session(k_train, params, buf_x, buf_obs, n_valid, n_steps, hp)
+            diverged = diverged | div
+            per_session.append({**stats, **losses, "diverged": diverged, "b": user.b, "alpha": user.alpha})
+            user = user.replace(b=_drift(k_drift_b, user.b, cfg.noise_drift, cfg.noise_range),
+                                alpha=_drift(k_drift_a, user.alpha, cfg.alpha_drift, cfg.alpha_range))
+        _, stats = rollout(keys[-1], params, user)
+        diverged = diverged | ~_stats_finite(stats)
+        zeros = {k: jnp.zeros(()) for k in LOSS_KEYS}
+        per_session.append({**stats, **zeros, "diverged": diverged, "b": user.b, "alpha": user.alpha})
+        return jax.tree_util.tree_map(lambda *v: jnp.stack(v), *per_session)
+
+    return finetune

@@ -1,0 +1,91 @@
+"""LIFT's losses (paper eq. 3 and section 2.3), as the original implementation computes them.
+
+For a batch, z ~ Q(.|x) by reparameterisation (a tanh-squashed sample), then
+- InfoNCE: cross-entropy of the positive among [f(x_i, z_i), f(x'_j, z_i) for N negatives],
+- teacher term: -log pi(z|s) (single sample) minus an entropy bonus of weight 0.01 on the
+  closed-form pre-tanh Gaussian entropy of Q,
+- pre-training (labelled y): prior N(z | y, sigma^2) in place of the teacher, plus the
+  likelihood -log N(y | z, sigma^2), sigma = 0.2.
+Fine-tuning loss = ft_loss + lambda * pt_loss, with
+  LIFT:               ft_loss = MI + beta * (-log pi) - [beta > 0] * 0.01 * H
+  copy-the-teacher:   ft_loss =          (-log pi) - 0.01 * H
+(the original scales its entropy weight by 1 / beta inside the beta-weighted term, so the
+entropy bonus keeps weight 0.01 whatever beta is, and vanishes with the teacher at beta = 0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import jax.scipy.stats.norm as jnorm
+
+from liftjax.lift.networks import critic_pair_logits, gaussian_entropy
+
+ENTROPY_WEIGHT = 0.01
+LABEL_SIGMA = 0.2
+
+
+@dataclasses.dataclass(frozen=True)
+class LossConfig:
+    hidden: tuple = (256, 256, 256)
+    n_negatives: int = 50
+    entropy_weight: float = ENTROPY_WEIGHT
+    label_sigma: float = LABEL_SIGMA
+    pt_weights: tuple = (1.0, 1.0, 1.0)  # pre-training (MI, prior, likelihood) weights
+    matmul_dtype: str = "float32"  # or "bfloat16" for the critic's matmuls
+
+
+def sample_actions(decoder, params, x, key):
+    """z (B, 3) = tanh(mean + std * eps), and log_std (B, 3)."""
+    mean, log_std = decoder.apply(params, x)
+    return jnp.tanh(mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)), log_std
+
+
+def infonce(critic_params, cfg: LossConfig, x, z, x_neg):
+    """Mean cross-entropy of the positive (column 0) among 1 + N critic logits."""
+    logits = critic_pair_logits(critic_params, cfg.hidden, x, z, x_neg, jnp.dtype(cfg.matmul_dtype))
+    return -jnp.mean(jax.nn.log_softmax(logits, axis=-1)[:, 0])
+
+
+def label_nll(cfg: LossConfig, z, y):
+    """-log N(z | y, s^2) per row, summed over dims. By symmetry it is also the likelihood
+    term -log N(y | z, s^2); the two differ only in which argument the gradient reaches."""
+    return -jnp.sum(jnorm.logpdf(z, y, cfg.label_sigma), axis=-1)
+
+
+def pretrain_loss(params, decoder, cfg: LossConfig, x, y, x_neg, key):
+    """Pre-training loss on labelled (x (B, 8), y (B, 3)) and its parts."""
+    z, log_std = sample_actions(decoder, params["decoder"], x, key)
+    mi = infonce(params["critic"], cfg, x, z, x_neg)
+    nll = label_nll(cfg, z, y)
+    kl = jnp.mean(nll - cfg.entropy_weight * gaussian_entropy(log_std))
+    sl = jnp.mean(nll)
+    w_mi, w_kl, w_sl = cfg.pt_weights
+    return w_mi * mi + w_kl * kl + w_sl * sl, {"mi": mi, "kl": kl, "sl": sl}
+
+
+def finetune_loss(params, decoder, cfg: LossConfig, teacher_log_prob: Callable, ft, pt, hp, key):
+    """L_ft + lambda * L_pt for a fine-tuning batch ft = (x (B, 8), obs (B, 16)) and a labelled
+    batch pt = (x (B, 8), y (B, 3)); hp holds beta, lam and copy_teacher (0/1) as arrays."""
+    k_neg, k_ft, k_pt = jax.random.split(key, 3)
+    x_all = jnp.concatenate([pt[0], ft[0]])
+    x_neg = x_all[jax.random.randint(k_neg, (cfg.n_negatives,), 0, x_all.shape[0])]
+    pt_total, pt_parts = pretrain_loss(params, decoder, cfg, pt[0], pt[1], x_neg, k_pt)
+
+    z, log_std = sample_actions(decoder, params["decoder"], ft[0], k_ft)
+    mi = infonce(params["critic"], cfg, ft[0], z, x_neg)
+    teacher_nll = -jnp.mean(jax.vmap(teacher_log_prob)(ft[1], z))
+    entropy = jnp.mean(gaussian_entropy(log_std))
+    copy = hp["copy_teacher"]
+    w_mi = 1.0 - copy
+    w_teacher = copy + (1.0 - copy) * hp["beta"]
+    w_entropy = cfg.entropy_weight * jnp.where((copy > 0) | (hp["beta"] > 0), 1.0, 0.0)
+    ft_total = w_mi * mi + w_teacher * teacher_nll - w_entropy * entropy
+    total = ft_total + hp["lam"] * pt_total
+    parts = {"loss": total, "mi": mi, "kl": w_teacher * teacher_nll - w_entropy * entropy,
+             "teacher_nll": teacher_nll, "pt_loss": pt_total, "pt_mi": pt_parts["mi"],
+             "pt_kl": pt_parts["kl"], "sl": pt_parts["sl"]}
+    return total, parts

@@ -1,0 +1,90 @@
+"""The EMG decoder Q(a|x) and the critic f(x, a) (paper section 2, appendix A.3).
+
+Decoder: MLP (3 x 256 SiLU) -> mean and log-std (clipped to [-20, 2]) of a Normal squashed
+by tanh onto [-1, 1]^3; the decoded action is its mode tanh(mean). Critic: MLP (3 x 256 SiLU)
+on concat(x, a) -> scalar. Its first layer is kept as separate x and a blocks so the InfoNCE
+pair grid W_x x'_j + W_a a_i + b can be formed without materialising concat(x'_j, a_i).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import distrax
+import jax
+import jax.numpy as jnp
+from flax import linen as nn
+
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+ACTION_SIZE = 3
+
+
+class MLP(nn.Module):
+    hidden: Sequence[int]
+    out: int
+    dtype: jnp.dtype = jnp.float32  # matmul input dtype (bfloat16 for the fast path)
+
+    @nn.compact
+    def __call__(self, x):
+        for i, h in enumerate(self.hidden):
+            x = nn.silu(nn.Dense(h, dtype=self.dtype, name=f"hidden_{i}")(x))
+        return nn.Dense(self.out, dtype=self.dtype, name="out")(x).astype(jnp.float32)
+
+
+class Decoder(nn.Module):
+    """x (..., 8) -> (mean, log_std), each (..., 3)."""
+
+    hidden: Sequence[int] = (256, 256, 256)
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x):
+        out = MLP(self.hidden, 2 * ACTION_SIZE, self.dtype, name="mlp")(x)
+        mean, log_std = jnp.split(out, 2, axis=-1)
+        return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
+
+
+def squashed_normal(mean, log_std) -> distrax.Distribution:
+    """Q(a|x): tanh-squashed diagonal Normal on [-1, 1]^3."""
+    base = distrax.MultivariateNormalDiag(mean, jnp.exp(log_std))
+    return distrax.Transformed(base, distrax.Block(distrax.Tanh(), ndims=1))
+
+
+def gaussian_entropy(log_std) -> jax.Array:
+    """Closed-form entropy of the pre-tanh Normal, summed over the 3 dims."""
+    return jnp.sum(log_std + 0.5 * jnp.log(2 * jnp.pi * jnp.e), axis=-1)
+
+
+class Critic(nn.Module):
+    """f(x, a): x (..., 8), a (..., 3) -> (...,)."""
+
+    hidden: Sequence[int] = (256, 256, 256)
+    dtype: jnp.dtype = jnp.float32
+
+    def setup(self):
+        self.mlp = MLP(self.hidden, 1, self.dtype)
+
+    def __call__(self, x, a):
+        return self.mlp(jnp.concatenate([x, a], axis=-1))[..., 0]
+
+
+def critic_pair_logits(params: dict, hidden: Sequence[int], x_pos, a, x_neg, dtype=jnp.float32):
+    """InfoNCE logits (B, 1 + N): column 0 is f(x_i, a_i), column 1 + j is f(x'_j, a_i).
+
+    x_pos (B, 8), a (B, 3), x_neg (N, 8). The first layer is factorised: W_x x + W_a a + b
+    with the (B, 1 + N, H) grid formed by broadcasting; XLA keeps that grid in memory.
+    """
+    p = params["params"]["mlp"]
+    k0, b0 = p["hidden_0"]["kernel"], p["hidden_0"]["bias"]
+    n_x = x_pos.shape[-1]
+    wx, wa = k0[:n_x].astype(dtype), k0[n_x:].astype(dtype)
+    hx_pos = x_pos.astype(dtype) @ wx  # (B, H)
+    hx_neg = x_neg.astype(dtype) @ wx  # (N, H)
+    ha = a.astype(dtype) @ wa + b0.astype(dtype)  # (B, H)
+    grid = jnp.concatenate([hx_pos[:, None], jnp.broadcast_to(hx_neg[None], (a.shape[0],) + hx_neg.shape)], 1)
+    h = nn.silu(grid + ha[:, None, :])
+    for i in range(1, len(hidden)):
+        layer = p[f"hidden_{i}"]
+        h = nn.silu(h @ layer["kernel"].astype(dtype) + layer["bias"].astype(dtype))
+    out = h @ p["out"]["kernel"].astype(dtype) + p["out"]["bias"].astype(dtype)
+    return out[..., 0].astype(jnp.float32)

@@ -1,0 +1,80 @@
+"""A pre-trained decoder and critic with their feature normaliser: run, save and load.
+
+`run` builds the pre-training set (recorded windows + KNN augmentations of every training
+person; target and validation people held out), fits the normaliser on the training set,
+and pre-trains. The checkpoint (liftjax.checkpoints layout) holds params and normaliser;
+its meta.json records the data source (and whether it was synthetic), the split, the sample
+counts and the validation MAE per epoch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from liftjax import checkpoints, emg
+from liftjax.emg import pretraining_set
+from liftjax.errors import UserError
+from liftjax.lift.losses import LossConfig
+from liftjax.lift.pretrain import PretrainConfig, init_params, make_pretrain
+
+
+@dataclasses.dataclass(frozen=True)
+class Pretrained:
+    params: dict
+    normalizer: emg.Normalizer
+    meta: dict
+
+
+def run(data: emg.EMGData, cfg: PretrainConfig, seed: int = 0, target: str | None = None,
+        validation: list[str] | None = None, n_augment: int = pretraining_set.N_AUGMENT):
+    """(Pretrained, PretrainingSet) for `data`."""
+    split = pretraining_set.default_split(data, target, validation)
+    key_data, key_train = jax.random.split(jax.random.PRNGKey(seed))
+    ps = pretraining_set.build(key_data, data, split, n_augment)
+    norm = ps.normalizer
+    t0 = time.perf_counter()
+    params, history = jax.block_until_ready(jax.jit(make_pretrain(cfg))(
+        key_train, norm(ps.train_x), ps.train_y, norm(ps.val_x), ps.val_y))
+    seconds = time.perf_counter() - t0
+    meta = {
+        "data": data.source, "synthetic": data.synthetic, "seed": seed,
+        "split": dataclasses.asdict(split), "counts": ps.counts(), "n_augment": n_augment,
+        "loss": _loss_meta(cfg.loss), "epochs": cfg.epochs, "learning_rate": cfg.learning_rate,
+        "batch_size": cfg.batch_size, "best_val_mae": float(history["best_val_mae"]),
+        "val_mae": np.asarray(history["val_mae"]).round(5).tolist(),
+        "seconds": seconds, "device": jax.devices()[0].device_kind,
+    }
+    return Pretrained(params, norm, meta), ps
+
+
+def _loss_meta(loss: LossConfig) -> dict:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(loss).items()}
+
+
+def save(path, pre: Pretrained) -> Path:
+    tree = {"params": pre.params, "normalizer": {"mean": pre.normalizer.mean, "std": pre.normalizer.std}}
+    return checkpoints.write(path, tree, pre.meta)
+
+
+def load(path, loss: LossConfig | None = None) -> Pretrained:
+    """A pre-trained checkpoint; with `loss`, its network sizes must match."""
+
+    def template(meta):
+        lc = LossConfig(**{**meta["loss"], "hidden": tuple(meta["loss"]["hidden"]),
+                           "pt_weights": tuple(meta["loss"]["pt_weights"])})
+        return {"params": init_params(jax.random.PRNGKey(0), lc),
+                "normalizer": {"mean": np.zeros(8, np.float32), "std": np.zeros(8, np.float32)}}
+
+    def check(meta):
+        if loss is not None and list(meta["loss"]["hidden"]) != list(loss.hidden):
+            raise UserError(f"pre-trained checkpoint {path} has hidden sizes {meta['loss']['hidden']}, "
+                            f"the config asks for {list(loss.hidden)}")
+
+    tree, meta = checkpoints.read(path, "pre-trained", ("loss", "data"), template, check)
+    norm = emg.Normalizer(np.asarray(tree["normalizer"]["mean"]), np.asarray(tree["normalizer"]["std"]))
+    return Pretrained(tree["params"], norm, meta)

@@ -1,0 +1,51 @@
+"""`liftjax sweep FILE.yaml [key=value ...]`: run a grid as one vectorised program per shape."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from liftjax.sweep import engine, sweepfile
+
+
+def register(sub) -> None:
+    p = sub.add_parser("sweep", help="run a W&B-format grid sweep file, vmapped over cells",
+                       description="Run every cell of a grid sweep file. Cells that share shapes run "
+                                   "as one compiled program, vmapped and sharded over local devices.")
+    p.add_argument("file", help="sweep YAML (W&B grid format)")
+    p.add_argument("overrides", nargs="*", metavar="key=value", help="fix a parameter to one value")
+    p.add_argument("--out", default=None, help="output directory (default: runs/<file stem>)")
+    p.add_argument("--chunk", type=int, default=None, help="cells per vmapped chunk (default: sized to memory)")
+    p.add_argument("--serial", action="store_true", help="run cells one at a time through the same code")
+    p.add_argument("--dry-run", action="store_true", help="print cells and programs; run nothing")
+    p.add_argument("--json", action="store_true", help="with --dry-run: JSON output")
+    p.set_defaults(func=_main)
+
+
+def _main(args) -> int:
+    axes, notes, text = sweepfile.load(args.file, args.overrides)
+    cells = sweepfile.cells(axes)
+    sweep = engine.Sweep(cells, axes, notes, text, str(args.file))
+    if args.chunk is not None and args.chunk < 1:
+        from liftjax.errors import UserError
+
+        raise UserError("--chunk must be at least 1")
+    if args.dry_run:
+        plan = sweep.dry_run()
+        if args.json:
+            print(json.dumps(plan))
+        else:
+            print(f"{plan['cells']} cells in {len(plan['programs'])} program(s) on {', '.join(plan['devices'])}")
+            for p in plan["programs"]:
+                print(f"  program {p['program']}: {p['cells']} cells, vmapped over {p['vmapped_axes']}, "
+                      f"{p['sessions']} sessions x {p['samples_per_session']} samples, "
+                      f"steps {p['steps_per_session']}")
+            for n in notes:
+                print(f"  note: {n}")
+        return 0
+    for n in notes:
+        print(f"note: {n}")
+    out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
+    info = engine.run(sweep, out, chunk=args.chunk, serial=args.serial)
+    print(f"{info['cells']} cells done in {info['timings']['total_s']:.1f} s -> {out}/results.csv")
+    return 0

@@ -1,0 +1,219 @@
+"""Running a sweep: chunks of cells vmapped and sharded over the local devices, with resume.
+
+Output directory layout:
+  sweep.yaml          the sweep file as given          run.json     config, versions, timings
+  cells.json          every resolved cell (the sweep's identity; another sweep is refused)
+  chunks/pP_cC/       orbax checkpoint of one completed chunk's metrics
+  pretrained/HASH/    cached pre-training          results.csv (+ .parquet)  one row per cell x session
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import platform
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+import pandas as pd
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from tqdm import tqdm
+
+from liftjax import checkpoints, config
+from liftjax.errors import UserError
+from liftjax.sweep import programs
+
+BYTES_PER_FLOAT = 4
+
+
+def cell_bytes(cell: dict) -> int:
+    """Rough peak device memory of one cell: the critic's pair grid activations (kept for
+    the backward pass) for the fine-tuning and the labelled batch, plus the sample buffer."""
+    h = max(cell["hidden"])
+    pairs = 2 * cell["batch_size"] * (cell["n_negatives"] + 1)
+    activations = pairs * h * (2 * len(cell["hidden"]) + 2) * BYTES_PER_FLOAT
+    buffer = cell["samples_per_session"] * cell["n_sessions"] * 24 * BYTES_PER_FLOAT
+    return activations + buffer
+
+
+def device_bytes() -> int:
+    d = jax.local_devices()[0]
+    stats = d.memory_stats() if hasattr(d, "memory_stats") else None
+    if stats and "bytes_limit" in stats:
+        return int(stats["bytes_limit"])
+    return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / max(1, jax.local_device_count()))
+
+
+def chunk_size(cells: list[dict], n_devices: int, forced: int | None) -> int:
+    per_cell = max(cell_bytes(c) for c in cells)
+    budget = device_bytes() // 2
+    if per_cell > budget:
+        raise UserError(f"one cell needs about {per_cell / 2**30:.1f} GiB, more than half of a device's "
+                        f"{budget * 2 / 2**30:.1f} GiB even at chunk 1: lower batch_size, n_negatives or hidden")
+    if forced:
+        size = forced
+    else:
+        size = min(len(cells), max(1, budget // per_cell) * n_devices)
+    return max(n_devices, math.ceil(size / n_devices) * n_devices)
+
+
+def atomic_write(path: Path, write) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+@dataclasses.dataclass
+class Sweep:
+    cells: list[dict]
+    axes: dict
+    notes: list[str]
+    text: str
+    source: str
+
+    def programs(self):
+        return programs.plan(self.cells)
+
+    def dry_run(self) -> dict:
+        progs = self.programs()
+        return {"cells": len(self.cells), "axes": {k: v for k, v in self.axes.items()},
+                "programs": [p.describe(self.cells) for p in progs], "notes": self.notes,
+                "devices": [str(d) for d in jax.devices()]}
+
+
+def _identity(sweep: Sweep) -> str:
+    return json.dumps(sweep.cells, sort_keys=True)
+
+
+def _claim(out: Path, sweep: Sweep) -> None:
+    """Creates the output dir for this sweep, or checks an existing one holds the same sweep."""
+    ident = out / "cells.json"
+    if ident.is_file():
+        if ident.read_text() != _identity(sweep):
+            raise UserError(f"{out} holds results of a different sweep; choose another --out "
+                            "(nothing was written)")
+        return
+    if out.exists() and any(out.iterdir()):
+        raise UserError(f"{out} exists and is not a liftjax sweep directory; choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / "sweep.yaml", lambda p: p.write_text(sweep.text))
+    atomic_write(ident, lambda p: p.write_text(_identity(sweep)))
+
+
+def _rows(sweep: Sweep, cell_ids: list[int], metrics: dict) -> list[dict]:
+    swept = [k for k in sweep.axes]
+    rows = []
+    n_sess = next(iter(metrics.values())).shape[1]
+    for j, ci in enumerate(cell_ids):
+        cell = sweep.cells[ci]
+        base = {"cell": ci, "method": "copy_teacher" if cell["copy_teacher"] else "lift",
+                **{k: cell[k] for k in config.TRACED}, **{k: json.dumps(cell[k]) if isinstance(cell[k], list)
+                                                          else cell[k] for k in swept if k not in config.TRACED}}
+        for s in range(n_sess):
+            row = dict(base, session="val" if s == n_sess - 1 else s)
+            for name, v in metrics.items():
+                row[name if name not in ("b", "alpha") else f"{name}_actual"] = (
+                    bool(v[j, s]) if name == "diverged" else float(v[j, s]))
+            rows.append(row)
+    return rows
+
+
+def _write_results(out: Path, rows: list[dict]) -> None:
+    df = pd.DataFrame(rows).sort_values(["cell", "session"], key=lambda s: s.map(
+        lambda v: 10**6 if v == "val" else v) if s.name == "session" else s, kind="stable")
+    atomic_write(out / "results.csv", lambda p: df.to_csv(p, index=False))
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        return
+    atomic_write(out / "results.parquet",
+                 lambda p: df.astype({"session": str}).to_parquet(p, index=False))
+
+
+def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False, log=None) -> dict:
+    out = Path(out)
+    _claim(out, sweep)
+    log = log or (lambda msg: tqdm.write(msg))
+    devices = np.array(jax.local_devices())
+    mesh = Mesh(devices, ("cells",))
+    shard = NamedSharding(mesh, PartitionSpec("cells"))
+    n_dev = len(devices)
+    timings = {"programs": [], "started": time.time()}
+    all_rows: list[dict] = []
+    done_cells = 0
+    bar = tqdm(total=len(sweep.cells), unit="cell", desc="sweep", dynamic_ncols=True)
+    t_start = time.perf_counter()
+    for prog in sweep.programs():
+        size = 1 if serial else chunk_size([sweep.cells[i] for i in prog.cells], n_dev, chunk)
+        size = max(size, n_dev) if not serial else 1
+        chunks = [prog.cells[i:i + size] for i in range(0, len(prog.cells), size)]
+        t_prep = time.perf_counter()
+        prepared = None
+        compiled = None
+        prog_t = {"program": prog.index, "cells": len(prog.cells), "chunk": size, "chunks": []}
+        for c, ids in enumerate(chunks):
+            ckpt = out / "chunks" / f"p{prog.index}_c{c}"
+            if (ckpt / checkpoints.META).is_file():
+                metrics = _load_chunk(ckpt, ids)
+                prog_t["chunks"].append({"chunk": c, "resumed": True})
+            else:
+                if prepared is None:
+                    prepared = programs.prepare(prog.static, out, log)
+                    prog_t["prepare_s"] = time.perf_counter() - t_prep
+                padded = ids + [ids[-1]] * (size - len(ids))
+                inputs = programs.cell_inputs([sweep.cells[i] for i in padded], prepared.bank)
+                keys, user, hp = inputs
+                user = user.replace(k=jax.device_put(user.k, shard), b=jax.device_put(user.b, shard),
+                                    alpha=jax.device_put(user.alpha, shard))
+                keys = jax.device_put(keys, shard)
+                hp = jax.device_put(hp, shard)
+                t0 = time.perf_counter()
+                if compiled is None:
+                    compiled = jax.jit(prepared.batched).lower(keys, user, hp).compile()
+                    prog_t["compile_s"] = time.perf_counter() - t0
+                    t0 = time.perf_counter()
+                res = jax.block_until_ready(compiled(keys, user, hp))
+                seconds = time.perf_counter() - t0
+                metrics = {k: np.asarray(v)[: len(ids)] for k, v in jax.device_get(res).items()}
+                _save_chunk(ckpt, ids, metrics)
+                prog_t["chunks"].append({"chunk": c, "cells": len(ids), "seconds": seconds})
+                rate = len(ids) / seconds * 3600
+                log(f"program {prog.index} chunk {c + 1}/{len(chunks)}: {len(ids)} cells in {seconds:.1f} s "
+                    f"({rate:,.0f} cells/h); mean val MAE {metrics['mae'][:, -1].mean():.4f}")
+            all_rows += _rows(sweep, ids, metrics)
+            _write_results(out, all_rows)
+            done_cells += len(ids)
+            bar.update(len(ids))
+            elapsed = time.perf_counter() - t_start
+            bar.set_postfix_str(f"{done_cells / max(elapsed, 1e-9) * 3600:,.0f} cells/h")
+        if prepared is not None:
+            prog_t["pretrained"] = prepared.pretrained_meta
+            prog_t["teacher"] = {k: prepared.teacher_meta.get(k) for k in ("robot", "hidden", "training")}
+        timings["programs"].append(prog_t)
+    bar.close()
+    timings["total_s"] = time.perf_counter() - t_start
+    info = {"source": sweep.source, "cells": len(sweep.cells), "axes": sweep.axes, "notes": sweep.notes,
+            "resolved_cells": sweep.cells, "serial": serial, "versions": checkpoints.versions(),
+            "python": platform.python_version(), "devices": [str(d) for d in jax.devices()],
+            "device_kind": jax.devices()[0].device_kind, "timings": timings}
+    atomic_write(out / "run.json", lambda p: p.write_text(json.dumps(info, indent=2, default=str) + "\n"))
+    return info
+
+
+def _save_chunk(path: Path, ids: list[int], metrics: dict) -> None:
+    checkpoints.write(path, {k: v.astype(np.float32) for k, v in metrics.items()}, {"cells": ids})
+
+
+def _load_chunk(path: Path, ids: list[int]) -> dict:
+    meta = checkpoints.read_meta(path, "sweep chunk", ("cells",))
+    if meta["cells"] != ids:
+        raise UserError(f"{path}: chunk holds cells {meta['cells'][:3]}..., expected {ids[:3]}...; "
+                        "rerun with the same --chunk as before, or another --out")
+    with ocp.StandardCheckpointer() as ckpt:
+        tree = ckpt.restore(path / checkpoints.PARAMS)
+    return {k: np.asarray(v) if k != "diverged" else np.asarray(v) > 0.5 for k, v in tree.items()}

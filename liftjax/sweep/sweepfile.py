@@ -1,0 +1,128 @@
+"""W&B-format sweep files (as the original LIFT used them) -> a grid over liftjax's config.
+
+    method: grid
+    parameters:
+      noise: {values: [0.0, 0.5, 1.0]}
+      mi:
+        parameters:
+          beta_2: {value: 0.5}
+
+Top-level `program:`, `metric:` (and W&B's name/project/entity/command/description) are read
+and ignored with a note. Parameter names are liftjax's own (see liftjax.config.SCHEMA) or the
+original's, mapped by ALIASES.
+"""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import yaml
+
+from liftjax import config
+from liftjax.errors import UserError
+
+# The original LIFT's names -> liftjax's (documented in docs/sweeps.md).
+ALIASES = {
+    "mi.beta_2": "beta",
+    "mi.pt_weight": "lam",
+    "mi.only_copy_teacher": "copy_teacher",
+    "mi.lr": "lr",
+    "mi.num_sessions": "n_sessions",
+    "mi.n_steps_rollout": "samples_per_session",
+    "mi.max_steps": "max_steps",
+    "mi.epochs": "epochs",
+    "mi.batch_size": "batch_size",
+    "mi.num_neg_samples": "n_negatives",
+    "mi.aggregate_data": "aggregate",
+    "mi.entropy_beta": "entropy_weight",
+    "mi.train_ratio": "train_ratio",
+    "pretrain.epochs": "pretrain_epochs",
+    "pretrain.lr": "pretrain_lr",
+    "pretrain.batch_size": "pretrain_batch_size",
+    "pretrain.num_augmentation": "n_augment",
+    "gradient_clip_val": "grad_clip",
+    "teacher.max_eps_steps": "episode_length",
+}
+IGNORED = ("program", "metric", "name", "description", "project", "entity", "command")
+
+
+def canonical(name: str) -> str:
+    if name in config.SCHEMA:
+        return name
+    if name in ALIASES:
+        return ALIASES[name]
+    raise config.unknown_key(name, list(config.SCHEMA) + list(ALIASES))
+
+
+def _flatten(params: dict, prefix: str, out: dict) -> None:
+    if not isinstance(params, dict):
+        raise UserError(f"parameters{(' of ' + prefix.rstrip('.')) if prefix else ''}: expected a mapping")
+    for name, spec in params.items():
+        full = prefix + str(name)
+        if not isinstance(spec, dict):
+            raise UserError(f"{full}: expected a mapping with 'values', 'value' or 'parameters'")
+        if "parameters" in spec:
+            _flatten(spec["parameters"], full + ".", out)
+        elif "values" in spec:
+            values = spec["values"]
+            if not isinstance(values, list):
+                raise UserError(f"{full}: 'values' must be a list")
+            if not values:
+                raise UserError(f"{full}: 'values' is empty")
+            out[canonical(full)] = values
+        elif "value" in spec:
+            out[canonical(full)] = [spec["value"]]
+        else:
+            keys = ", ".join(spec) or "nothing"
+            raise UserError(f"{full}: only grid 'values' / 'value' are supported (got {keys})")
+
+
+def parse(text: str, source: str = "sweep file") -> tuple[dict, list[str]]:
+    """(axes: canonical key -> list of values, notes)."""
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise UserError(f"{source}: not valid YAML ({e})") from e
+    if not isinstance(doc, dict):
+        raise UserError(f"{source}: expected a mapping at the top level")
+    notes = [f"{k}: read and ignored ({doc[k]!r})" for k in IGNORED if k in doc]
+    unknown = [k for k in doc if k not in IGNORED + ("method", "parameters")]
+    if unknown:
+        raise UserError(f"{source}: unknown top-level key {unknown[0]!r} (expected method, parameters, "
+                        f"{', '.join(IGNORED)})")
+    if doc.get("method", "grid") != "grid":
+        raise UserError(f"{source}: method {doc['method']!r} is not supported; only 'grid'")
+    axes: dict = {}
+    _flatten(doc.get("parameters") or {}, "", axes)
+    return axes, notes
+
+
+def apply_overrides(axes: dict, overrides: list[str]) -> dict:
+    """key=value strings (YAML values) replace an axis with that single value."""
+    axes = dict(axes)
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise UserError(f"override {item!r}: expected key=value")
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError as e:
+            raise UserError(f"override {item!r}: bad value ({e})") from e
+        axes[canonical(key.strip())] = [value]
+    return axes
+
+
+def cells(axes: dict) -> list[dict]:
+    """Every cell of the grid (last axis fastest), each resolved to the full config."""
+    keys = list(axes)
+    return [config.resolve(dict(zip(keys, combo))) for combo in itertools.product(*(axes[k] for k in keys))]
+
+
+def load(path: str | Path, overrides: list[str] = ()) -> tuple[dict, list[str], str]:
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"sweep file not found: {path}")
+    text = path.read_text()
+    axes, notes = parse(text, str(path))
+    return apply_overrides(axes, list(overrides)), notes, text

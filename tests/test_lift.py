@@ -1,0 +1,187 @@
+"""LIFT's networks, losses and fine-tuning (issue: LIFT as pure functions)."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from liftjax import emg, users
+from liftjax.emg import pretraining_set
+from liftjax.lift import losses
+from liftjax.lift.finetune import FinetuneConfig, SimUser, hparams, make_finetune
+from liftjax.lift.losses import LossConfig
+from liftjax.lift.networks import critic_pair_logits, gaussian_entropy
+from liftjax.lift.pretrain import PretrainConfig, init_params, make_pretrain, networks
+
+KEY = jax.random.PRNGKey(0)
+LOSS = LossConfig(hidden=(32, 32), n_negatives=7)
+
+
+def silu(x):
+    return x / (1 + np.exp(-x))
+
+
+def numpy_critic(params, x, a):
+    p = params["params"]["mlp"]
+    h = np.concatenate([x, a], -1)
+    for name in ("hidden_0", "hidden_1"):
+        h = silu(h @ np.asarray(p[name]["kernel"]) + np.asarray(p[name]["bias"]))
+    return (h @ np.asarray(p["out"]["kernel"]) + np.asarray(p["out"]["bias"]))[..., 0]
+
+
+@pytest.fixture(scope="module")
+def params():
+    return init_params(KEY, LOSS)
+
+
+def test_infonce_against_numpy(params):
+    rng = np.random.default_rng(0)
+    x, a, xn = rng.normal(size=(5, 8)), rng.uniform(-1, 1, (5, 3)), rng.normal(size=(7, 8))
+    logits = np.asarray(critic_pair_logits(params["critic"], LOSS.hidden, jnp.asarray(x), jnp.asarray(a), jnp.asarray(xn)))
+    ref = np.stack([np.concatenate([[numpy_critic(params["critic"], x[i], a[i])],
+                                    [numpy_critic(params["critic"], xn[j], a[i]) for j in range(7)]])
+                    for i in range(5)])
+    np.testing.assert_allclose(logits, ref, rtol=1e-4, atol=1e-5)
+    lse = np.log(np.exp(ref).sum(1))
+    expect = np.mean(lse - ref[:, 0])
+    got = losses.infonce(params["critic"], LOSS, jnp.asarray(x), jnp.asarray(a), jnp.asarray(xn))
+    np.testing.assert_allclose(got, expect, rtol=1e-4)
+
+
+def test_kl_terms_against_numpy():
+    rng = np.random.default_rng(1)
+    z, y, log_std = rng.uniform(-1, 1, (4, 3)), rng.uniform(-1, 1, (4, 3)), rng.normal(size=(4, 3))
+    s = 0.2
+    nll = np.sum(0.5 * ((z - y) / s) ** 2 + np.log(s) + 0.5 * np.log(2 * np.pi), -1)
+    np.testing.assert_allclose(losses.label_nll(LOSS, jnp.asarray(z), jnp.asarray(y)), nll, rtol=1e-5)
+    ent = np.sum(log_std + 0.5 * np.log(2 * np.pi * np.e), -1)
+    np.testing.assert_allclose(gaussian_entropy(jnp.asarray(log_std)), ent, rtol=1e-5)
+
+
+def test_teacher_log_prob_against_numpy():
+    policy = users.Policy(users.make_networks(18, (16,)))
+    tparams = users.checkpoint.template({"obs_size": 18, "hidden": [16]})
+    obs = jax.random.normal(KEY, (16,))
+    a = jnp.array([0.2, -0.9, 0.5])
+    loc, scale = map(np.asarray, policy.gaussian(tparams, obs, jnp.zeros(2)))
+    u = np.arctanh(np.asarray(a))
+    ref = np.sum(-0.5 * ((u - loc) / scale) ** 2 - np.log(scale) - 0.5 * np.log(2 * np.pi) - np.log(1 - np.asarray(a) ** 2))
+    np.testing.assert_allclose(policy.teacher_log_prob(tparams, obs, a), ref, rtol=1e-4)
+
+
+def _batches(seed=0):
+    rng = np.random.default_rng(seed)
+    ft = (jnp.asarray(rng.normal(size=(16, 8)), jnp.float32), jnp.asarray(rng.normal(size=(16, 16)), jnp.float32))
+    pt = (jnp.asarray(rng.normal(size=(16, 8)), jnp.float32), jnp.asarray(rng.uniform(-1, 1, (16, 3)), jnp.float32))
+    return ft, pt
+
+
+def _grads(params, hp, teacher_log_prob):
+    decoder, _ = networks(LOSS)
+    ft, pt = _batches()
+    return jax.value_and_grad(losses.finetune_loss, has_aux=True)(
+        params, decoder, LOSS, teacher_log_prob, ft, pt, hp, KEY)
+
+
+def _norm(tree):
+    return float(sum(jnp.sum(jnp.abs(x)) for x in jax.tree_util.tree_leaves(tree)))
+
+
+def test_gradients_reach_both_networks(params):
+    teacher = lambda obs, a: -jnp.sum((a - jnp.tanh(obs[:3])) ** 2)  # noqa: E731
+    (_, parts), g = _grads(params, hparams(beta=0.5, lam=0.5), teacher)
+    assert _norm(g["decoder"]) > 0 and _norm(g["critic"]) > 0
+    assert all(np.isfinite(float(v)) for v in parts.values())
+    # copy-the-teacher without the labelled term: the critic gets no gradient at all
+    (_, _), g = _grads(params, hparams(lam=0.0, copy_teacher=1.0), teacher)
+    assert _norm(g["critic"]) == 0.0 and _norm(g["decoder"]) > 0
+
+
+def test_beta_zero_leaves_teacher_out_exactly(params):
+    t1 = lambda obs, a: -jnp.sum((a - 0.3) ** 2)  # noqa: E731
+    t2 = lambda obs, a: 5.0 * jnp.sum(a * obs[:3])  # noqa: E731
+    (l1, _), g1 = _grads(params, hparams(beta=0.0), t1)
+    (l2, _), g2 = _grads(params, hparams(beta=0.0), t2)
+    assert float(l1) == float(l2)
+    for a, b in zip(jax.tree_util.tree_leaves(g1), jax.tree_util.tree_leaves(g2)):
+        np.testing.assert_array_equal(a, b)
+    (l3, _), _ = _grads(params, hparams(beta=0.1), t2)
+    assert float(l3) != float(l1)
+
+
+# -- fine-tuning ------------------------------------------------------------------------
+
+SMOKE = FinetuneConfig(n_sessions=2, samples_per_session=200, episode_length=50, epochs=20, max_steps=60,
+                       batch_size=32, loss=LossConfig(hidden=(32, 32), n_negatives=10))
+
+
+@pytest.fixture(scope="module")
+def setup():
+    data = emg.load(None)
+    split = pretraining_set.default_split(data)
+    ps = pretraining_set.build(KEY, data, split, n_augment=200)
+    norm = ps.normalizer
+    pre, _ = jax.jit(make_pretrain(PretrainConfig(epochs=4, loss=SMOKE.loss)))(
+        KEY, norm(ps.train_x), ps.train_y, norm(ps.val_x), ps.val_y)
+    tparams, meta = users.load()
+    policy = users.Policy(users.make_networks(meta["obs_size"], meta["hidden"]))
+    ft = make_finetune(SMOKE, (policy, tparams), pre, (norm(ps.train_x), ps.train_y))
+    bank = emg.feature_bank(data.people[split.target], normalize=norm)
+    batched = jax.jit(jax.vmap(ft, in_axes=(0, SimUser(0, 0, 0, None), 0)))
+    return ft, batched, bank
+
+
+def _users(bank, b, k=None, alpha=None):
+    n = len(b)
+    return SimUser(jnp.asarray(k if k is not None else [0.0] * n, jnp.float32), jnp.asarray(b, jnp.float32),
+                   jnp.asarray(alpha if alpha is not None else [1.0] * n, jnp.float32), bank)
+
+
+def test_vmap_over_users_equals_separate_calls(setup):
+    ft, batched, bank = setup
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(3))
+    u = _users(bank, [0.0, 0.5, 1.0], [0.0, 0.5, 0.0], [1.0, 3.0, 1.0])
+    hp = hparams(jnp.array([0.5, 0.0, 0.5]), jnp.array([0.5, 0.5, 0.0]), jnp.array([0.0, 0.0, 1.0]),
+                 jnp.full(3, 1e-3))
+    out = batched(keys, u, hp)
+    single = jax.jit(ft)
+    for i in range(3):
+        one = single(keys[i], SimUser(u.k[i], u.b[i], u.alpha[i], bank), jax.tree_util.tree_map(lambda v: v[i], hp))
+        for name in ("mae", "reward", "loss", "teacher_mae"):
+            np.testing.assert_allclose(out[name][i], one[name], rtol=2e-4, atol=2e-5, err_msg=name)
+    assert out["mae"].shape == (3, SMOKE.n_sessions + 1)
+
+
+def test_finetuning_lowers_mae_for_misspecified_user(setup):
+    _, batched, bank = setup
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(4))
+    out = batched(keys, _users(bank, [1.0] * 4), hparams(jnp.full(4, 0.5), jnp.full(4, 0.5), jnp.zeros(4),
+                                                        jnp.full(4, 1e-3)))
+    pretrained_mae = np.asarray(out["mae"][:, 0]).mean()  # session 0: the pre-trained decoder
+    final_mae = np.asarray(out["mae"][:, -1]).mean()  # the validation rollout
+    assert final_mae < pretrained_mae - 0.01, (pretrained_mae, final_mae)
+    assert not np.any(out["diverged"])
+
+
+def test_diverged_cell_is_flagged_and_isolated(setup):
+    _, batched, bank = setup
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(2))
+    u = _users(bank, [0.5, 0.5])
+    good = batched(keys, u, hparams(jnp.full(2, 0.5), jnp.full(2, 0.5), jnp.zeros(2), jnp.full(2, 1e-3)))
+    mixed = batched(keys, u, hparams(jnp.full(2, 0.5), jnp.full(2, 0.5), jnp.zeros(2), jnp.array([1e-3, 1e38])))
+    assert bool(mixed["diverged"][1, -1]) and not bool(mixed["diverged"][0, -1])
+    flag = np.asarray(mixed["diverged"])
+    for name, v in mixed.items():
+        v = np.asarray(v, np.float32)
+        assert np.all(np.isfinite(v) | flag), name  # never a silent NaN
+        np.testing.assert_allclose(v[0], good[name][0], rtol=1e-5, atol=1e-6, err_msg=name)
+
+
+def test_session_schedule():
+    cfg = dataclasses.replace(FinetuneConfig())
+    assert cfg.session_steps() == [140, 260, 380, 500, 640]
+    assert dataclasses.replace(cfg, aggregate=False).session_sizes() == [2000] * 5
+    with pytest.raises(ValueError, match="multiple of episode_length"):
+        FinetuneConfig(samples_per_session=150, episode_length=100)

@@ -1,0 +1,129 @@
+"""The conditioned SAC policy: training, checkpoints, the teacher bar and the user model."""
+
+import json
+import shutil
+
+import distrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from liftjax import envs
+from liftjax.errors import UserError
+from liftjax.users import checkpoint, sac
+from liftjax.users.cli import eval_table
+from liftjax.users.evaluate import evaluate
+from liftjax.users.policy import Policy, UserType, make_networks
+
+KEY = jax.random.PRNGKey(0)
+TEACHER = UserType(jnp.zeros(()), jnp.zeros(()), jnp.ones(()))
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    params, meta = checkpoint.load()
+    return params, meta, Policy(make_networks(meta["obs_size"], meta["hidden"]))
+
+
+@pytest.fixture(scope="module")
+def short_training():
+    cfg = sac.SACConfig(total_env_steps=6000, n_envs=16, updates_per_step=16, random_steps=1000,
+                        hidden=(64, 64), replay_size=20000, batch_size=128, episode_length=50,
+                        z_range=(0.0, 0.0))
+    train, init = sac.make_train(cfg)
+    ts, metrics = jax.jit(train)(KEY)
+    return cfg, init(KEY), ts
+
+
+def test_short_training_improves_return(short_training):
+    cfg, ts0, ts = short_training
+    policy = Policy(make_networks(18, cfg.hidden))
+    env = envs.UserNoise(envs.make("FetchReach", episode_length=50))
+    ev = jax.jit(lambda p: evaluate(policy, p, env, KEY, TEACHER, jnp.zeros(2), 100, False))
+    before, after = ev(ts0.policy()), ev(ts.policy())
+    assert float(after["return"]) > float(before["return"]) + 5.0
+    assert float(after["final_distance"]) < float(before["final_distance"]) / 2
+
+
+def test_checkpoint_round_trip_exact(short_training, tmp_path):
+    cfg, _, ts = short_training
+    meta = {"robot": "gripper", "obs_size": 18, "hidden": list(cfg.hidden)}
+    checkpoint.save(tmp_path / "ck", ts.policy(), meta)
+    params, meta2 = checkpoint.load(tmp_path / "ck", robot="gripper")
+    for a, b in zip(jax.tree_util.tree_leaves(ts.policy()), jax.tree_util.tree_leaves(params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert meta2["hidden"] == [64, 64] and "versions" in meta2
+
+
+def test_bad_checkpoints(short_training, tmp_path):
+    cfg, _, ts = short_training
+    good = checkpoint.save(tmp_path / "good", ts.policy(), {"robot": "gripper", "obs_size": 18,
+                                                             "hidden": list(cfg.hidden)})
+    with pytest.raises(UserError, match="teacher checkpoint not found: .*missing"):
+        checkpoint.load(tmp_path / "missing")
+    with pytest.raises(UserError, match="trained for robot 'gripper', not 'arm'"):
+        checkpoint.load(good, robot="arm")
+    with pytest.raises(UserError, match="expects 18-d observations, not 16"):
+        checkpoint.load(good, obs_size=16)
+    bad_meta = shutil.copytree(good, tmp_path / "bad_meta")
+    (bad_meta / "meta.json").write_text("{not json")
+    with pytest.raises(UserError, match="corrupt meta.json"):
+        checkpoint.load(bad_meta)
+    bad_params = shutil.copytree(good, tmp_path / "bad_params")
+    for f in (bad_params / "params").rglob("*"):
+        if f.is_file() and f.stat().st_size > 0:
+            f.write_bytes(b"garbage")
+    with pytest.raises(UserError, match="cannot restore params"):
+        checkpoint.load(bad_params)
+    wrong_shape = shutil.copytree(good, tmp_path / "wrong_shape")
+    meta = json.loads((wrong_shape / "meta.json").read_text())
+    (wrong_shape / "meta.json").write_text(json.dumps({**meta, "hidden": [32]}))
+    with pytest.raises(UserError, match="cannot restore params"):
+        checkpoint.load(wrong_shape)
+
+
+def test_cli_missing_checkpoint_exit_2(tmp_path, capsys):
+    from liftjax.cli import main
+
+    assert main(["teacher", "eval", "--checkpoint", str(tmp_path / "none"), "--episodes", "2"]) == 2
+    assert "none" in capsys.readouterr().err
+
+
+def test_log_prob_and_variance_scaling(short_training):
+    cfg, _, ts = short_training
+    policy = Policy(make_networks(18, cfg.hidden), d_min=0.0, d_max=0.15)
+    params = ts.policy()
+    obs = envs.make("FetchReach").reset(KEY).obs
+    a = jnp.array([0.3, -0.7, 0.05])
+    ref = policy.distribution(params, obs, jnp.zeros(2)).log_prob(a)
+    np.testing.assert_allclose(policy.teacher_log_prob(params, obs, a), ref, rtol=1e-4)
+    # rho: 1 at d_min, alpha at d_max or more, linear in between
+    o = jnp.zeros(16).at[13:16].set(jnp.array([0.0, 0.075, 0.3]))
+    np.testing.assert_allclose(policy.variance_scale(o, 3.0), [1.0, 2.0, 3.0], rtol=1e-6)
+    # user samples have std rho * sigma around the mode (pre-tanh)
+    user = UserType(jnp.asarray(0.5), jnp.asarray(0.5), jnp.asarray(3.0))
+    loc, scale = policy.gaussian(params, obs, jnp.array([0.5, 0.5]))
+    draws = jax.vmap(lambda k: policy.user_action(k, params, obs, user))(jax.random.split(KEY, 20000))
+    rho = policy.variance_scale(obs, 3.0)
+    np.testing.assert_allclose(jnp.arctanh(jnp.clip(draws, -0.999999, 0.999999)).std(0), scale * rho, rtol=0.05)
+    np.testing.assert_allclose(policy.user_mode(params, obs, user), jnp.tanh(loc), rtol=1e-6)
+    assert isinstance(policy.distribution(params, obs, jnp.zeros(2)), distrax.Transformed)
+
+
+def test_shipped_teacher_quality(shipped):
+    params, meta, policy = shipped
+    env = envs.UserNoise(envs.make("FetchReach", robot=meta["robot"], episode_length=50))
+    m = jax.jit(lambda k: evaluate(policy, params, env, k, TEACHER, jnp.zeros(2), 200, True))(KEY)
+    assert float(m["success_rate"]) >= 0.95
+    assert float(m["final_distance"]) < 0.02
+
+
+def test_user_teacher_mae_grows_with_b(shipped):
+    params, meta, policy = shipped
+    env = envs.UserNoise(envs.make("FetchReach", robot=meta["robot"], episode_length=50))
+    rows = eval_table(policy, params, env, KEY, 32, 1.0, jnp.zeros(2), False)
+    mae = {r["b"]: r["teacher_mae"] for r in rows if r["k"] == 0.0}
+    bs = sorted(mae)
+    assert mae[bs[0]] < 0.05  # the teacher is the user with z = 0
+    assert all(mae[hi] > mae[lo] for lo, hi in zip(bs, bs[1:]))
