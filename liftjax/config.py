@@ -44,6 +44,7 @@ SCHEMA: dict[str, tuple[Any, Any, str]] = {
     "entropy_weight": (0.01, float, "entropy bonus weight in the teacher term"),
     "matmul_dtype": ("float32", str, "critic matmul dtype: float32 or bfloat16"),
     "critic_kernel": ("xla", str, "InfoNCE critic implementation: xla"),
+    "kl_approx": ("logp", str, "teacher-term estimator: logp (single-sample -log pi, the paper's)"),
     # static: the interactive sessions
     "n_sessions": (5, int, "interactive sessions"),
     "samples_per_session": (2000, int, "env steps collected per session"),
@@ -63,7 +64,7 @@ SCHEMA: dict[str, tuple[Any, Any, str]] = {
     "d_max": (0.15, float, "distance (m) from which the user's std scale is alpha"),
 }
 TRACED = ("seed", "noise", "noise_slope", "alpha", "beta", "lam", "copy_teacher", "lr")
-CHOICES = {"robot": ("gripper", "arm"), "matmul_dtype": ("float32", "bfloat16"), "critic_kernel": ("xla",)}
+CHOICES = {"robot": ("gripper", "arm"), "matmul_dtype": ("float32", "bfloat16"), "critic_kernel": ("xla",), "kl_approx": ("logp",)}
 
 
 def _check(key: str, value: Any) -> Any:

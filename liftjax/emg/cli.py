@@ -15,6 +15,11 @@ def register(sub) -> None:
                       help="MyoArmbandDataset folder (default: the synthetic dataset)")
     info.add_argument("--json", action="store_true", help="print JSON")
     info.set_defaults(func=_info)
+    exp = dsub.add_parser("export", help="save a dataset's MAV features and labels to one .npz "
+                                         "(accepted wherever --data or data: is)")
+    exp.add_argument("--data", required=True, help="MyoArmbandDataset folder")
+    exp.add_argument("--out", required=True, help=".npz file to write")
+    exp.set_defaults(func=_export)
 
 
 def _info(args) -> int:
@@ -29,4 +34,12 @@ def _info(args) -> int:
     for name, p in out["people"].items():
         print(f"{name:<20}" + "".join(f"{n:>10}" for n in p["windows_per_class"]) + f"{p['windows']:>9}")
     print(f"{'total':<20}" + " " * 10 * len(short) + f"{out['total_windows']:>9}")
+    return 0
+
+
+def _export(args) -> int:
+    from liftjax.emg import dataset
+
+    path = dataset.export(emg.load(args.data), args.out)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
     return 0

@@ -140,7 +140,37 @@ def list_people(root: Path) -> list[str]:
 
 
 def load(root: str | Path, people: list[str] | None = None) -> EMGData:
-    """The MAD at root (all people unless named)."""
+    """The MAD at root (all people unless named), or a feature export (.npz) of it."""
     root = Path(root).expanduser()
+    if root.suffix == ".npz":
+        data = load_export(root)
+        return data if people is None else EMGData(dict(zip(people, data.select(people))), data.source)
     names = people if people is not None else list_people(root)
     return EMGData({n: load_person(root, n) for n in names}, source=str(root))
+
+
+def export(data: EMGData, path: str | Path) -> Path:
+    """Saves the MAV features and labels of every person to one .npz (about 1 MB for the MAD)."""
+    path = Path(path)
+    names = list(data.people)
+    np.savez_compressed(
+        path, names=np.array(names), source=np.array(data.source), synthetic=np.array(data.synthetic),
+        lengths=np.array([len(data.people[n].labels) for n in names]),
+        features=np.concatenate([data.people[n].features for n in names]),
+        labels=np.concatenate([data.people[n].labels for n in names]))
+    return path
+
+
+def load_export(path: Path) -> EMGData:
+    if not path.is_file():
+        raise UserError(f"EMG feature export not found: {path}")
+    try:
+        z = np.load(path)
+        names, lengths = z["names"].tolist(), z["lengths"]
+        feats, labels = z["features"], z["labels"]
+        source, synthetic = str(z["source"]), bool(z["synthetic"])
+    except (OSError, ValueError, KeyError) as e:
+        raise UserError(f"{path}: not a liftjax EMG feature export ({e})") from e
+    bounds = np.concatenate([[0], np.cumsum(lengths)])
+    people = {n: Person(n, feats[a:b], labels[a:b]) for n, a, b in zip(names, bounds[:-1], bounds[1:])}
+    return EMGData(people, source=f"{source} (features exported to {path.name})", synthetic=synthetic)

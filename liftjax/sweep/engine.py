@@ -137,20 +137,23 @@ def _write_results(out: Path, rows: list[dict]) -> None:
 
 def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False, log=None) -> dict:
     out = Path(out)
+    progs = sweep.programs()
+    n_dev = jax.local_device_count()
+    sizes = {p.index: 1 if serial else chunk_size([sweep.cells[i] for i in p.cells], n_dev, chunk) for p in progs}
+    for p in progs:
+        programs.validate(p.static)
     _claim(out, sweep)
     log = log or (lambda msg: tqdm.write(msg))
-    devices = np.array(jax.local_devices())
+    devices = np.array(jax.local_devices()[:1] if serial else jax.local_devices())
     mesh = Mesh(devices, ("cells",))
     shard = NamedSharding(mesh, PartitionSpec("cells"))
-    n_dev = len(devices)
     timings = {"programs": [], "started": time.time()}
     all_rows: list[dict] = []
     done_cells = 0
     bar = tqdm(total=len(sweep.cells), unit="cell", desc="sweep", dynamic_ncols=True)
     t_start = time.perf_counter()
-    for prog in sweep.programs():
-        size = 1 if serial else chunk_size([sweep.cells[i] for i in prog.cells], n_dev, chunk)
-        size = max(size, n_dev) if not serial else 1
+    for prog in progs:
+        size = sizes[prog.index]
         chunks = [prog.cells[i:i + size] for i in range(0, len(prog.cells), size)]
         t_prep = time.perf_counter()
         prepared = None

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from liftjax import config, emg, users
+from liftjax import checkpoints, config, emg, users
 from liftjax.emg import pretraining_set
 from liftjax.lift import pretrained
 from liftjax.lift.finetune import SimUser, hparams, make_finetune
@@ -48,6 +48,14 @@ def plan(cells: list[dict]) -> list[Program]:
 def pretrain_hash(cell: dict) -> str:
     blob = json.dumps({k: cell[k] for k in config.PRETRAIN_KEYS}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+def validate(static: dict) -> None:
+    """Fails (UserError) before anything is written if the data or teacher is missing."""
+    if static["data"] is not None:
+        emg.dataset.list_people(Path(static["data"]))
+    path = Path(static["teacher"]) if static["teacher"] else users.checkpoint.DEFAULT
+    checkpoints.read_meta(path.expanduser().resolve(), "teacher", ("robot",))
 
 
 @dataclasses.dataclass

@@ -37,6 +37,7 @@ ALIASES = {
     "mi.aggregate_data": "aggregate",
     "mi.entropy_beta": "entropy_weight",
     "mi.train_ratio": "train_ratio",
+    "mi.kl_approx_method": "kl_approx",
     "pretrain.epochs": "pretrain_epochs",
     "pretrain.lr": "pretrain_lr",
     "pretrain.batch_size": "pretrain_batch_size",

@@ -1,0 +1,35 @@
+# The paper's user-adaptation grid (Fig. 3, 6, 7, 8): believed noise b x slope k in
+# {0, .25, .5, .75, 1}^2, expertise alpha in {1, 3}, 4 seeds, LIFT and copy-the-teacher:
+# 400 cells of 5 sessions x 2,000 samples. The original's file, with its names.
+program: scripts/train_mi_iter.py
+method: grid
+metric:
+  name: encoder_mae
+  goal: minimize
+parameters:
+  seed:
+    values: [1001, 123, 10, 56324]
+  noise:
+    values: [0.0, 0.25, 0.5, 0.75, 1.0]
+  noise_slope:
+    values: [0.0, 0.25, 0.5, 0.75, 1.0]
+  alpha:
+    values: [1.0, 3.0]
+  mi:
+    parameters:
+      epochs:
+        value: 20
+      max_steps:
+        value: 2000
+      num_sessions:
+        value: 5
+      n_steps_rollout:
+        value: 2000
+      beta_2:
+        value: 0.5
+      pt_weight:
+        value: 0.5
+      kl_approx_method:
+        value: logp
+      only_copy_teacher:
+        values: [false, true]

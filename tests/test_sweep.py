@@ -1,0 +1,173 @@
+"""Sweep files, the grid engine, resume after a kill, and the sharded path (issues: sweep, multi-GPU)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from liftjax.cli import main
+from liftjax.errors import UserError
+from liftjax.sweep import sweepfile
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = """
+method: grid
+program: train.py
+metric: {name: mae}
+parameters:
+  seed: {values: [1, 2]}
+  noise: {values: [0.0, 1.0]}
+  hidden: {value: [16]}
+  pretrain_epochs: {value: 1}
+  n_augment: {value: 20}
+  episode_length: {value: 50}
+  mi:
+    parameters:
+      num_sessions: {value: 2}
+      n_steps_rollout: {value: 100}
+      max_steps: {value: 8}
+      epochs: {value: 1}
+      batch_size: {value: 16}
+      num_neg_samples: {value: 4}
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    path = tmp_path_factory.mktemp("sweeps") / "tiny.yaml"
+    path.write_text(TINY)
+    return path
+
+
+def run_cli(*args, env=None, **kw):
+    return subprocess.run([sys.executable, "-m", "liftjax.cli", *args], cwd=ROOT, capture_output=True,
+                          text=True, env={**os.environ, **(env or {})}, **kw)
+
+
+def test_parse_wandb_format_and_aliases():
+    axes, notes = sweepfile.parse(TINY)
+    assert axes["seed"] == [1, 2] and axes["n_sessions"] == [2] and axes["n_negatives"] == [4]
+    assert any(n.startswith("program:") for n in notes) and any(n.startswith("metric:") for n in notes)
+    cells = sweepfile.cells(axes)
+    assert len(cells) == 4 and cells[1]["noise"] == 1.0 and cells[2]["seed"] == 2
+
+
+def test_shipped_sweeps():
+    for name, n in (("user_adaptation", 400), ("teacher_importance", 120)):
+        axes, _, _ = sweepfile.load(ROOT / "sweeps" / f"{name}.yaml")
+        assert len(sweepfile.cells(axes)) == n
+    axes, _, _ = sweepfile.load(ROOT / "sweeps" / "user_adaptation.yaml")
+    cells = sweepfile.cells(axes)
+    assert {c["copy_teacher"] for c in cells} == {False, True} and {c["alpha"] for c in cells} == {1.0, 3.0}
+
+
+@pytest.mark.parametrize("text, message", [
+    ("parameters: {noize: {values: [1]}}", "unknown parameter 'noize'; did you mean 'noise'"),
+    ("parameters: {mi: {parameters: {beta2: {value: 1}}}}", "did you mean 'mi.beta_2'"),
+    ("parameters: {noise: {values: []}}", "noise: 'values' is empty"),
+    ("parameters: {noise: {values: [fast]}}", "noise: expected a number, got 'fast'"),
+    ("parameters: {n_sessions: {value: 2.5}}", "n_sessions: expected an integer"),
+    ("method: random\nparameters: {}", "only 'grid'"),
+    ("parameters: {noise: {distribution: uniform}}", "only grid 'values'"),
+    ("parameters: [1, 2", "not valid YAML"),
+])
+def test_bad_sweep_files(text, message):
+    with pytest.raises(UserError, match=message):
+        sweepfile.cells(sweepfile.parse(text)[0])
+
+
+def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("parameters: {noise: {values: []}}")
+    out = tmp_path / "out"
+    assert main(["sweep", str(bad), "--out", str(out)]) == 2
+    assert "'values' is empty" in capsys.readouterr().err and not out.exists()
+    assert main(["sweep", str(tmp_path / "missing.yaml")]) == 2
+    good = tmp_path / "good.yaml"
+    good.write_text("parameters: {noise: {value: 0.0}}")
+    assert main(["sweep", str(good), "n_sessions=two", "--out", str(out)]) == 2
+    assert main(["sweep", str(good), "batch_size=100000000", "--out", str(out)]) == 2
+    assert "even at chunk 1" in capsys.readouterr().err and not out.exists()
+
+
+def test_dry_run_json_splits_programs(tiny, capsys):
+    assert main(["sweep", str(tiny), "--dry-run", "--json"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert plan["cells"] == 4 and len(plan["programs"]) == 1
+    assert plan["programs"][0]["vmapped_axes"] == ["noise", "seed"]
+    # a shape-changing axis splits the grid into programs
+    assert main(["sweep", str(tiny), "n_negatives=3", "--dry-run", "--json"]) == 0
+    assert main(["sweep", str(tiny), "--dry-run", "--json"]) == 0
+    two = tiny.with_name("two.yaml")
+    two.write_text(TINY.replace("hidden: {value: [16]}", "hidden: {values: [[16], [8]]}"))
+    capsys.readouterr()
+    assert main(["sweep", str(two), "--dry-run", "--json"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert plan["cells"] == 8 and [p["cells"] for p in plan["programs"]] == [4, 4]
+
+
+@pytest.fixture(scope="module")
+def reference(tiny, tmp_path_factory):
+    """An uninterrupted run, chunk 1, one device."""
+    out = tmp_path_factory.mktemp("ref") / "run"
+    r = run_cli("sweep", str(tiny), "--out", str(out), "--chunk", "1")
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_results_and_run_json(reference):
+    df = pd.read_csv(reference / "results.csv")
+    assert len(df) == 4 * 3  # cells x (2 sessions + val)
+    assert set(df["session"].astype(str)) == {"0", "1", "val"}
+    for col in ("seed", "noise", "method", "mae", "reward", "teacher_mae", "loss", "mi", "kl", "sl", "diverged"):
+        assert col in df.columns, col
+    assert df["mae"].between(0, 2).all() and not df["diverged"].any()
+    run = json.loads((reference / "run.json").read_text())
+    assert run["cells"] == 4 and "jax" in run["versions"] and run["devices"] and run["timings"]["total_s"] > 0
+    assert (reference / "sweep.yaml").read_text() == TINY
+
+
+def test_kill_and_resume_loses_nothing(tiny, reference, tmp_path):
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "liftjax.cli", "sweep", str(tiny), "--out", str(out),
+                             "--chunk", "1"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 600
+    while not (out / "chunks" / "p0_c1" / "meta.json").exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = sorted(p.name for p in (out / "chunks").iterdir() if (p / "meta.json").exists())
+    assert 1 <= len(done) < 4, done
+    r = run_cli("sweep", str(tiny), "--out", str(out), "--chunk", "1")
+    assert r.returncode == 0, r.stderr
+    pd.testing.assert_frame_equal(pd.read_csv(out / "results.csv"), pd.read_csv(reference / "results.csv"))
+    run = json.loads((out / "run.json").read_text())
+    assert sum(c.get("resumed", False) for c in run["timings"]["programs"][0]["chunks"]) == len(done)
+
+
+def test_other_sweep_into_same_dir_refused(reference, tmp_path):
+    other = tmp_path / "other.yaml"
+    other.write_text(TINY.replace("[0.0, 1.0]", "[0.5]"))
+    r = run_cli("sweep", str(other), "--out", str(reference))
+    assert r.returncode == 2 and "different sweep" in r.stderr
+
+
+def test_sharded_over_4_devices_matches_one(tiny, tmp_path):
+    outs = {}
+    for n in (1, 4):
+        outs[n] = tmp_path / f"dev{n}"
+        r = run_cli("sweep", str(tiny), "--out", str(outs[n]), "--chunk", "4",
+                    env={"XLA_FLAGS": f"--xla_force_host_platform_device_count={n}"})
+        assert r.returncode == 0, r.stderr
+    run4 = json.loads((outs[4] / "run.json").read_text())
+    assert len(run4["devices"]) == 4
+    a, b = (pd.read_csv(outs[n] / "results.csv") for n in (1, 4))
+    num = a.select_dtypes("number").columns
+    # same cells, same keys: equal up to float reassociation across the shards
+    pd.testing.assert_frame_equal(a[num], b[num], rtol=1e-4, atol=1e-5)
