@@ -7,11 +7,12 @@ import sys
 
 from liftjax import __version__, demo
 from liftjax.emg import cli as emg_cli
+from liftjax.report import cli as report_cli
 from liftjax.sweep import cli as sweep_cli
 from liftjax.users import cli as users_cli
 from liftjax.errors import UserError
 
-SUBCOMMANDS = [sweep_cli, demo, emg_cli, users_cli]
+SUBCOMMANDS = [sweep_cli, report_cli, demo, emg_cli, users_cli]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,82 @@
+"""Assemble a report from a sweep directory: which figures apply, what is missing, md + html."""
+
+from __future__ import annotations
+
+import html
+import json
+from pathlib import Path
+
+import pandas as pd
+
+from liftjax.errors import UserError
+from liftjax.report import figures
+
+
+def _missing(out_dir: Path, df: pd.DataFrame) -> tuple[int, int]:
+    cells_file = out_dir / "cells.json"
+    total = len(json.loads(cells_file.read_text())) if cells_file.is_file() else df["cell"].nunique()
+    return df["cell"].nunique(), total
+
+
+def build(results_dir: str | Path, out: str | Path | None = None, user_model: str | Path | None = None) -> Path:
+    rdir = Path(results_dir)
+    csv = rdir / "results.csv"
+    if not csv.is_file():
+        raise UserError(f"no results.csv in {rdir}: not a liftjax sweep directory (or nothing finished yet)")
+    df = pd.read_csv(csv)
+    out = Path(out) if out else rdir / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    done, total = _missing(rdir, df)
+    run = json.loads((rdir / "run.json").read_text()) if (rdir / "run.json").is_file() else {}
+    sections: list[tuple[str, str, list[str]]] = []  # (title, text, figure files)
+
+    def varies(col):
+        return col in df.columns and df[col].nunique() > 1
+
+    methods = set(df["method"])
+    if varies("noise") and {"lift", "copy_teacher"} <= methods:
+        for alpha in sorted(df["alpha"].unique()):
+            files = []
+            for metric in ("mae", "reward"):
+                f = f"{metric}_heatmaps_alpha{alpha:g}.png"
+                figures.method_heatmaps(df, metric, alpha, out / f)
+                files.append(f)
+            sections.append((f"User adaptation, α = {alpha:g}",
+                             "Validation-rollout intent MAE and reward over believed noise b × slope k for "
+                             "copy-the-teacher, LIFT and LIFT's improvement (paper Fig. 3, 6 and 7); "
+                             "seed means ± 95% t-interval.", files))
+        figures.sessions_plot(df, out / "sessions.png")
+        sections.append(("Over sessions", "MAE and reward per session for each b, averaged over seeds, slopes "
+                         "and α (paper Fig. 8).", ["sessions.png"]))
+    if varies("beta") and varies("lam"):
+        figures.beta_lambda_heatmap(df, out / "beta_lambda.png")
+        sections.append(("Teacher importance", "Validation MAE of LIFT over β × λ (paper Fig. 2).",
+                         ["beta_lambda.png"]))
+    if user_model is not None:
+        rows = json.loads(Path(user_model).read_text())["rows"]
+        figures.user_model_plots(rows, out / "user_model.png")
+        sections.append(("User model", "The simulated users over believed b × k (paper Fig. 4 and 5), from "
+                         "`liftjax teacher eval --table --json`.", ["user_model.png"]))
+    val = df[df["session"].astype(str) == "val"]
+    summary = val.groupby("method")[["mae", "reward", "teacher_mae"]].mean().round(4)
+    status = (f"{done} of {total} cells finished" + ("" if done == total else
+              f" — **partial results**: {total - done} cells are missing; figures show what has finished"))
+    md = [f"# liftjax report: {rdir}", "", status, ""]
+    if run:
+        md += [f"Sweep file `{run.get('source')}`, device {run.get('device_kind')}, "
+               f"{run.get('timings', {}).get('total_s', float('nan')):.1f} s.", ""]
+    if not sections:
+        md += ["No figure applies: the sweep varies neither noise (with both methods) nor β × λ.", ""]
+    md += ["## Validation means by method", "", summary.to_markdown(), ""]
+    for title, text, files in sections:
+        md += [f"## {title}", "", text, ""] + [f"![{f}]({f})" for f in files] + [""]
+    (out / "report.md").write_text("\n".join(md))
+    body = [f"<h1>liftjax report: {html.escape(str(rdir))}</h1>", f"<p>{html.escape(status.replace('**', ''))}</p>",
+            "<h2>Validation means by method</h2>", summary.to_html()]
+    for title, text, files in sections:
+        body += [f"<h2>{html.escape(title)}</h2>", f"<p>{html.escape(text)}</p>"] + \
+                [f'<img src="{f}" alt="{f}" style="max-width:100%">' for f in files]
+    (out / "report.html").write_text("<!doctype html><html><head><meta charset='utf-8'><title>liftjax report"
+                                     "</title></head><body>" + "\n".join(body) + "</body></html>\n")
+    return out
+

@@ -1,0 +1,121 @@
+"""The paper's figures from a sweep's results.csv (seed means, 95% t-intervals)."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib import patheffects  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from scipy import stats  # noqa: E402
+
+METRICS = {"mae": ("intent MAE", "MAE of decoded vs intended action (action units)"),
+           "reward": ("reward", "mean reward per step (−m to goal)")}
+
+
+def ci95(values: pd.Series) -> float:
+    """Half-width of the 95% t-interval of the mean (0 for a single value)."""
+    n = values.count()
+    if n < 2:
+        return 0.0
+    return float(stats.t.ppf(0.975, n - 1) * values.std(ddof=1) / np.sqrt(n))
+
+
+def summarise(df: pd.DataFrame, by: list[str], metric: str) -> pd.DataFrame:
+    g = df.groupby(by)[metric]
+    return pd.DataFrame({"mean": g.mean(), "ci95": g.apply(ci95), "n": g.count()}).reset_index()
+
+
+def _heatmap(ax, table: pd.DataFrame, rows: str, cols: str, title: str, cbar: str, cmap: str, center=False):
+    piv = table.pivot(index=rows, columns=cols, values="mean").sort_index(ascending=False)
+    ci = table.pivot(index=rows, columns=cols, values="ci95").reindex_like(piv)
+    vmax = np.nanmax(np.abs(piv.values)) if center else None
+    im = ax.imshow(piv.values, cmap=cmap, aspect="auto", vmin=-vmax if center else None, vmax=vmax)
+    ax.set_xticks(range(len(piv.columns)), [f"{c:g}" for c in piv.columns])
+    ax.set_yticks(range(len(piv.index)), [f"{r:g}" for r in piv.index])
+    for i in range(piv.shape[0]):
+        for j in range(piv.shape[1]):
+            if np.isfinite(piv.values[i, j]):
+                ax.text(j, i, f"{piv.values[i, j]:.3f}\n±{ci.values[i, j]:.3f}", ha="center", va="center",
+                        fontsize=7, path_effects=[patheffects.withStroke(linewidth=2, foreground="white")])
+    ax.set_title(title, fontsize=10)
+    plt.colorbar(im, ax=ax, label=cbar, shrink=0.85)
+
+
+def method_heatmaps(df: pd.DataFrame, metric: str, alpha: float, path) -> None:
+    """Copy-the-teacher, LIFT and the improvement over noise b x slope k (Fig. 3/6/7)."""
+    val = df[(df["session"].astype(str) == "val") & (df["alpha"] == alpha)]
+    name, unit = METRICS[metric]
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+    tables = {m: summarise(val[val["method"] == m], ["noise", "noise_slope"], metric) for m in ("copy_teacher", "lift")}
+    for ax, m, title in zip(axes, ("copy_teacher", "lift"), ("copy-the-teacher", "LIFT")):
+        _heatmap(ax, tables[m], "noise", "noise_slope", f"{title}: {name} (α = {alpha:g})", unit,
+                 "viridis_r" if metric == "mae" else "viridis")
+    # improvement per seed pair: baseline - LIFT for MAE (positive = LIFT better), LIFT - baseline for reward
+    key = ["noise", "noise_slope", "seed"]
+    paired = val.pivot_table(index=key, columns="method", values=metric).dropna().reset_index()
+    sign = 1.0 if metric == "mae" else -1.0
+    paired["gain"] = sign * (paired["copy_teacher"] - paired["lift"])
+    _heatmap(axes[2], summarise(paired, ["noise", "noise_slope"], "gain"), "noise", "noise_slope",
+             f"improvement of LIFT (α = {alpha:g})", f"{name} gain (positive = LIFT better)", "RdBu", center=True)
+    for ax in axes:
+        ax.set_xlabel("noise slope k")
+        ax.set_ylabel("noise bias b")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def sessions_plot(df: pd.DataFrame, path) -> None:
+    """MAE and reward against session for each noise b, LIFT vs copy-the-teacher (Fig. 8)."""
+    d = df.copy()
+    n_sess = int(pd.to_numeric(d["session"], errors="coerce").max()) + 1
+    d["session_n"] = d["session"].map(lambda s: n_sess if str(s) == "val" else int(s))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.4))
+    colors = plt.cm.plasma(np.linspace(0, 0.85, d["noise"].nunique()))
+    for ax, metric in zip(axes, ("mae", "reward")):
+        for color, (b, sub) in zip(colors, d.groupby("noise")):
+            for method, style in (("lift", "-"), ("copy_teacher", "--")):
+                t = summarise(sub[sub["method"] == method], ["session_n"], metric)
+                if len(t):
+                    ax.errorbar(t["session_n"], t["mean"], yerr=t["ci95"], ls=style, color=color, marker="o",
+                                ms=3, capsize=2, label=f"b={b:g} {'LIFT' if method == 'lift' else 'copy'}")
+        ax.set_xticks(range(n_sess + 1), [str(i) for i in range(n_sess)] + ["val"])
+        ax.set_xlabel("session (rollout before that session's training; val = after the last)")
+        ax.set_ylabel(METRICS[metric][1])
+        ax.set_title(f"{METRICS[metric][0]} over sessions (solid LIFT, dashed copy-the-teacher)", fontsize=10)
+    axes[1].legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def beta_lambda_heatmap(df: pd.DataFrame, path) -> None:
+    """Validation MAE over teacher weight beta x pre-training weight lambda (Fig. 2)."""
+    val = df[(df["session"].astype(str) == "val") & (df["method"] == "lift")]
+    fig, ax = plt.subplots(figsize=(7, 5))
+    _heatmap(ax, summarise(val, ["beta", "lam"], "mae"), "beta", "lam", "LIFT intent MAE over β × λ",
+             METRICS["mae"][1], "viridis_r")
+    ax.set_xlabel("pre-training weight λ")
+    ax.set_ylabel("teacher weight β")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def user_model_plots(rows: list[dict], path) -> None:
+    """Reward, action magnitude and user-teacher MAE over believed b x k (Fig. 4/5)."""
+    t = pd.DataFrame(rows)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+    for ax, (col, title, unit) in zip(axes, [("return", "return under true noise", "episode return (−m·steps)"),
+                                             ("action_magnitude", "mean action magnitude", "mean |a| (action units)"),
+                                             ("teacher_mae", "MAE of user vs teacher modes", "MAE (action units)")]):
+        tab = t.rename(columns={col: "mean"}).assign(ci95=0.0)
+        _heatmap(ax, tab, "b", "k", title, unit, "viridis")
+        ax.set_xlabel("believed noise slope k")
+        ax.set_ylabel("believed noise bias b")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

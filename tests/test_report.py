@@ -1,0 +1,65 @@
+"""`liftjax report` on a sweep's output (issue: reports)."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from liftjax.cli import main
+
+PNG = b"\x89PNG"
+
+
+def fake_results(path, cells, sessions=2, partial=False):
+    """A results.csv shaped like the engine's, with user-adaptation and beta x lambda axes."""
+    rng = np.random.default_rng(0)
+    rows = []
+    for ci, c in enumerate(cells):
+        for s in list(range(sessions)) + ["val"]:
+            rows.append({**c, "cell": ci, "session": s, "method": "copy_teacher" if c["copy_teacher"] else "lift",
+                         "mae": rng.uniform(0.1, 0.4), "reward": -rng.uniform(0.05, 0.2),
+                         "teacher_mae": 0.2, "diverged": False})
+    path.mkdir(parents=True, exist_ok=True)
+    pd.DataFrame(rows[: len(rows) // 2] if partial else rows).to_csv(path / "results.csv", index=False)
+    (path / "cells.json").write_text(json.dumps(cells))
+
+
+def grid(**axes):
+    import itertools
+
+    keys = list(axes)
+    base = {"noise": 0.0, "noise_slope": 0.0, "alpha": 1.0, "beta": 0.5, "lam": 0.5, "seed": 0, "copy_teacher": False}
+    return [dict(base, **dict(zip(keys, v))) for v in itertools.product(*axes.values())]
+
+
+def test_report_user_adaptation(tmp_path, capsys):
+    cells = grid(noise=[0.0, 1.0], noise_slope=[0.0, 0.5], alpha=[1.0, 3.0], seed=[0, 1], copy_teacher=[False, True])
+    fake_results(tmp_path / "ua", cells)
+    um = tmp_path / "um.json"
+    um.write_text(json.dumps({"rows": [{"b": b, "k": k, "return": -5.0 - b, "action_magnitude": 0.3 + b,
+                                        "teacher_mae": 0.1 * b, "success_rate": 1.0}
+                                       for b in (0, 0.5) for k in (0, 0.5)]}))
+    assert main(["report", str(tmp_path / "ua"), "--user-model", str(um)]) == 0
+    out = tmp_path / "ua" / "report"
+    figs = ["mae_heatmaps_alpha1.png", "reward_heatmaps_alpha1.png", "mae_heatmaps_alpha3.png",
+            "reward_heatmaps_alpha3.png", "sessions.png", "user_model.png"]
+    md = (out / "report.md").read_text()
+    for f in figs:
+        assert (out / f).read_bytes()[:4] == PNG and (out / f).stat().st_size > 10_000, f
+        assert f in md and f in (out / "report.html").read_text()
+    assert "32 of 32 cells finished" in md
+
+
+def test_report_teacher_importance_partial(tmp_path):
+    cells = grid(beta=[0.0, 0.5, 1.0], lam=[0.0, 1.0], seed=[0, 1])
+    fake_results(tmp_path / "ti", cells, sessions=1, partial=True)
+    assert main(["report", str(tmp_path / "ti"), "--out", str(tmp_path / "rep")]) == 0
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "partial results" in md and "beta_lambda.png" in md
+    assert (tmp_path / "rep" / "beta_lambda.png").stat().st_size > 10_000
+
+
+def test_report_errors(tmp_path, capsys):
+    assert main(["report", str(tmp_path / "nothing")]) == 2
+    assert "no results.csv" in capsys.readouterr().err
