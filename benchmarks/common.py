@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import datetime
-import importlib.metadata
 import json
 import platform
 import shlex
@@ -13,8 +12,9 @@ from pathlib import Path
 
 import jax
 
+from liftjax import checkpoints
+
 RESULTS = Path(__file__).parent / "results"
-PACKAGES = ["liftjax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax", "distrax"]
 
 
 def device_name() -> str:
@@ -31,13 +31,7 @@ def _cpu_count() -> int:
 
 
 def versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
-    for name in PACKAGES:
-        try:
-            out[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            out[name] = "absent"
-    return out
+    return {"python": platform.python_version(), **checkpoints.versions()}
 
 
 def timed(fn, *args, repeats: int = 3) -> tuple[float, float]:

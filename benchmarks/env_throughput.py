@@ -55,14 +55,15 @@ def make_rollout(env, n_envs: int, steps: int):
     return rollout
 
 
-def measure(robot: str, sizes: list[int], steps: int) -> list[dict]:
+def measure(robot: str, sizes: list[int], steps: int, rows: list[dict], save) -> list[dict]:
+    """Appends one row per batch size to `rows`, saving after each (a cut-off run keeps them)."""
     env = envs.make("FetchReach", robot=robot, episode_length=10**9)
-    rows = []
     for n in sizes:
         first, best = common.timed(make_rollout(env, n, steps), jax.random.PRNGKey(0), repeats=2)
         rows.append({"robot": robot, "envs": n, "steps": steps, "seconds": best,
                      "compile_s": first - best, "env_steps_per_s": n * steps / best})
         print(json.dumps(rows[-1]), flush=True)
+        save()
     return rows
 
 
@@ -79,22 +80,22 @@ def main() -> None:
     p.add_argument("--robots", nargs="+", default=["gripper", "arm"])
     p.add_argument("--sizes", nargs="+", type=int,
                    default=[1, 64, 1024, 4096, 16384, 65536] if gpu else [1, 16, 64, 256, 1024])
-    p.add_argument("--arm-max", type=int, default=None, help="largest batch for the arm (CPU default 256)")
+    p.add_argument("--arm-max", type=int, default=None, help="largest batch for the arm (CPU default 16: MJX on the CPU steps the arm at ~2 env steps/s once vmapped)")
     p.add_argument("--steps", type=int, default=50 if gpu else 20, help="control steps per rollout")
     p.add_argument("--peer-python", default=None)
     args = p.parse_args()
-    arm_max = args.arm_max or (max(args.sizes) if gpu else 256)
-    rows = []
-    for robot in args.robots:
-        sizes = [n for n in args.sizes if robot != "arm" or n <= arm_max]
-        rows += measure(robot, sizes, args.steps)
+    arm_max = args.arm_max or (max(args.sizes) if gpu else 16)
+    rows: list[dict] = []
     payload = {"substeps_per_env_step": envs.fetch_reach.N_SUBSTEPS, "results": rows}
     if args.peer_python:
         payload["peer"] = {"env": "FetchReachDense-v4 (Gymnasium-Robotics, 1 env, CPU)",
                            **peer(args.peer_python, 2000)}
+    for robot in args.robots:
+        sizes = [n for n in args.sizes if robot != "arm" or n <= arm_max]
+        measure(robot, sizes, args.steps, rows, lambda: common.write("env_throughput", payload))
+    if "env_steps_per_s" in payload.get("peer", {}):
         best = {r: max(x["env_steps_per_s"] for x in rows if x["robot"] == r) for r in args.robots}
-        if "env_steps_per_s" in payload["peer"]:
-            payload["ratio_best_to_peer"] = {r: v / payload["peer"]["env_steps_per_s"] for r, v in best.items()}
+        payload["ratio_best_to_peer"] = {r: v / payload["peer"]["env_steps_per_s"] for r, v in best.items()}
     common.write("env_throughput", payload)
 
 

@@ -11,17 +11,22 @@ for stage in "$@"; do
   echo "=== $stage $(date +%T)"
   case "$stage" in
     teacher)
-      timeout 330 python3 benchmarks/teacher_training.py --steps 150000 --envs 128 --out runs/teachers 2>&1 | tail -3
+      timeout "${TEACHER_LIMIT:-330}" python3 benchmarks/teacher_training.py --steps ${TEACHER_STEPS:-150000} \
+        --seeds ${TEACHER_SEEDS:-4} --envs 128 --out runs/teachers 2>&1 | cut -c1-400 | tail -5
       tar czf "$OUT/teachers.tgz" runs/teachers
-      rm -rf liftjax/users/checkpoints/teacher_gripper && mkdir -p liftjax/users/checkpoints &&
-        cp -r runs/teachers/teacher_gripper_150000 liftjax/users/checkpoints/teacher_gripper ;;
+      best=$(python3 benchmarks/pick_teacher.py benchmarks/results/teacher_training_gripper-gpu.json) &&
+        rm -rf liftjax/users/checkpoints/teacher_gripper && mkdir -p liftjax/users/checkpoints &&
+        cp -r "$best" liftjax/users/checkpoints/teacher_gripper && echo "shipped teacher: $best" ;;
     emg) timeout 60 python3 benchmarks/emg_throughput.py --data .gpu/mad_features.npz 2>&1 | tail -2 ;;
-    env) timeout 150 python3 benchmarks/env_throughput.py --sizes 1 1024 16384 65536 2>&1 | tail -9 ;;
-    lift) timeout 120 python3 benchmarks/lift_throughput.py 2>&1 | tail -11 ;;
+    env) timeout "${ENV_LIMIT:-150}" python3 benchmarks/env_throughput.py --sizes ${ENV_SIZES:-1 1024 16384 65536} \
+        2>&1 | tail -9 ;;
+    lift) timeout "${LIFT_LIMIT:-120}" python3 benchmarks/lift_throughput.py --cells ${LIFT_CELLS:-1 8 64 256 512} \
+        --steps 10 2>&1 | tail -11 ;;
     ti|ua)
       file=$([ "$stage" = ti ] && echo teacher_importance || echo user_adaptation)
-      timeout "${SWEEP_LIMIT:-300}" python3 -m liftjax.cli sweep "sweeps/$file.yaml" data=.gpu/mad_features.npz \
-        matmul_dtype=bfloat16 --out "runs/$file" 2>&1 | grep -v "it/s\|cell/s" | tail -6
+      timeout "${SWEEP_LIMIT:-300}" python3 benchmarks/sweep_throughput.py "sweeps/$file.yaml" \
+        data=.gpu/mad_features.npz matmul_dtype=bfloat16 --serial-cells 2 --out "runs/$file" 2>&1 |
+        grep -v "it/s\|cell/s" | tail -6
       tar czf "$OUT/$file.tgz" --exclude=chunks "runs/$file" ;;
   esac
   save

@@ -70,7 +70,9 @@ def main() -> None:
     args = p.parse_args()
     kind = jax.devices()[0].device_kind
     peak = next((v for k, v in PEAK_TFLOPS.items() if k in kind), None)
-    rows = []
+    rows: list[dict] = []
+    payload = {"batch": 256, "n_negatives": 50, "hidden": [256, 256, 256], "peak_tflops_assumed": peak,
+               "results": rows}
     for dtype in args.dtypes:
         loss = LossConfig(matmul_dtype=dtype)
         flops = critic_flops(loss, 256)
@@ -89,8 +91,7 @@ def main() -> None:
                 row["fraction_of_dense_peak"] = row["critic_tflops"] / peak[dtype]
             rows.append(row)
             print(json.dumps(row), flush=True)
-    common.write("lift_throughput", {"batch": 256, "n_negatives": 50, "hidden": [256, 256, 256],
-                                     "peak_tflops_assumed": peak, "results": rows})
+            common.write("lift_throughput", payload)
 
 
 if __name__ == "__main__":

@@ -45,16 +45,19 @@ def main() -> None:
     p.add_argument("--steps", nargs="+", type=int, default=[150_000])
     p.add_argument("--envs", type=int, default=128)
     p.add_argument("--robot", default="gripper")
+    p.add_argument("--seeds", type=int, default=1, help="seeds trained at once (vmapped)")
+    p.add_argument("--reward-scaling", type=float, default=1.0)
     p.add_argument("--out", default="runs/teachers")
     args = p.parse_args()
     rows = []
     for steps in args.steps:
-        cfg = SACConfig(robot=args.robot, total_env_steps=steps, n_envs=args.envs, updates_per_step=args.envs)
+        cfg = SACConfig(robot=args.robot, total_env_steps=steps, n_envs=args.envs, updates_per_step=args.envs,
+                        reward_scaling=args.reward_scaling)
         path = Path(args.out) / f"teacher_{args.robot}_{steps}"
-        record = train(cfg, path)
-        rows.append({"robot": args.robot, "n_envs": args.envs, "utd": 1.0, "checkpoint": str(path),
-                     **record, "teacher_eval": teacher_quality(path)})
-        print(json.dumps(rows[-1]), flush=True)
+        for record in train(cfg, path, 0, args.seeds):
+            rows.append({"robot": args.robot, "n_envs": args.envs, "utd": 1.0, "reward_scaling": args.reward_scaling,
+                         **record, "teacher_eval": teacher_quality(Path(record["checkpoint"]))})
+            print(json.dumps(rows[-1]), flush=True)
         common.write(f"teacher_training_{args.robot}", {"results": rows})
 
 

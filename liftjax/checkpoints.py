@@ -22,7 +22,8 @@ PARAMS = "params"
 
 def versions() -> dict:
     out = {}
-    for name in ("liftjax", "jax", "brax", "mujoco", "mujoco-mjx", "flax", "orbax-checkpoint"):
+    for name in ("liftjax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax", "distrax",
+                 "orbax-checkpoint"):
         try:
             out[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:

@@ -90,10 +90,9 @@ def test_cli_missing_checkpoint_exit_2(tmp_path, capsys):
     assert "none" in capsys.readouterr().err
 
 
-def test_log_prob_and_variance_scaling(short_training):
-    cfg, _, ts = short_training
-    policy = Policy(make_networks(18, cfg.hidden), d_min=0.0, d_max=0.15)
-    params = ts.policy()
+def test_log_prob_and_variance_scaling():
+    policy = Policy(make_networks(18, (64, 64)), d_min=0.0, d_max=0.15)
+    params = checkpoint.template({"obs_size": 18, "hidden": [64, 64]})  # untrained, unit normaliser
     obs = envs.make("FetchReach").reset(KEY).obs
     a = jnp.array([0.3, -0.7, 0.05])
     ref = policy.distribution(params, obs, jnp.zeros(2)).log_prob(a)
@@ -102,12 +101,13 @@ def test_log_prob_and_variance_scaling(short_training):
     o = jnp.zeros(16).at[13:16].set(jnp.array([0.0, 0.075, 0.3]))
     np.testing.assert_allclose(policy.variance_scale(o, 3.0), [1.0, 2.0, 3.0], rtol=1e-6)
     # user samples have std rho * sigma around the mode (pre-tanh)
-    user = UserType(jnp.asarray(0.5), jnp.asarray(0.5), jnp.asarray(3.0))
-    loc, scale = policy.gaussian(params, obs, jnp.array([0.5, 0.5]))
-    draws = jax.vmap(lambda k: policy.user_action(k, params, obs, user))(jax.random.split(KEY, 20000))
-    rho = policy.variance_scale(obs, 3.0)
-    np.testing.assert_allclose(jnp.arctanh(jnp.clip(draws, -0.999999, 0.999999)).std(0), scale * rho, rtol=0.05)
-    np.testing.assert_allclose(policy.user_mode(params, obs, user), jnp.tanh(loc), rtol=1e-6)
+    user = UserType(jnp.asarray(0.5), jnp.asarray(0.5), jnp.asarray(2.0))
+    loc, scale = policy.gaussian(params, o, jnp.array([0.5, 0.5]))
+    draws = jax.vmap(lambda k: policy.user_action(k, params, o, user))(jax.random.split(KEY, 20000))
+    rho = policy.variance_scale(o, 2.0)
+    np.testing.assert_allclose(rho, [1.0, 1.5, 2.0], rtol=1e-6)
+    np.testing.assert_allclose(jnp.arctanh(jnp.clip(draws, -0.9999999, 0.9999999)).std(0), scale * rho, rtol=0.05)
+    np.testing.assert_allclose(policy.user_mode(params, o, user), jnp.tanh(loc), rtol=1e-6)
     assert isinstance(policy.distribution(params, obs, jnp.zeros(2)), distrax.Transformed)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -19,30 +20,39 @@ from liftjax.users.sac import SACConfig, make_train
 GRID = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
-def train(cfg: SACConfig, out, seed: int = 0) -> dict:
-    """Trains, saves a checkpoint at `out` and returns the training record."""
-    fn = jax.jit(make_train(cfg)[0])
+def train(cfg: SACConfig, out, seed: int = 0, n_seeds: int = 1) -> list[dict]:
+    """Trains n_seeds policies at once (vmapped over seeds seed, seed+1, ...), saves each (to
+    `out`, or `out`/seed_S when several) and returns their training records."""
+    seeds = list(range(seed, seed + n_seeds))
+    fn = jax.jit(jax.vmap(make_train(cfg)[0]))
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
     t0 = time.perf_counter()
-    compiled = fn.lower(jax.random.PRNGKey(seed)).compile()
+    compiled = fn.lower(keys).compile()
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    ts, metrics = jax.block_until_ready(compiled(jax.random.PRNGKey(seed)))
+    ts, metrics = jax.block_until_ready(compiled(keys))
     train_s = time.perf_counter() - t0
     m = jax.tree_util.tree_map(np.asarray, metrics)
-    n = max(1, len(m["reward"]) // 10)
+    n = max(1, m["reward"].shape[1] // 10)
     frames = cfg.iterations * cfg.n_envs
-    record = {
-        "env_steps": frames, "grad_steps": int(len(m["reward"]) * cfg.updates_per_step),
-        "compile_s": compile_s, "train_s": train_s, "env_steps_per_s": frames / train_s,
-        "device": str(jax.devices()[0].device_kind), "seed": seed,
-        "final_alpha": float(m["alpha"][-1]),
-        "reward_first_tenth": float(m["reward"][:n].mean()), "reward_last_tenth": float(m["reward"][-n:].mean()),
-    }
-    meta = {"robot": cfg.robot, "obs_size": 18, "hidden": list(cfg.hidden),
-            "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},
-            "training": record}
-    checkpoint.save(out, ts.policy(), meta)
-    return record
+    records = []
+    for i, s in enumerate(seeds):
+        record = {
+            "env_steps": frames, "grad_steps": int(m["reward"].shape[1] * cfg.updates_per_step),
+            "compile_s": compile_s, "train_s": train_s, "seeds_in_parallel": n_seeds,
+            "env_steps_per_s": frames * n_seeds / train_s,
+            "device": str(jax.devices()[0].device_kind), "seed": s,
+            "final_alpha": float(m["alpha"][i, -1]),
+            "reward_first_tenth": float(m["reward"][i, :n].mean()),
+            "reward_last_tenth": float(m["reward"][i, -n:].mean()),
+        }
+        meta = {"robot": cfg.robot, "obs_size": 18, "hidden": list(cfg.hidden),
+                "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},
+                "training": record}
+        path = Path(out) if n_seeds == 1 else Path(out) / f"seed_{s}"
+        checkpoint.save(path, jax.tree_util.tree_map(lambda v: v[i], ts.policy()), meta)
+        records.append({"checkpoint": str(path), **record})
+    return records
 
 
 def eval_table(policy, params, env, key, episodes, alpha, true_noise, sample):
@@ -64,7 +74,9 @@ def register(sub) -> None:
     t.add_argument("--envs", type=int, default=SACConfig.n_envs, help="parallel envs")
     t.add_argument("--utd", type=float, default=1.0, help="gradient steps per env step")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--out", required=True, help="checkpoint directory to write")
+    t.add_argument("--seeds", type=int, default=1, help="train this many seeds at once (vmapped)")
+    t.add_argument("--reward-scaling", type=float, default=SACConfig.reward_scaling)
+    t.add_argument("--out", required=True, help="checkpoint directory to write (OUT/seed_S for several)")
     t.set_defaults(func=_train)
     e = tsub.add_parser("eval", help="success, distance, return, action size and teacher MAE of a user")
     e.add_argument("--checkpoint", default=None, help="checkpoint dir (default: the shipped teacher)")
@@ -86,9 +98,9 @@ def register(sub) -> None:
 
 def _train(args) -> int:
     cfg = SACConfig(robot=args.robot, total_env_steps=args.steps, n_envs=args.envs,
-                    updates_per_step=max(1, round(args.utd * args.envs)))
-    record = train(cfg, args.out, args.seed)
-    print(json.dumps({"checkpoint": str(args.out), **record}))
+                    updates_per_step=max(1, round(args.utd * args.envs)), reward_scaling=args.reward_scaling)
+    for record in train(cfg, args.out, args.seed, args.seeds):
+        print(json.dumps(record))
     return 0
 
 
