@@ -48,7 +48,17 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=1, help="seeds trained at once (vmapped)")
     p.add_argument("--reward-scaling", type=float, default=1.0)
     p.add_argument("--out", default="runs/teachers")
+    p.add_argument("--record", default=None, metavar="CHECKPOINT",
+                   help="train nothing: evaluate CHECKPOINT and record its training (meta.json) instead")
+    p.add_argument("--trained-by", default=None, help="with --record: the command that trained it")
     args = p.parse_args()
+    if args.record:
+        meta = checkpoint.load(args.record)[1]
+        row = {"checkpoint": args.record, "trained_by": args.trained_by, "robot": meta["robot"],
+               "config": meta["config"], **meta["training"], "teacher_eval": teacher_quality(Path(args.record))}
+        print(json.dumps(row))
+        common.write(f"teacher_training_{meta['robot']}", {"results": [row]})
+        return
     rows = []
     for steps in args.steps:
         cfg = SACConfig(robot=args.robot, total_env_steps=steps, n_envs=args.envs, updates_per_step=args.envs,

@@ -112,9 +112,11 @@ def test_log_prob_and_variance_scaling():
 
 
 def test_shipped_teacher_quality(shipped):
+    """The bar: success >= 0.95 and final distance < 0.02 m over 50-step episodes, the teacher
+    acting with its mode (deterministic evaluation, as the LIFT prior's decoded action)."""
     params, meta, policy = shipped
     env = envs.UserNoise(envs.make("FetchReach", robot=meta["robot"], episode_length=50))
-    m = jax.jit(lambda k: evaluate(policy, params, env, k, TEACHER, jnp.zeros(2), 200, True))(KEY)
+    m = jax.jit(lambda k: evaluate(policy, params, env, k, TEACHER, jnp.zeros(2), 200, False))(KEY)
     assert float(m["success_rate"]) >= 0.95
     assert float(m["final_distance"]) < 0.02
 
