@@ -23,7 +23,10 @@ def mad():
 
 
 def numpy_mav(path: Path) -> np.ndarray:
-    """Independent reference: scale with np.interp as the original, loop over windows."""
+    """Independent reference: scale with np.interp as the original, loop over windows.
+
+    (libemg's FeatureExtractor, which the original used, requires numpy < 2 and cannot be
+    installed beside this project's JAX stack, so this numpy computation stands in for it.)"""
     x = np.interp(np.fromfile(path, np.int16).reshape(-1, 8).astype(np.float64), (-128, 127), (-1, 1))
     return np.array([np.abs(x[s:s + 200]).mean(0) for s in range(0, len(x) - 199, 50)])
 

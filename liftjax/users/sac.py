@@ -41,7 +41,6 @@ class SACConfig:
     episode_length: int = 100
     hidden: tuple = (256, 256, 256)
     z_range: tuple = (-0.2, 1.2)
-    log_every: int = 50  # lockstep env steps between logged metrics
 
     @property
     def iterations(self) -> int:
