@@ -11,12 +11,10 @@ for stage in "$@"; do
   echo "=== $stage $(date +%T)"
   case "$stage" in
     teacher)
-      timeout "${TEACHER_LIMIT:-330}" python3 benchmarks/teacher_training.py --steps ${TEACHER_STEPS:-150000} \
+      timeout "${TEACHER_LIMIT:-330}" python3 benchmarks/teacher_training.py --steps ${TEACHER_STEPS:-150000 200000} \
         --seeds ${TEACHER_SEEDS:-4} --envs 128 --out runs/teachers 2>&1 | cut -c1-400 | tail -5
       tar czf "$OUT/teachers.tgz" runs/teachers
-      best=$(python3 benchmarks/pick_teacher.py benchmarks/results/teacher_training_gripper-gpu.json) &&
-        rm -rf liftjax/users/checkpoints/teacher_gripper && mkdir -p liftjax/users/checkpoints &&
-        cp -r "$best" liftjax/users/checkpoints/teacher_gripper && echo "shipped teacher: $best" ;;
+      echo "best: $(python3 benchmarks/pick_teacher.py benchmarks/results/teacher_training_gripper-gpu.json)" ;;
     emg) timeout 60 python3 benchmarks/emg_throughput.py --data .gpu/mad_features.npz 2>&1 | tail -2 ;;
     env) timeout "${ENV_LIMIT:-150}" python3 benchmarks/env_throughput.py --sizes ${ENV_SIZES:-1 1024 16384 65536} \
         2>&1 | tail -9 ;;
