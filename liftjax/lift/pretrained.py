@@ -34,8 +34,8 @@ def run(data: emg.EMGData, cfg: PretrainConfig, seed: int = 0, target: str | Non
         validation: list[str] | None = None, n_augment: int = pretraining_set.N_AUGMENT):
     """(Pretrained, PretrainingSet) for `data`."""
     split = pretraining_set.default_split(data, target, validation)
-    key_data, key_train = jax.random.split(jax.random.PRNGKey(seed))
-    ps = pretraining_set.build(key_data, data, split, n_augment)
+    ps = training_set(data, split, seed, n_augment)
+    key_train = _keys(seed)[1]
     norm = ps.normalizer
     t0 = time.perf_counter()
     params, history = jax.block_until_ready(jax.jit(make_pretrain(cfg))(
@@ -50,6 +50,16 @@ def run(data: emg.EMGData, cfg: PretrainConfig, seed: int = 0, target: str | Non
         "seconds": seconds, "device": jax.devices()[0].device_kind,
     }
     return Pretrained(params, norm, meta), ps
+
+
+def _keys(seed: int):
+    """(augmentation key, training key) of a pre-training seed."""
+    return jax.random.split(jax.random.PRNGKey(seed))
+
+
+def training_set(data: emg.EMGData, split, seed: int, n_augment: int):
+    """The PretrainingSet that `run` with this seed trains on (rebuilt identically on reload)."""
+    return pretraining_set.build(_keys(seed)[0], data, split, n_augment)
 
 
 def _loss_meta(loss: LossConfig) -> dict:

@@ -74,8 +74,7 @@ def prepare(static: dict, out_dir: Path, log=print) -> Prepared:
     split = pretraining_set.default_split(data, static["target"], validation)
     if (cache / "meta.json").is_file():
         pre = pretrained.load(cache, loss)
-        ps = pretraining_set.build(jax.random.split(jax.random.PRNGKey(static["pretrain_seed"]))[0],
-                                   data, split, static["n_augment"])
+        ps = pretrained.training_set(data, split, static["pretrain_seed"], static["n_augment"])
         log(f"pre-trained decoder loaded from {cache} (val MAE {pre.meta['best_val_mae']:.4f})")
     else:
         log(f"pre-training on {data.source} ({static['pretrain_epochs']} epochs)...")
