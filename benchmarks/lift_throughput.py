@@ -1,6 +1,6 @@
 """LIFT fine-tuning gradient steps/s, per cell and for 1 ... 512 cells vmapped, f32 and bf16.
 
-    python benchmarks/lift_throughput.py [--cells 1 8 64 256 512] [--steps 20]
+    python benchmarks/lift_throughput.py [--cells 1 8 64 256 512] [--steps 20] [--kernels xla fused]
 
 One cell-step is one fine-tuning gradient step at the paper's sizes: decoder and critic
 3 x 256 SiLU, a fine-tuning batch of 256 with its labelled batch of 256, 50 negatives each,
@@ -67,14 +67,15 @@ def main() -> None:
     p.add_argument("--cells", nargs="+", type=int, default=[1, 8, 64, 256, 512] if gpu else [1, 2])
     p.add_argument("--steps", type=int, default=20 if gpu else 2)
     p.add_argument("--dtypes", nargs="+", default=["float32", "bfloat16"])
+    p.add_argument("--kernels", nargs="+", default=["xla"], choices=["xla", "fused"], help="critic_kernel")
     args = p.parse_args()
     kind = jax.devices()[0].device_kind
     peak = next((v for k, v in PEAK_TFLOPS.items() if k in kind), None)
     rows: list[dict] = []
     payload = {"batch": 256, "n_negatives": 50, "hidden": [256, 256, 256], "peak_tflops_assumed": peak,
                "results": rows}
-    for dtype in args.dtypes:
-        loss = LossConfig(matmul_dtype=dtype)
+    for dtype, kernel in [(d, k) for k in args.kernels for d in args.dtypes]:
+        loss = LossConfig(matmul_dtype=dtype, critic_kernel=kernel)
         flops = critic_flops(loss, 256)
         fn = make_steps(loss, 256, args.steps)
         params = init_params(jax.random.PRNGKey(0), loss)
@@ -83,7 +84,7 @@ def main() -> None:
             hp = hparams(jnp.full(n, 0.5), jnp.full(n, 0.5), jnp.zeros(n), jnp.full(n, 1e-3))
             first, best = common.timed(fn, keys, params, hp, repeats=2)
             per = best / (n * args.steps)
-            row = {"matmul_dtype": dtype, "cells": n, "steps": args.steps, "seconds": best,
+            row = {"matmul_dtype": dtype, "critic_kernel": kernel, "cells": n, "steps": args.steps, "seconds": best,
                    "ms_per_cell_step": per * 1e3, "cell_steps_per_s": 1 / per,
                    "grad_steps_per_s_per_cell": args.steps / best,
                    "critic_gflop_per_step": flops / 1e9, "critic_tflops": flops / per / 1e12}

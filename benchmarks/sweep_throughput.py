@@ -4,7 +4,8 @@
 
 The vectorised run is `liftjax sweep` itself; the serial baseline runs the first few cells
 with `--serial` (the same code, one cell per call, what a W&B agent looping over runs gets)
-and is extrapolated per cell to the whole grid. The FLOP fraction counts the critic's
+and is extrapolated per cell to the whole grid (it reuses the vectorised run's
+pre-training and is charged the same pre-training time). The FLOP fraction counts the critic's
 analytic FLOPs (benchmarks/lift_throughput.py) over every gradient step of the grid.
 """
 
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 import tempfile
 from pathlib import Path
@@ -32,6 +34,10 @@ def main() -> None:
     p.add_argument("--serial-cells", type=int, default=2)
     p.add_argument("--chunk", type=int, default=None)
     p.add_argument("--out", default=None, help="keep the vectorised run's output here")
+    p.add_argument("--vectorised-run", default=None, metavar="DIR",
+                   help="take the vectorised timings from this completed sweep (same file, same device "
+                        "kind) and run only the serial baseline")
+    p.add_argument("--tag", default="", help="suffix of the result file's name (e.g. the critic kernel)")
     args = p.parse_args()
     axes, notes, text = sweepfile.load(args.file, args.overrides)
     cells = sweepfile.cells(axes)
@@ -42,9 +48,17 @@ def main() -> None:
                 for c in cells)
     payload["cell_steps"] = steps
     with tempfile.TemporaryDirectory() as tmp:
-        info = engine.run(sweep, Path(args.out) if args.out else Path(tmp) / "vec", chunk=args.chunk)
+        if args.vectorised_run:  # a completed `liftjax sweep` of this file: take its run.json
+            vec_out = Path(args.vectorised_run)
+            info = json.loads((vec_out / "run.json").read_text())
+            if info["resolved_cells"] != cells or info["device_kind"] != jax.devices()[0].device_kind:
+                raise SystemExit(f"{vec_out} holds another sweep or ran on another device")
+        else:
+            vec_out = Path(args.out) if args.out else Path(tmp) / "vec"
+            info = engine.run(sweep, vec_out, chunk=args.chunk)
         t = info["timings"]
-        payload["vectorised"] = {"wall_s": t["total_s"], "programs": t["programs"], "out": args.out}
+        payload["vectorised"] = {"wall_s": t["total_s"], "programs": t["programs"], "out": str(vec_out),
+                                 "from_earlier_run": bool(args.vectorised_run)}
         kind = jax.devices()[0].device_kind
         peak = next((v for k, v in PEAK_TFLOPS.items() if k in kind), None)
         payload["critic_tflops_end_to_end"] = flops / t["total_s"] / 1e12
@@ -53,14 +67,17 @@ def main() -> None:
             payload["fraction_of_dense_peak_end_to_end"] = payload["critic_tflops_end_to_end"] / peak[dtype]
         k = min(args.serial_cells, len(cells))
         sub = dataclasses.replace(sweep, cells=cells[:k])
-        info = engine.run(sub, Path(tmp) / "serial", serial=True)
+        prepare_s = sum(pr.get("prepare_s", 0.0) for pr in t["programs"])
+        info = engine.run(sub, Path(tmp) / "serial", serial=True, reuse_pretrained=vec_out)
         t = info["timings"]
         compile_s = sum(pr.get("compile_s", 0.0) for pr in t["programs"])
         per_cell = (t["total_s"] - compile_s - sum(pr.get("prepare_s", 0.0) for pr in t["programs"])) / k
+        # the serial grid pays the same one-off pre-training as the vectorised run
         payload["serial"] = {"cells_run": k, "wall_s": t["total_s"], "compile_s": compile_s,
-                             "per_cell_s": per_cell, "extrapolated_grid_s": compile_s + per_cell * len(cells)}
+                             "per_cell_s": per_cell, "pretraining_s": prepare_s,
+                             "extrapolated_grid_s": prepare_s + compile_s + per_cell * len(cells)}
         payload["serial_over_vectorised"] = payload["serial"]["extrapolated_grid_s"] / payload["vectorised"]["wall_s"]
-    name = "sweep_throughput_" + Path(args.file).stem
+    name = "sweep_throughput_" + Path(args.file).stem + (f"_{args.tag}" if args.tag else "")
     common.write(name, payload)
 
 

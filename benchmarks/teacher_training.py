@@ -48,16 +48,20 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=1, help="seeds trained at once (vmapped)")
     p.add_argument("--reward-scaling", type=float, default=1.0)
     p.add_argument("--out", default="runs/teachers")
-    p.add_argument("--record", default=None, metavar="CHECKPOINT",
-                   help="train nothing: evaluate CHECKPOINT and record its training (meta.json) instead")
-    p.add_argument("--trained-by", default=None, help="with --record: the command that trained it")
+    p.add_argument("--record", nargs="+", default=None, metavar="CHECKPOINT",
+                   help="train nothing: evaluate CHECKPOINTs here and record their training (meta.json)")
+    p.add_argument("--trained-by", default=None, help="with --record: the command that trained them")
+    p.add_argument("--name", default=None, help="with --record: result file name (default teacher_training_ROBOT)")
     args = p.parse_args()
     if args.record:
-        meta = checkpoint.load(args.record)[1]
-        row = {"checkpoint": args.record, "trained_by": args.trained_by, "robot": meta["robot"],
-               "config": meta["config"], **meta["training"], "teacher_eval": teacher_quality(Path(args.record))}
-        print(json.dumps(row))
-        common.write(f"teacher_training_{meta['robot']}", {"results": [row]})
+        rows = []
+        for path in args.record:
+            meta = checkpoint.load(path)[1]
+            rows.append({"checkpoint": path, "trained_by": args.trained_by, "robot": meta["robot"],
+                         "config": meta["config"], **meta["training"], "teacher_eval": teacher_quality(Path(path)),
+                         "evaluated_on": common.device_name()})
+            print(json.dumps(rows[-1]), flush=True)
+        common.write(args.name or f"teacher_training_{meta['robot']}", {"results": rows})
         return
     rows = []
     for steps in args.steps:

@@ -43,7 +43,7 @@ SCHEMA: dict[str, tuple[Any, Any, str]] = {
     "n_negatives": (50, int, "InfoNCE negatives per row"),
     "entropy_weight": (0.01, float, "entropy bonus weight in the teacher term"),
     "matmul_dtype": ("float32", str, "critic matmul dtype: float32 or bfloat16"),
-    "critic_kernel": ("xla", str, "InfoNCE critic implementation: xla"),
+    "critic_kernel": ("xla", str, "InfoNCE critic: xla, or fused (Pallas kernel; interpret mode off the GPU)"),
     "kl_approx": ("logp", str, "teacher-term estimator: logp (single-sample -log pi, the paper's)"),
     # static: the interactive sessions
     "n_sessions": (5, int, "interactive sessions"),
@@ -64,7 +64,7 @@ SCHEMA: dict[str, tuple[Any, Any, str]] = {
     "d_max": (0.15, float, "distance (m) from which the user's std scale is alpha"),
 }
 TRACED = ("seed", "noise", "noise_slope", "alpha", "beta", "lam", "copy_teacher", "lr")
-CHOICES = {"robot": ("gripper", "arm"), "matmul_dtype": ("float32", "bfloat16"), "critic_kernel": ("xla",), "kl_approx": ("logp",)}
+CHOICES = {"robot": ("gripper", "arm"), "matmul_dtype": ("float32", "bfloat16"), "critic_kernel": ("xla", "fused"), "kl_approx": ("logp",)}
 
 
 def _check(key: str, value: Any) -> Any:
@@ -124,8 +124,12 @@ def resolve(values: dict) -> dict:
 
 
 def loss_config(cell: dict) -> LossConfig:
-    return LossConfig(hidden=tuple(cell["hidden"]), n_negatives=cell["n_negatives"],
-                      entropy_weight=cell["entropy_weight"], matmul_dtype=cell["matmul_dtype"])
+    try:
+        return LossConfig(hidden=tuple(cell["hidden"]), n_negatives=cell["n_negatives"],
+                          entropy_weight=cell["entropy_weight"], matmul_dtype=cell["matmul_dtype"],
+                          critic_kernel=cell["critic_kernel"])
+    except ValueError as e:
+        raise UserError(str(e)) from e
 
 
 def pretrain_config(cell: dict) -> PretrainConfig:
@@ -153,4 +157,5 @@ def static_key(cell: dict) -> tuple:
 
 
 PRETRAIN_KEYS = ("data", "target", "validation", "pretrain_seed", "pretrain_epochs", "pretrain_lr",
-                 "pretrain_batch_size", "n_augment", "hidden", "n_negatives", "entropy_weight", "matmul_dtype")
+                 "pretrain_batch_size", "n_augment", "hidden", "n_negatives", "entropy_weight", "matmul_dtype",
+                 "critic_kernel")

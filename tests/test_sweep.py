@@ -94,6 +94,18 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
     assert main(["sweep", str(good), "n_sessions=two", "--out", str(out)]) == 2
     assert main(["sweep", str(good), "batch_size=100000000", "--out", str(out)]) == 2
     assert "even at chunk 1" in capsys.readouterr().err and not out.exists()
+    assert main(["sweep", str(good), "data=missing_export.npz", "--out", str(out)]) == 2
+    assert "EMG feature export not found: missing_export.npz" in capsys.readouterr().err and not out.exists()
+    assert main(["sweep", str(good), "critic_kernel=fused", "hidden=[64,32]", "--out", str(out)]) == 2
+    assert "power-of-two" in capsys.readouterr().err and not out.exists()
+
+
+def test_feature_export_is_a_valid_data_path(tmp_path):
+    from liftjax import config, emg
+    from liftjax.sweep import programs
+
+    path = emg.dataset.export(emg.load(None), tmp_path / "features.npz")
+    programs.validate(config.resolve({"data": str(path)}))  # no error: the sweep would run on it
 
 
 def test_dry_run_json_splits_programs(tiny, capsys):

@@ -139,6 +139,16 @@ def list_people(root: Path) -> list[str]:
     return names
 
 
+def check(root: str | Path) -> None:
+    """Fails (UserError naming the path) unless root is a MAD folder or a feature export."""
+    root = Path(root).expanduser()
+    if root.suffix == ".npz":
+        if not root.is_file():
+            raise UserError(f"EMG feature export not found: {root}")
+    else:
+        list_people(root)
+
+
 def load(root: str | Path, people: list[str] | None = None) -> EMGData:
     """The MAD at root (all people unless named), or a feature export (.npz) of it."""
     root = Path(root).expanduser()

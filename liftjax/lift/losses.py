@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import jax.scipy.stats.norm as jnorm
 
+from liftjax.lift import critic_kernel
 from liftjax.lift.networks import critic_pair_logits, gaussian_entropy
 
 ENTROPY_WEIGHT = 0.01
@@ -36,6 +37,11 @@ class LossConfig:
     label_sigma: float = LABEL_SIGMA
     pt_weights: tuple = (1.0, 1.0, 1.0)  # pre-training (MI, prior, likelihood) weights
     matmul_dtype: str = "float32"  # or "bfloat16" for the critic's matmuls
+    critic_kernel: str = "xla"  # or "fused": the Pallas kernel of lift/critic_kernel.py
+
+    def __post_init__(self):
+        if self.critic_kernel == "fused":
+            critic_kernel.check_shapes(self.hidden)
 
 
 def sample_actions(decoder, params, x, key):
@@ -46,6 +52,8 @@ def sample_actions(decoder, params, x, key):
 
 def infonce(critic_params, cfg: LossConfig, x, z, x_neg):
     """Mean cross-entropy of the positive (column 0) among 1 + N critic logits."""
+    if cfg.critic_kernel == "fused":
+        return critic_kernel.infonce(critic_params, cfg.hidden, x, z, x_neg, jnp.dtype(cfg.matmul_dtype))
     logits = critic_pair_logits(critic_params, cfg.hidden, x, z, x_neg, jnp.dtype(cfg.matmul_dtype))
     return -jnp.mean(jax.nn.log_softmax(logits, axis=-1)[:, 0])
 

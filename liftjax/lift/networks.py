@@ -73,18 +73,23 @@ def critic_pair_logits(params: dict, hidden: Sequence[int], x_pos, a, x_neg, dty
 
     x_pos (B, 8), a (B, 3), x_neg (N, 8). The first layer is factorised: W_x x + W_a a + b
     with the (B, 1 + N, H) grid formed by broadcasting; XLA keeps that grid in memory.
+    Matmul inputs are `dtype` (bfloat16 for the fast path); products accumulate and biases add
+    in float32, so the bias gradients (sums over all B (1 + N) pairs) are float32 sums.
     """
     p = params["params"]["mlp"]
+    f32 = jnp.float32
+
+    def dense(h, layer, k=None):  # matmul inputs in `dtype`, accumulation and bias in float32
+        k = layer["kernel"] if k is None else k
+        return jnp.dot(h.astype(dtype), k.astype(dtype), preferred_element_type=f32)
+
     k0, b0 = p["hidden_0"]["kernel"], p["hidden_0"]["bias"]
     n_x = x_pos.shape[-1]
-    wx, wa = k0[:n_x].astype(dtype), k0[n_x:].astype(dtype)
-    hx_pos = x_pos.astype(dtype) @ wx  # (B, H)
-    hx_neg = x_neg.astype(dtype) @ wx  # (N, H)
-    ha = a.astype(dtype) @ wa + b0.astype(dtype)  # (B, H)
+    hx_pos = dense(x_pos, None, k0[:n_x])  # (B, H)
+    hx_neg = dense(x_neg, None, k0[:n_x])  # (N, H)
+    ha = dense(a, None, k0[n_x:]) + b0  # (B, H)
     grid = jnp.concatenate([hx_pos[:, None], jnp.broadcast_to(hx_neg[None], (a.shape[0],) + hx_neg.shape)], 1)
     h = nn.silu(grid + ha[:, None, :])
     for i in range(1, len(hidden)):
-        layer = p[f"hidden_{i}"]
-        h = nn.silu(h @ layer["kernel"].astype(dtype) + layer["bias"].astype(dtype))
-    out = h @ p["out"]["kernel"].astype(dtype) + p["out"]["bias"].astype(dtype)
-    return out[..., 0].astype(jnp.float32)
+        h = nn.silu(dense(h, p[f"hidden_{i}"]) + p[f"hidden_{i}"]["bias"])
+    return (dense(h, p["out"]) + p["out"]["bias"])[..., 0]

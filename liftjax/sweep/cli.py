@@ -17,6 +17,8 @@ def register(sub) -> None:
     p.add_argument("--out", default=None, help="output directory (default: runs/<file stem>)")
     p.add_argument("--chunk", type=int, default=None, help="cells per vmapped chunk (default: sized to memory)")
     p.add_argument("--serial", action="store_true", help="run cells one at a time through the same code")
+    p.add_argument("--reuse-pretrained", metavar="DIR", default=None,
+                   help="another sweep's output dir whose cached pre-training to use when it matches")
     p.add_argument("--dry-run", action="store_true", help="print cells and programs; run nothing")
     p.add_argument("--json", action="store_true", help="with --dry-run: JSON output")
     p.set_defaults(func=_main)
@@ -46,6 +48,6 @@ def _main(args) -> int:
     for n in notes:
         print(f"note: {n}")
     out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
-    info = engine.run(sweep, out, chunk=args.chunk, serial=args.serial)
+    info = engine.run(sweep, out, chunk=args.chunk, serial=args.serial, reuse_pretrained=args.reuse_pretrained)
     print(f"{info['cells']} cells done in {info['timings']['total_s']:.1f} s -> {out}/results.csv")
     return 0

@@ -57,8 +57,9 @@ def chunk_size(cells: list[dict], n_devices: int, forced: int | None) -> int:
                         f"{budget * 2 / 2**30:.1f} GiB even at chunk 1: lower batch_size, n_negatives or hidden")
     if forced:
         size = forced
-    else:
-        size = min(len(cells), max(1, budget // per_cell) * n_devices)
+    else:  # as few chunks as fit, of equal size, so the last one is not mostly padding
+        fit = max(1, budget // per_cell) * n_devices
+        size = math.ceil(len(cells) / math.ceil(len(cells) / fit))
     return max(n_devices, math.ceil(size / n_devices) * n_devices)
 
 
@@ -135,7 +136,8 @@ def _write_results(out: Path, rows: list[dict]) -> None:
                  lambda p: df.astype({"session": str}).to_parquet(p, index=False))
 
 
-def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False, log=None) -> dict:
+def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False, log=None,
+        reuse_pretrained: Path | None = None) -> dict:
     out = Path(out)
     progs = sweep.programs()
     n_dev = jax.local_device_count()
@@ -166,7 +168,7 @@ def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False,
                 prog_t["chunks"].append({"chunk": c, "resumed": True})
             else:
                 if prepared is None:
-                    prepared = programs.prepare(prog.static, out, log)
+                    prepared = programs.prepare(prog.static, out, log, reuse_pretrained)
                     prog_t["prepare_s"] = time.perf_counter() - t_prep
                 padded = ids + [ids[-1]] * (size - len(ids))
                 inputs = programs.cell_inputs([sweep.cells[i] for i in padded], prepared.bank)

@@ -51,9 +51,10 @@ def pretrain_hash(cell: dict) -> str:
 
 
 def validate(static: dict) -> None:
-    """Fails (UserError) before anything is written if the data or teacher is missing."""
+    """Fails (UserError) before anything is written if the config, data or teacher is bad."""
+    config.finetune_config(static)
     if static["data"] is not None:
-        emg.dataset.list_people(Path(static["data"]))
+        emg.dataset.check(static["data"])
     path = Path(static["teacher"]) if static["teacher"] else users.checkpoint.DEFAULT
     checkpoints.read_meta(path.expanduser().resolve(), "teacher", ("robot",))
 
@@ -66,10 +67,14 @@ class Prepared:
     teacher_meta: dict
 
 
-def prepare(static: dict, out_dir: Path, log=print) -> Prepared:
+def prepare(static: dict, out_dir: Path, log=print, reuse: Path | None = None) -> Prepared:
+    """Everything a program's cells share. The pre-trained decoder is cached in
+    out_dir/pretrained/HASH; `reuse` names another sweep directory whose cache is tried first."""
     data = emg.load(static["data"])
     validation = static["validation"]
     cache = out_dir / "pretrained" / pretrain_hash(static)
+    if reuse is not None and (Path(reuse) / "pretrained" / pretrain_hash(static) / "meta.json").is_file():
+        cache = Path(reuse) / "pretrained" / pretrain_hash(static)
     loss = config.loss_config(static)
     split = pretraining_set.default_split(data, static["target"], validation)
     if (cache / "meta.json").is_file():

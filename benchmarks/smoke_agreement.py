@@ -1,0 +1,65 @@
+"""Does the fast path change the science? The smoke grid's final (validation) intent MAE per
+cell under each critic path (XLA f32 / bf16, fused f32 / bf16), against XLA f32.
+
+    python benchmarks/smoke_agreement.py [sweeps/smoke.yaml] [key=value ...]
+
+Every variant runs the same cells with the same seeds through `liftjax sweep`'s engine; the
+JSON gives each variant's per-cell final MAE, its largest per-cell difference from XLA f32 and
+the difference of the grid means (the bar: 0.005). XLA f32 with the other seed is the yardstick:
+a cell's final MAE after 3 closed-loop sessions moves that much when only the sample path changes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import pandas as pd
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks import common  # noqa: E402
+from liftjax.sweep import engine, sweepfile  # noqa: E402
+
+VARIANTS = {"xla-f32": ["critic_kernel=xla", "matmul_dtype=float32"],
+            "xla-bf16": ["critic_kernel=xla", "matmul_dtype=bfloat16"],
+            "fused-f32": ["critic_kernel=fused", "matmul_dtype=float32"],
+            "fused-bf16": ["critic_kernel=fused", "matmul_dtype=bfloat16"],
+            # the yardstick: XLA f32 again with the other seed, i.e. what a different sample path does
+            "xla-f32-seed1": ["critic_kernel=xla", "matmul_dtype=float32", "seed=1"]}
+BAR = 0.005
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("file", nargs="?", default="sweeps/smoke.yaml")
+    p.add_argument("overrides", nargs="*")
+    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    args = p.parse_args()
+    results: dict[str, dict] = {}
+    payload = {"sweep": args.file, "overrides": args.overrides, "bar": BAR, "variants": results}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.variants:
+            axes, notes, text = sweepfile.load(args.file, args.overrides + VARIANTS[name])
+            cells = sweepfile.cells(axes)
+            info = engine.run(engine.Sweep(cells, axes, notes, text, args.file), Path(tmp) / name)
+            df = pd.read_csv(Path(tmp) / name / "results.csv")
+            val = df[df["session"] == "val"].sort_values("cell")
+            results[name] = {"final_mae": val["mae"].round(6).tolist(), "wall_s": info["timings"]["total_s"],
+                             "diverged": bool(val["diverged"].any())}
+    ref = results.get("xla-f32")
+    if ref:
+        for name, r in results.items():
+            diffs = [a - b for a, b in zip(r["final_mae"], ref["final_mae"])]
+            r["max_abs_diff_vs_xla_f32"] = max(abs(d) for d in diffs)
+            r["grid_mean_diff_vs_xla_f32"] = sum(diffs) / len(diffs)
+            r["cells_within_bar"] = r["max_abs_diff_vs_xla_f32"] <= BAR
+            r["grid_mean_within_bar"] = abs(r["grid_mean_diff_vs_xla_f32"]) <= BAR
+            print(f"{name}: final MAE {r['final_mae']}  vs xla-f32: max |diff| {r['max_abs_diff_vs_xla_f32']:.4f}, "
+                  f"grid mean diff {r['grid_mean_diff_vs_xla_f32']:+.4f}")
+    common.write("smoke_agreement", payload)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,255 @@
+"""Fused InfoNCE critic: a Pallas kernel for the critic's pair grid and its backward.
+
+The InfoNCE loss evaluates the critic f(x, a) (an MLP of L SiLU layers of width H) on every
+(candidate x_ij, action a_i) pair: row i of a batch of B has the positive x_i in column 0 and
+N shared negatives x'_j after it. With the first layer factorised,
+    z0[i, j] = W_x x_ij + (W_a a_i + b0),
+the pair grid is formed on chip, one row (J = N + 1 candidates, padded to a power of two JP)
+at a time. `critic_pair_logits` (the forward kernel) writes only the (B, JP) logits.
+
+`infonce` wraps the forward+backward kernel in a custom VJP. Because each program holds whole
+rows, it computes the row's log-softmax and its gradient g = softmax - onehot(0) in place and
+backpropagates through the MLP right away (no recompute, no stored forward): it writes the
+per-row losses and the small gradients (d(W_a a_i + b0) per row, d(W_x x_i) per row, d(W_x x'_j)
+and the bias/output-weight gradients as per-program partial sums). The hidden-layer weight
+gradients dW_l = sum over pairs h_{l-1}^T dz_l need 2 x H^2 f32 accumulators (512 KiB at
+H = 256), more than an SM's shared memory and registers hold, so the kernel writes h_{l-1} and
+dz_l in the matmul dtype and an XLA matmul reduces them over the pairs: the one pair-sized
+tensor traffic left, and what bounds the kernel (benchmarks/critic_kernel.py).
+
+Matmuls take the matmul dtype (float32: TF32 on the GPU; bfloat16) and accumulate in float32.
+Off the GPU the kernels run in Pallas interpret mode (tests, CPU runs): same numbers, slow.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+from jax.experimental import pallas as pl
+
+try:  # the Triton backend's compiler options (GPU builds)
+    from jax.experimental.pallas import triton as plgpu
+except ImportError:  # pragma: no cover
+    plgpu = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Tuning:
+    """rows: batch rows per program (looped on chip); block: column block of the hidden
+    layers (the unit of every on-chip matmul); warps: Triton warps per program."""
+
+    rows: int = 8
+    block: int = 64
+    warps: int = 4
+
+
+def padded_candidates(n_negatives: int) -> int:
+    """JP: 1 + N rounded up to a power of two, at least 16 (the GPU's smallest matmul tile)."""
+    return max(16, pl.next_power_of_2(n_negatives + 1))
+
+
+def check_shapes(hidden) -> None:
+    """The kernel needs L >= 1 layers of one power-of-two width >= 16."""
+    hidden = tuple(hidden)
+    h = hidden[0]
+    if len(set(hidden)) != 1 or h < 16 or h & (h - 1):
+        raise ValueError(f"critic_kernel fused needs hidden layers of one power-of-two width >= 16, "
+                         f"got {list(hidden)}")
+
+
+def _silu(z):
+    s = 1.0 / (1.0 + jnp.exp(-z))
+    return z * s, s * (1.0 + z * (1.0 - s))  # silu(z), silu'(z)
+
+
+def _row_forward(r, hxp_ref, ha_ref, hxn_ref, w_refs, b_refs, wout_ref, *, jp, nb, hb, dtype):
+    """Row r through the MLP, in column blocks: (pre-activations, activations) per layer and
+    the logits (JP,)."""
+    cols = [pl.ds(c * hb, hb) for c in range(nb)]
+    first = jax.lax.broadcasted_iota(jnp.int32, (jp, 1), 0) == 0
+    z = [jnp.where(first, hxp_ref[pl.ds(r, 1), cols[c]], hxn_ref[:, cols[c]]) + ha_ref[pl.ds(r, 1), cols[c]]
+         for c in range(nb)]
+    zs, hs = [], []
+    for layer in range(len(w_refs) + 1):
+        if layer:
+            w, b = w_refs[layer - 1], b_refs[layer - 1]
+            z = [sum(jnp.dot(hs[-1][k].astype(dtype), w[cols[k], cols[c]], preferred_element_type=jnp.float32)
+                     for k in range(nb)) + b[cols[c]][None, :] for c in range(nb)]
+        zs.append(z)
+        hs.append([_silu(zc)[0] for zc in z])
+    logits = sum(jnp.sum(hs[-1][c] * wout_ref[cols[c]][None, :], axis=1) for c in range(nb))
+    return zs, hs, logits
+
+
+def _forward_kernel(hxp_ref, ha_ref, hxn_ref, *refs, n_layers, jp, nb, hb, rows, dtype):
+    w_refs, b_refs, wout_ref, logits_ref = refs[:n_layers - 1], refs[n_layers - 1:2 * n_layers - 2], refs[-2], refs[-1]
+
+    def body(r, carry):
+        _, _, logits = _row_forward(r, hxp_ref, ha_ref, hxn_ref, w_refs, b_refs, wout_ref,
+                                    jp=jp, nb=nb, hb=hb, dtype=dtype)
+        logits_ref[pl.ds(r, 1), :] = logits[None, :]
+        return carry
+
+    jax.lax.fori_loop(0, rows, body, 0)
+
+
+def _grad_kernel(hxp_ref, ha_ref, hxn_ref, *refs, n_layers, n_valid, jp, nb, hb, rows, dtype):
+    n_w = n_layers - 1
+    w_refs, b_refs, wout_ref = refs[:n_w], refs[n_w:2 * n_w], refs[2 * n_w]
+    out = refs[2 * n_w + 1:]
+    loss_ref, dha_ref, dhxp_ref, dhxn_ref, dwout_ref = out[:5]
+    db_refs, store_refs = out[5:5 + n_w], out[5 + n_w:]  # store: (h_{l-1}, dz_l) per layer l >= 1
+    cols = [pl.ds(c * hb, hb) for c in range(nb)]
+    j = jax.lax.broadcasted_iota(jnp.int32, (jp, 1), 0)
+    first, valid = j == 0, j < n_valid
+
+    def body(r, carry):
+        losses, dhxn, db, dwout = carry
+        zs, hs, o = _row_forward(r, hxp_ref, ha_ref, hxn_ref, w_refs, b_refs, wout_ref,
+                                 jp=jp, nb=nb, hb=hb, dtype=dtype)
+        o = jnp.where(valid[:, 0], o, -jnp.inf)
+        m = jnp.max(o)
+        e = jnp.exp(o - m)
+        s = jnp.sum(e)
+        o0 = jnp.sum(jnp.where(first[:, 0], o, 0.0))
+        losses = jnp.where(jax.lax.broadcasted_iota(jnp.int32, (rows,), 0) == r, m + jnp.log(s) - o0, losses)
+        g = (e / s - jnp.where(first[:, 0], 1.0, 0.0))[:, None]  # d loss_r / d logits, (JP, 1)
+        dwout = [dwout[c] + jnp.sum(hs[-1][c] * g, axis=0) for c in range(nb)]
+        dz = [g * wout_ref[cols[c]][None, :] * _silu(zs[-1][c])[1] for c in range(nb)]
+        rows_out = pl.ds(r * jp, jp)
+        for layer in range(n_layers - 1, 0, -1):
+            w = w_refs[layer - 1]
+            h_ref, dz_ref = store_refs[2 * (layer - 1)], store_refs[2 * (layer - 1) + 1]
+            for c in range(nb):
+                h_ref[rows_out, cols[c]] = hs[layer - 1][c].astype(h_ref.dtype)
+                dz_ref[rows_out, cols[c]] = dz[c].astype(dz_ref.dtype)
+            db[layer - 1] = [db[layer - 1][c] + jnp.sum(dz[c], axis=0) for c in range(nb)]
+            dz = [sum(jnp.dot(dz[c].astype(dtype), w[cols[k], cols[c]].T, preferred_element_type=jnp.float32)
+                      for c in range(nb)) * _silu(zs[layer - 1][k])[1] for k in range(nb)]
+        for c in range(nb):
+            dha_ref[pl.ds(r, 1), cols[c]] = jnp.sum(dz[c], axis=0)[None, :]
+            dhxp_ref[pl.ds(r, 1), cols[c]] = jnp.sum(jnp.where(first, dz[c], 0.0), axis=0)[None, :]
+        dhxn = [dhxn[c] + jnp.where(first, 0.0, dz[c]) for c in range(nb)]
+        return losses, dhxn, db, dwout
+
+    zero_h = [jnp.zeros((hb,), jnp.float32) for _ in range(nb)]
+    init = (jnp.zeros((rows,), jnp.float32), [jnp.zeros((jp, hb), jnp.float32) for _ in range(nb)],
+            [list(zero_h) for _ in range(n_w)], list(zero_h))
+    losses, dhxn, db, dwout = jax.lax.fori_loop(0, rows, body, init)
+    loss_ref[...] = losses
+    for c in range(nb):
+        dhxn_ref[:, cols[c]] = dhxn[c]
+        dwout_ref[cols[c]] = dwout[c]
+        for layer in range(n_w):
+            db_refs[layer][cols[c]] = db[layer][c]
+
+
+def _call(kernel_fn, inputs, out_shape, out_specs, n_layers, batch, jp, tuning: Tuning, dtype, **kw):
+    h = inputs[0].shape[1]
+    rows = min(tuning.rows, batch & -batch)  # a power of two that divides the batch
+    hb = min(tuning.block, h)
+    full2, full1 = pl.BlockSpec((h, h), lambda g: (0, 0)), pl.BlockSpec((h,), lambda g: (0,))
+    in_specs = ([pl.BlockSpec((rows, h), lambda g: (g, 0))] * 2 + [pl.BlockSpec((jp, h), lambda g: (0, 0))]
+                + [full2] * (n_layers - 1) + [full1] * (n_layers - 1) + [full1])
+    interpret = jax.default_backend() != "gpu"
+    params = None if interpret or plgpu is None else plgpu.CompilerParams(num_warps=tuning.warps, num_stages=1)
+    kernel = functools.partial(kernel_fn, n_layers=n_layers, jp=jp, nb=h // hb, hb=hb, rows=rows, dtype=dtype, **kw)
+    return pl.pallas_call(kernel, grid=(batch // rows,), in_specs=in_specs, out_shape=out_shape,
+                          out_specs=out_specs(rows, h), interpret=interpret, compiler_params=params,
+                          name=kernel_fn.__name__.strip("_"))(*inputs)
+
+
+def _prepare(params: dict, hidden, x_pos, a, x_neg, dtype):
+    """The XLA side: the factorised first layer and the weights in the matmul dtype.
+    Returns (hxp (B, H), ha (B, H), hxn (JP, H) with row 0 and the padding zero), the hidden
+    weights and biases, the output weight (H,) and bias ()."""
+    p = params["params"]["mlp"]
+    n_layers = len(hidden)
+    k0, b0 = p["hidden_0"]["kernel"], p["hidden_0"]["bias"]
+    n_x = x_pos.shape[-1]
+    wx, wa = k0[:n_x].astype(dtype), k0[n_x:].astype(dtype)
+    f32 = jnp.float32
+    hxp = jnp.dot(x_pos.astype(dtype), wx, preferred_element_type=f32)
+    ha = jnp.dot(a.astype(dtype), wa, preferred_element_type=f32) + b0
+    hxn = jnp.dot(x_neg.astype(dtype), wx, preferred_element_type=f32)
+    jp = padded_candidates(x_neg.shape[0])
+    hxn = jnp.pad(hxn, ((1, jp - 1 - x_neg.shape[0]), (0, 0)))
+    ws = tuple(p[f"hidden_{i}"]["kernel"].astype(dtype) for i in range(1, n_layers))
+    bs = tuple(p[f"hidden_{i}"]["bias"].astype(f32) for i in range(1, n_layers))
+    return hxp, ha, hxn, ws, bs, p["out"]["kernel"][:, 0].astype(f32), p["out"]["bias"][0]
+
+
+def critic_pair_logits(params: dict, hidden, x_pos, a, x_neg, dtype=jnp.float32, tuning: Tuning = Tuning()):
+    """Logits (B, 1 + N) as networks.critic_pair_logits, from the forward kernel."""
+    check_shapes(hidden)
+    hxp, ha, hxn, ws, bs, wout, bout = _prepare(params, hidden, x_pos, a, x_neg, jnp.dtype(dtype))
+    return _logits(len(hidden), jnp.dtype(dtype), tuning, hxp, ha, hxn, ws, bs, wout)[:, :x_neg.shape[0] + 1] + bout
+
+
+def _logits(n_layers, dtype, tuning, hxp, ha, hxn, ws, bs, wout):
+    """(B, JP) logits without the output bias, from the forward kernel."""
+    batch, jp = hxp.shape[0], hxn.shape[0]
+    return _call(_forward_kernel, (hxp, ha, hxn, *ws, *bs, wout), jax.ShapeDtypeStruct((batch, jp), jnp.float32),
+                 lambda rows, h: pl.BlockSpec((rows, jp), lambda g: (g, 0)), n_layers, batch, jp, tuning, dtype)
+
+
+def infonce(params: dict, hidden, x_pos, a, x_neg, dtype=jnp.float32, tuning: Tuning = Tuning()):
+    """Mean InfoNCE cross-entropy of the positive, with the fused forward+backward kernel."""
+    check_shapes(hidden)
+    dtype = jnp.dtype(dtype)
+    hxp, ha, hxn, ws, bs, wout, _ = _prepare(params, hidden, x_pos, a, x_neg, dtype)
+    return _fused_loss((len(hidden), x_neg.shape[0] + 1, dtype.name, tuning), hxp, ha, hxn, ws, bs, wout)
+
+
+def _grad_outputs(n_layers, batch, jp, h, dtype, rows):
+    programs = batch // rows
+    shapes = ([(batch,), (batch, h), (batch, h), (programs, jp, h), (programs, h)]
+              + [(programs, h)] * (n_layers - 1) + [(batch * jp, h)] * (2 * (n_layers - 1)))
+    dtypes = [jnp.float32] * (5 + n_layers - 1) + [dtype] * (2 * (n_layers - 1))
+    specs = ([pl.BlockSpec((rows,), lambda g: (g,)), pl.BlockSpec((rows, h), lambda g: (g, 0)),
+              pl.BlockSpec((rows, h), lambda g: (g, 0)), pl.BlockSpec((None, jp, h), lambda g: (g, 0, 0)),
+              pl.BlockSpec((None, h), lambda g: (g, 0))] + [pl.BlockSpec((None, h), lambda g: (g, 0))] * (n_layers - 1)
+             + [pl.BlockSpec((rows * jp, h), lambda g: (g, 0))] * (2 * (n_layers - 1)))
+    return [jax.ShapeDtypeStruct(s, d) for s, d in zip(shapes, dtypes)], specs
+
+
+def _fused_grads(static, hxp, ha, hxn, ws, bs, wout):
+    """Per-row losses and the gradients of their sum with respect to every kernel input."""
+    n_layers, n_valid, dtype, tuning = static
+    dtype = jnp.dtype(dtype)
+    batch, h = hxp.shape
+    jp = hxn.shape[0]
+    rows = min(tuning.rows, batch & -batch)
+    shapes, specs = _grad_outputs(n_layers, batch, jp, h, dtype, rows)
+    out = _call(_grad_kernel, (hxp, ha, hxn, *ws, *bs, wout), shapes, lambda _r, _h: specs,
+                n_layers, batch, jp, tuning, dtype, n_valid=n_valid)
+    n_w = n_layers - 1
+    losses, dha, dhxp, dhxn, dwout = out[:5]
+    dbs, stores = out[5:5 + n_w], out[5 + n_w:]
+    dws = tuple(jax.lax.dot_general(stores[2 * i], stores[2 * i + 1], (((0,), (0,)), ((), ())),
+                                    preferred_element_type=jnp.float32).astype(ws[i].dtype) for i in range(n_w))
+    grads = (dhxp, dha, dhxn.sum(0), dws, tuple(d.sum(0) for d in dbs), dwout.sum(0))
+    return losses, grads
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
+def _fused_loss(static, hxp, ha, hxn, ws, bs, wout):
+    n_layers, n_valid, dtype, tuning = static
+    logits = _logits(n_layers, jnp.dtype(dtype), tuning, hxp, ha, hxn, ws, bs, wout)[:, :n_valid]
+    return -jnp.mean(jax.nn.log_softmax(logits, axis=-1)[:, 0])
+
+
+def _fused_loss_fwd(static, hxp, ha, hxn, ws, bs, wout):
+    losses, grads = _fused_grads(static, hxp, ha, hxn, ws, bs, wout)
+    return jnp.mean(losses), grads
+
+
+def _fused_loss_bwd(static, grads, ct):
+    scale = ct / grads[0].shape[0]  # the loss is the mean over the batch's rows
+    return jax.tree_util.tree_map(lambda g: (g * scale).astype(g.dtype), grads)
+
+
+_fused_loss.defvjp(_fused_loss_fwd, _fused_loss_bwd)

@@ -1,0 +1,110 @@
+"""The fused InfoNCE critic kernel (Pallas, interpret mode on the CPU) against the XLA path."""
+
+import dataclasses
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from liftjax import config, emg
+from liftjax.emg import pretraining_set
+from liftjax.errors import UserError
+from liftjax.lift import critic_kernel, losses
+from liftjax.lift.losses import LossConfig
+from liftjax.lift.networks import critic_pair_logits
+from liftjax.lift.pretrain import init_params, networks
+
+MAD = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "MyoArmbandDataset"
+RTOL = 1e-3
+
+
+def _close(got, want, what):
+    """Relative to the largest magnitude of the reference (per array)."""
+    for (path, w), g in zip(jax.tree_util.tree_leaves_with_path(want), jax.tree_util.tree_leaves(got)):
+        scale = max(float(jnp.max(jnp.abs(w))), 1e-6)
+        err = float(jnp.max(jnp.abs(jnp.asarray(g, jnp.float32) - jnp.asarray(w, jnp.float32)))) / scale
+        assert err <= RTOL, f"{what}{jax.tree_util.keystr(path)}: relative error {err:.2e}"
+
+
+def _inputs(seed, b, n):
+    rng = np.random.default_rng(seed)
+    return [jnp.asarray(v, jnp.float32) for v in (rng.normal(size=(b, 8)), rng.uniform(-1, 1, (b, 3)),
+                                                  rng.normal(size=(n, 8)))]
+
+
+@pytest.mark.parametrize("hidden,batch,n_neg,tuning", [
+    ((32, 32, 32), 8, 7, critic_kernel.Tuning(rows=4, block=16)),  # JP = 16, two programs
+    ((16, 16), 6, 20, critic_kernel.Tuning(rows=8, block=16)),  # JP = 32 with padding, rows = 2
+])
+def test_logits_loss_and_gradients_match_xla(hidden, batch, n_neg, tuning):
+    params = init_params(jax.random.PRNGKey(0), LossConfig(hidden=hidden, n_negatives=n_neg))["critic"]
+    x, a, xn = _inputs(1, batch, n_neg)
+    _close(critic_kernel.critic_pair_logits(params, hidden, x, a, xn, tuning=tuning),
+           critic_pair_logits(params, hidden, x, a, xn), "logits")
+
+    def xla(p, x, a, xn):
+        return -jnp.mean(jax.nn.log_softmax(critic_pair_logits(p, hidden, x, a, xn), -1)[:, 0])
+
+    def fused(p, x, a, xn):
+        return critic_kernel.infonce(p, hidden, x, a, xn, tuning=tuning)
+
+    want = jax.value_and_grad(xla, argnums=(0, 1, 2, 3))(params, x, a, xn)
+    got = jax.value_and_grad(fused, argnums=(0, 1, 2, 3))(params, x, a, xn)
+    _close(got[0], want[0], "loss")
+    # the output bias cancels in the softmax: its true gradient is 0 (XLA leaves rounding noise)
+    want_g = jax.tree_util.tree_map(lambda v: v, want[1])
+    want_g[0]["params"]["mlp"]["out"]["bias"] = jnp.zeros_like(want_g[0]["params"]["mlp"]["out"]["bias"])
+    _close(got[1], want_g, "grad")
+    assert float(jnp.max(jnp.abs(want[1][0]["params"]["mlp"]["out"]["bias"]))) < 1e-5
+
+
+def test_vmap_over_cells_equals_separate_calls():
+    hidden, cfg = (16, 16, 16), LossConfig(hidden=(16, 16, 16), n_negatives=9)
+    params = jax.vmap(lambda k: init_params(k, cfg)["critic"])(jax.random.split(jax.random.PRNGKey(2), 3))
+    xs = [jnp.stack(v) for v in zip(*[_inputs(s, 4, 9) for s in range(3)])]
+    grad = jax.value_and_grad(lambda p, x, a, xn: critic_kernel.infonce(p, hidden, x, a, xn), argnums=(0, 2))
+    batched = jax.jit(jax.vmap(grad))(params, *xs)
+    for i in range(3):
+        one = jax.jit(grad)(jax.tree_util.tree_map(lambda v: v[i], params), *(v[i] for v in xs))
+        _close(jax.tree_util.tree_map(lambda v: v[i], batched), one, f"cell {i}")
+
+
+def test_real_batch_pretraining_gradients_match_xla():
+    """A labelled batch of the pre-training set (the Myo Armband Dataset where it is beside the
+    project, else the synthetic stand-in) through the whole pre-training loss."""
+    data = emg.load(MAD if MAD.is_dir() else None)
+    ps = pretraining_set.build(jax.random.PRNGKey(0), data, pretraining_set.default_split(data), n_augment=0)
+    x, y = ps.normalizer(ps.train_x[:64]), ps.train_y[:64]
+    xn = ps.normalizer(ps.train_x[100:150])
+    cfg = LossConfig(hidden=(32, 32, 32), n_negatives=50)
+    params = init_params(jax.random.PRNGKey(3), cfg)
+    decoder, _ = networks(cfg)
+
+    def grads(c):
+        loss = lambda p: losses.pretrain_loss(p, decoder, c, x, y, xn, jax.random.PRNGKey(4))[0]  # noqa: E731
+        return jax.value_and_grad(loss)(params)
+
+    want = grads(cfg)
+    want[1]["critic"]["params"]["mlp"]["out"]["bias"] *= 0
+    _close(grads(dataclasses.replace(cfg, critic_kernel="fused")), want, "pretrain")
+
+
+def test_bfloat16_matmuls_stay_close():
+    hidden = (32, 32, 32)
+    params = init_params(jax.random.PRNGKey(5), LossConfig(hidden=hidden, n_negatives=15))["critic"]
+    x, a, xn = _inputs(6, 8, 15)
+    f32 = critic_kernel.infonce(params, hidden, x, a, xn)
+    xla16 = -jnp.mean(jax.nn.log_softmax(critic_pair_logits(params, hidden, x, a, xn, jnp.bfloat16), -1)[:, 0])
+    fused16 = critic_kernel.infonce(params, hidden, x, a, xn, jnp.bfloat16)
+    assert abs(float(fused16) - float(f32)) < 1e-2 and abs(float(fused16) - float(xla16)) < 1e-2
+
+
+def test_config_switch_and_shape_errors():
+    cell = config.resolve({"critic_kernel": "fused"})
+    assert config.loss_config(cell).critic_kernel == "fused"
+    with pytest.raises(UserError, match="power-of-two"):
+        config.loss_config(config.resolve({"critic_kernel": "fused", "hidden": [64, 32]}))
+    with pytest.raises(UserError, match="critic_kernel"):
+        config.resolve({"critic_kernel": "triton"})
