@@ -15,7 +15,8 @@ EMG features x, and the decoder's mode u drives the env. Samples aggregate over 
 (or only the latest are kept); then min(max_steps, epochs x ceil(train_ratio x n / batch))
 Adam steps (the original's Lightning schedule: `epochs` passes over a random train_ratio
 share of the samples, capped at max_steps) continue from the previous session's weights.
-A final rollout is the validation. Between sessions b and alpha may drift (Gaussian, with
+All sessions run one compiled session body (a scan over sessions; each session's step count is
+a traced loop bound), so compile time does not grow with n_sessions. A final rollout is the validation. Between sessions b and alpha may drift (Gaussian, with
 an offset and a std, clipped to their ranges: the original's noise_drift / alpha_drift).
 
 `metrics` has a leading axis of n_sessions + 1 (the sessions, then the validation): intent MAE
@@ -95,12 +96,6 @@ def hparams(beta=0.5, lam=0.5, copy_teacher=0.0, lr=1e-3) -> dict:
             "copy_teacher": jnp.asarray(copy_teacher, jnp.float32), "lr": jnp.asarray(lr, jnp.float32)}
 
 
-def _finite_mean(v: jax.Array) -> jax.Array:
-    """Mean over the finite entries (skipped, non-finite steps are left out); 0 if none."""
-    ok = jnp.isfinite(v)
-    return jnp.sum(jnp.where(ok, v, 0.0)) / jnp.maximum(jnp.sum(ok), 1)
-
-
 def _stats_finite(stats: dict) -> jax.Array:
     return jnp.all(jnp.asarray([jnp.isfinite(v) for v in stats.values()]))
 
@@ -147,52 +142,64 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pre
                  "teacher_mae": jnp.mean(jnp.abs(teacher_a - intended))}
         return (flat(obs), flat(x), flat(intended)), stats
 
-    def train_session(key, params, buf_x, buf_obs, n_valid: int, n_steps: int, hp):
-        """n_steps guarded Adam steps on a random train_ratio share of the first n_valid rows."""
+    def train_session(key, params, buf_x, buf_obs, n_valid, n_train, n_steps, hp):
+        """n_steps guarded Adam steps on a random n_train share of the first n_valid buffer rows
+        (all three traced int32 scalars, so every session runs the same compiled loop)."""
         k_perm, k_steps = jax.random.split(key)
-        n_train = max(1, int(cfg.train_ratio * n_valid))
-        train_idx = jax.random.permutation(k_perm, n_valid)[:n_train]
-        opt_state = tx.init(params)
+        # a random order of the valid rows (the others sort last); its first n_train are the share
+        order = jnp.argsort(jnp.where(jnp.arange(capacity) < n_valid, jax.random.uniform(k_perm, (capacity,)), 2.0))
 
-        def step(carry, key):
-            params, opt_state, diverged = carry
-            k_ft, k_pt, k_loss = jax.random.split(key, 3)
-            rows = train_idx[jax.random.randint(k_ft, (cfg.batch_size,), 0, n_train)]
+        def step(i, carry):
+            params, opt_state, diverged, sums, counts = carry
+            k_ft, k_pt, k_loss = jax.random.split(jax.random.fold_in(k_steps, i), 3)
+            rows = order[jax.random.randint(k_ft, (cfg.batch_size,), 0, n_train)]
             pt_rows = jax.random.randint(k_pt, (cfg.batch_size,), 0, pt_x.shape[0])
             ft, pt = (buf_x[rows], buf_obs[rows]), (pt_x[pt_rows], pt_y[pt_rows])
             (loss, parts), grads = jax.value_and_grad(finetune_loss, has_aux=True)(
                 params, decoder, cfg.loss, teacher_log_prob, ft, pt, hp, k_loss)
             params, opt_state, finite = optim.apply(tx, params, opt_state, grads, loss, hp["lr"])
-            return (params, opt_state, diverged | ~finite), parts
+            ok = {k: jnp.isfinite(v) for k, v in parts.items()}
+            sums = {k: sums[k] + jnp.where(ok[k], parts[k], 0.0) for k in sums}
+            counts = {k: counts[k] + ok[k] for k in counts}
+            return params, opt_state, diverged | ~finite, sums, counts
 
-        (params, _, diverged), parts = jax.lax.scan(step, (params, opt_state, jnp.zeros((), bool)),
-                                                    jax.random.split(k_steps, n_steps))
-        losses = {k: _finite_mean(v) for k, v in parts.items()}
+        zeros = {k: jnp.zeros(()) for k in LOSS_KEYS}
+        params, _, diverged, sums, counts = jax.lax.fori_loop(
+            0, n_steps, step, (params, tx.init(params), jnp.zeros((), bool), zeros, dict(zeros)))
+        losses = {k: sums[k] / jnp.maximum(counts[k], 1) for k in LOSS_KEYS}  # mean over the finite steps
         return params, losses, diverged
 
+    sizes = cfg.session_sizes()
+    schedule = {"n_valid": sizes, "n_train": [max(1, int(cfg.train_ratio * n)) for n in sizes],
+                "n_steps": cfg.session_steps(),
+                "start": [s * cfg.samples_per_session if cfg.aggregate else 0 for s in range(cfg.n_sessions)]}
+
     def finetune(key, user: SimUser, hp: dict) -> dict:
-        params = pretrained
-        buf_x = jnp.zeros((capacity, 8))
-        buf_obs = jnp.zeros((capacity, envs.fetch_reach.OBS_SIZE))
-        diverged = jnp.zeros((), bool)
-        per_session = []
         keys = jax.random.split(key, cfg.n_sessions + 1)
-        for s, (n_valid, n_steps) in enumerate(zip(cfg.session_sizes(), cfg.session_steps())):
-            k_roll, k_train, k_drift_b, k_drift_a = jax.random.split(keys[s], 4)
-            (obs, x, _), stats = rollout(k_roll, params, user)
+
+        def session(carry, xs):
+            params, buf_x, buf_obs, diverged, b, alpha = carry
+            k_roll, k_train, k_drift_b, k_drift_a = jax.random.split(xs["key"], 4)
+            here = user.replace(b=b, alpha=alpha)
+            (obs, x, _), stats = rollout(k_roll, params, here)
             diverged = diverged | ~_stats_finite(stats)
-            start = s * cfg.samples_per_session if cfg.aggregate else 0
-            buf_x = jax.lax.dynamic_update_slice(buf_x, x, (start, 0))
-            buf_obs = jax.lax.dynamic_update_slice(buf_obs, obs, (start, 0))
-            params, losses, div = train_session(k_train, params, buf_x, buf_obs, n_valid, n_steps, hp)
+            buf_x = jax.lax.dynamic_update_slice(buf_x, x, (xs["start"], 0))
+            buf_obs = jax.lax.dynamic_update_slice(buf_obs, obs, (xs["start"], 0))
+            params, losses, div = train_session(k_train, params, buf_x, buf_obs, xs["n_valid"], xs["n_train"],
+                                                xs["n_steps"], hp)
             diverged = diverged | div
-            per_session.append({**stats, **losses, "diverged": diverged, "b": user.b, "alpha": user.alpha})
-            user = user.replace(b=_drift(k_drift_b, user.b, cfg.noise_drift, cfg.noise_range),
-                                alpha=_drift(k_drift_a, user.alpha, cfg.alpha_drift, cfg.alpha_range))
-        _, stats = rollout(keys[-1], params, user)
+            out = {**stats, **losses, "diverged": diverged, "b": b, "alpha": alpha}
+            b = _drift(k_drift_b, b, cfg.noise_drift, cfg.noise_range)
+            alpha = _drift(k_drift_a, alpha, cfg.alpha_drift, cfg.alpha_range)
+            return (params, buf_x, buf_obs, diverged, b, alpha), out
+
+        init = (pretrained, jnp.zeros((capacity, 8)), jnp.zeros((capacity, envs.fetch_reach.OBS_SIZE)),
+                jnp.zeros((), bool), jnp.asarray(user.b, jnp.float32), jnp.asarray(user.alpha, jnp.float32))
+        xs = {"key": keys[:-1], **{k: jnp.asarray(v, jnp.int32) for k, v in schedule.items()}}
+        (params, _, _, diverged, b, alpha), sessions = jax.lax.scan(session, init, xs)
+        _, stats = rollout(keys[-1], params, user.replace(b=b, alpha=alpha))
         diverged = diverged | ~_stats_finite(stats)
-        zeros = {k: jnp.zeros(()) for k in LOSS_KEYS}
-        per_session.append({**stats, **zeros, "diverged": diverged, "b": user.b, "alpha": user.alpha})
-        return jax.tree_util.tree_map(lambda *v: jnp.stack(v), *per_session)
+        val = {**stats, **{k: jnp.zeros(()) for k in LOSS_KEYS}, "diverged": diverged, "b": b, "alpha": alpha}
+        return jax.tree_util.tree_map(lambda v, last: jnp.concatenate([v, last[None]]), sessions, val)
 
     return finetune
