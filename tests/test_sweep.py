@@ -163,6 +163,16 @@ def test_kill_and_resume_loses_nothing(tiny, reference, tmp_path):
     assert sum(c.get("resumed", False) for c in run["timings"]["programs"][0]["chunks"]) == len(done)
 
 
+def test_reuse_pretrained_from_another_run(tiny, reference, tmp_path):
+    out = tmp_path / "reused"
+    r = run_cli("sweep", str(tiny), "--out", str(out), "--chunk", "4", "--reuse-pretrained", str(reference))
+    assert r.returncode == 0, r.stderr
+    assert f"pre-trained decoder loaded from {reference}" in r.stdout + r.stderr
+    assert not (out / "pretrained").exists()
+    run = json.loads((out / "run.json").read_text())
+    assert run["timings"]["programs"][0]["pretrained"]["cache"].startswith(str(reference))
+
+
 def test_other_sweep_into_same_dir_refused(reference, tmp_path):
     other = tmp_path / "other.yaml"
     other.write_text(TINY.replace("[0.0, 1.0]", "[0.5]"))
