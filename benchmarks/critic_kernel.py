@@ -26,7 +26,7 @@ import jax.numpy as jnp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
-from benchmarks.lift_throughput import PEAK_TFLOPS, critic_flops  # noqa: E402
+from benchmarks.lift_throughput import critic_flops, peak_tflops  # noqa: E402
 from liftjax.lift import critic_kernel, losses  # noqa: E402
 from liftjax.lift.losses import LossConfig  # noqa: E402
 from liftjax.lift.pretrain import init_params  # noqa: E402
@@ -90,8 +90,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     args = p.parse_args()
-    kind = jax.devices()[0].device_kind
-    peak = next((v for k, v in PEAK_TFLOPS.items() if k in kind), None)
+    peak = peak_tflops()
     flops = critic_flops(LossConfig(n_negatives=N_NEG), BATCH)
     rows, checks = [], []
     payload = {"batch": BATCH, "n_negatives": N_NEG, "hidden": [256, 256, 256], "critic_gflop_per_step": flops / 1e9,

@@ -29,6 +29,12 @@ from liftjax.lift.pretrain import init_params, networks  # noqa: E402
 PEAK_TFLOPS = {"H100": {"float32": 494.7, "bfloat16": 989.4}, "H200": {"float32": 494.7, "bfloat16": 989.4}}
 
 
+def peak_tflops() -> dict | None:
+    """The dense peak (TFLOP/s per matmul dtype) of device 0, where we know it."""
+    kind = jax.devices()[0].device_kind
+    return next((v for k, v in PEAK_TFLOPS.items() if k in kind), None)
+
+
 def critic_flops(loss: LossConfig, batch: int) -> float:
     h = loss.hidden
     macs = (8 + 3) * h[0] + sum(a * b for a, b in zip(h[:-1], h[1:])) + h[-1]
@@ -69,8 +75,7 @@ def main() -> None:
     p.add_argument("--dtypes", nargs="+", default=["float32", "bfloat16"])
     p.add_argument("--kernels", nargs="+", default=["xla"], choices=["xla", "fused"], help="critic_kernel")
     args = p.parse_args()
-    kind = jax.devices()[0].device_kind
-    peak = next((v for k, v in PEAK_TFLOPS.items() if k in kind), None)
+    peak = peak_tflops()
     rows: list[dict] = []
     payload = {"batch": 256, "n_negatives": 50, "hidden": [256, 256, 256], "peak_tflops_assumed": peak,
                "results": rows}

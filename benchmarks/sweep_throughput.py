@@ -22,9 +22,14 @@ import jax
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
-from benchmarks.lift_throughput import PEAK_TFLOPS, critic_flops  # noqa: E402
+from benchmarks.lift_throughput import critic_flops, peak_tflops  # noqa: E402
 from liftjax import config  # noqa: E402
 from liftjax.sweep import engine, sweepfile  # noqa: E402
+
+
+def _summed(timings: dict, key: str) -> float:
+    """A per-program time (compile_s, prepare_s) summed over a run's programs."""
+    return sum(pr.get(key, 0.0) for pr in timings["programs"])
 
 
 def main() -> None:
@@ -59,19 +64,18 @@ def main() -> None:
         t = info["timings"]
         payload["vectorised"] = {"wall_s": t["total_s"], "programs": t["programs"], "out": str(vec_out),
                                  "from_earlier_run": bool(args.vectorised_run)}
-        kind = jax.devices()[0].device_kind
-        peak = next((v for k, v in PEAK_TFLOPS.items() if k in kind), None)
+        peak = peak_tflops()
         payload["critic_tflops_end_to_end"] = flops / t["total_s"] / 1e12
         if peak:
             dtype = cells[0]["matmul_dtype"]
             payload["fraction_of_dense_peak_end_to_end"] = payload["critic_tflops_end_to_end"] / peak[dtype]
         k = min(args.serial_cells, len(cells))
         sub = dataclasses.replace(sweep, cells=cells[:k])
-        prepare_s = sum(pr.get("prepare_s", 0.0) for pr in t["programs"])
+        prepare_s = _summed(t, "prepare_s")
         info = engine.run(sub, Path(tmp) / "serial", serial=True, reuse_pretrained=vec_out)
         t = info["timings"]
-        compile_s = sum(pr.get("compile_s", 0.0) for pr in t["programs"])
-        per_cell = (t["total_s"] - compile_s - sum(pr.get("prepare_s", 0.0) for pr in t["programs"])) / k
+        compile_s = _summed(t, "compile_s")
+        per_cell = (t["total_s"] - compile_s - _summed(t, "prepare_s")) / k
         # the serial grid pays the same one-off pre-training as the vectorised run
         payload["serial"] = {"cells_run": k, "wall_s": t["total_s"], "compile_s": compile_s,
                              "per_cell_s": per_cell, "pretraining_s": prepare_s,

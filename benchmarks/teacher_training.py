@@ -27,8 +27,7 @@ from liftjax.users.policy import Policy, UserType, make_networks  # noqa: E402
 from liftjax.users.sac import SACConfig  # noqa: E402
 
 
-def teacher_quality(path: Path, episodes: int = 1000) -> dict:
-    params, meta = checkpoint.load(path)
+def teacher_quality(params, meta: dict, episodes: int = 1000) -> dict:
     env = envs.UserNoise(envs.make("FetchReach", robot=meta["robot"], episode_length=50))
     policy = Policy(make_networks(meta["obs_size"], meta["hidden"]))
     teacher = UserType(jnp.zeros(()), jnp.zeros(()), jnp.ones(()))
@@ -56,9 +55,9 @@ def main() -> None:
     if args.record:
         rows = []
         for path in args.record:
-            meta = checkpoint.load(path)[1]
+            params, meta = checkpoint.load(path)
             rows.append({"checkpoint": path, "trained_by": args.trained_by, "robot": meta["robot"],
-                         "config": meta["config"], **meta["training"], "teacher_eval": teacher_quality(Path(path)),
+                         "config": meta["config"], **meta["training"], "teacher_eval": teacher_quality(params, meta),
                          "evaluated_on": common.device_name()})
             print(json.dumps(rows[-1]), flush=True)
         common.write(args.name or f"teacher_training_{meta['robot']}", {"results": rows})
@@ -70,7 +69,7 @@ def main() -> None:
         path = Path(args.out) / f"teacher_{args.robot}_{steps}"
         for record in train(cfg, path, 0, args.seeds):
             rows.append({"robot": args.robot, "n_envs": args.envs, "utd": 1.0, "reward_scaling": args.reward_scaling,
-                         **record, "teacher_eval": teacher_quality(Path(record["checkpoint"]))})
+                         **record, "teacher_eval": teacher_quality(*checkpoint.load(record["checkpoint"]))})
             print(json.dumps(rows[-1]), flush=True)
         common.write(f"teacher_training_{args.robot}", {"results": rows})
 

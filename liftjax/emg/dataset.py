@@ -143,8 +143,7 @@ def check(root: str | Path) -> None:
     """Fails (UserError naming the path) unless root is a MAD folder or a feature export."""
     root = Path(root).expanduser()
     if root.suffix == ".npz":
-        if not root.is_file():
-            raise UserError(f"EMG feature export not found: {root}")
+        _require_export(root)
     else:
         list_people(root)
 
@@ -171,9 +170,13 @@ def export(data: EMGData, path: str | Path) -> Path:
     return path
 
 
-def load_export(path: Path) -> EMGData:
+def _require_export(path: Path) -> None:
     if not path.is_file():
         raise UserError(f"EMG feature export not found: {path}")
+
+
+def load_export(path: Path) -> EMGData:
+    _require_export(path)
     try:
         z = np.load(path)
         names, lengths = z["names"].tolist(), z["lengths"]

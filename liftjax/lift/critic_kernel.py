@@ -147,10 +147,12 @@ def _grad_kernel(hxp_ref, ha_ref, hxn_ref, *refs, n_layers, n_valid, jp, nb, hb,
             db_refs[layer][cols[c]] = db[layer][c]
 
 
-def _call(kernel_fn, inputs, out_shape, out_specs, n_layers, batch, jp, tuning: Tuning, dtype, **kw):
-    h = inputs[0].shape[1]
+def _call(kernel_fn, inputs, outputs, n_layers, jp, tuning: Tuning, dtype, **kw):
+    """Runs kernel_fn over programs of `rows` batch rows; outputs(rows) -> (out_shape, out_specs)."""
+    batch, h = inputs[0].shape
     rows = min(tuning.rows, batch & -batch)  # a power of two that divides the batch
     hb = min(tuning.block, h)
+    out_shape, out_specs = outputs(rows)
     full2, full1 = pl.BlockSpec((h, h), lambda g: (0, 0)), pl.BlockSpec((h,), lambda g: (0,))
     in_specs = ([pl.BlockSpec((rows, h), lambda g: (g, 0))] * 2 + [pl.BlockSpec((jp, h), lambda g: (0, 0))]
                 + [full2] * (n_layers - 1) + [full1] * (n_layers - 1) + [full1])
@@ -158,7 +160,7 @@ def _call(kernel_fn, inputs, out_shape, out_specs, n_layers, batch, jp, tuning: 
     params = None if interpret or plgpu is None else plgpu.CompilerParams(num_warps=tuning.warps, num_stages=1)
     kernel = functools.partial(kernel_fn, n_layers=n_layers, jp=jp, nb=h // hb, hb=hb, rows=rows, dtype=dtype, **kw)
     return pl.pallas_call(kernel, grid=(batch // rows,), in_specs=in_specs, out_shape=out_shape,
-                          out_specs=out_specs(rows, h), interpret=interpret, compiler_params=params,
+                          out_specs=out_specs, interpret=interpret, compiler_params=params,
                           name=kernel_fn.__name__.strip("_"))(*inputs)
 
 
@@ -192,8 +194,9 @@ def critic_pair_logits(params: dict, hidden, x_pos, a, x_neg, dtype=jnp.float32,
 def _logits(n_layers, dtype, tuning, hxp, ha, hxn, ws, bs, wout):
     """(B, JP) logits without the output bias, from the forward kernel."""
     batch, jp = hxp.shape[0], hxn.shape[0]
-    return _call(_forward_kernel, (hxp, ha, hxn, *ws, *bs, wout), jax.ShapeDtypeStruct((batch, jp), jnp.float32),
-                 lambda rows, h: pl.BlockSpec((rows, jp), lambda g: (g, 0)), n_layers, batch, jp, tuning, dtype)
+    outputs = lambda rows: (jax.ShapeDtypeStruct((batch, jp), jnp.float32),  # noqa: E731
+                            pl.BlockSpec((rows, jp), lambda g: (g, 0)))
+    return _call(_forward_kernel, (hxp, ha, hxn, *ws, *bs, wout), outputs, n_layers, jp, tuning, dtype)
 
 
 def infonce(params: dict, hidden, x_pos, a, x_neg, dtype=jnp.float32, tuning: Tuning = Tuning()):
@@ -205,6 +208,7 @@ def infonce(params: dict, hidden, x_pos, a, x_neg, dtype=jnp.float32, tuning: Tu
 
 
 def _grad_outputs(n_layers, batch, jp, h, dtype, rows):
+    """The grad kernel's (out_shape, out_specs) for programs of `rows` rows."""
     programs = batch // rows
     shapes = ([(batch,), (batch, h), (batch, h), (programs, jp, h), (programs, h)]
               + [(programs, h)] * (n_layers - 1) + [(batch * jp, h)] * (2 * (n_layers - 1)))
@@ -222,10 +226,9 @@ def _fused_grads(static, hxp, ha, hxn, ws, bs, wout):
     dtype = jnp.dtype(dtype)
     batch, h = hxp.shape
     jp = hxn.shape[0]
-    rows = min(tuning.rows, batch & -batch)
-    shapes, specs = _grad_outputs(n_layers, batch, jp, h, dtype, rows)
-    out = _call(_grad_kernel, (hxp, ha, hxn, *ws, *bs, wout), shapes, lambda _r, _h: specs,
-                n_layers, batch, jp, tuning, dtype, n_valid=n_valid)
+    outputs = functools.partial(_grad_outputs, n_layers, batch, jp, h, dtype)
+    out = _call(_grad_kernel, (hxp, ha, hxn, *ws, *bs, wout), outputs, n_layers, jp, tuning, dtype,
+                n_valid=n_valid)
     n_w = n_layers - 1
     losses, dha, dhxp, dhxn, dwout = out[:5]
     dbs, stores = out[5:5 + n_w], out[5 + n_w:]

@@ -79,17 +79,16 @@ def critic_pair_logits(params: dict, hidden: Sequence[int], x_pos, a, x_neg, dty
     p = params["params"]["mlp"]
     f32 = jnp.float32
 
-    def dense(h, layer, k=None):  # matmul inputs in `dtype`, accumulation and bias in float32
-        k = layer["kernel"] if k is None else k
-        return jnp.dot(h.astype(dtype), k.astype(dtype), preferred_element_type=f32)
+    def dense(h, kernel):  # matmul inputs in `dtype`, accumulation in float32
+        return jnp.dot(h.astype(dtype), kernel.astype(dtype), preferred_element_type=f32)
 
     k0, b0 = p["hidden_0"]["kernel"], p["hidden_0"]["bias"]
     n_x = x_pos.shape[-1]
-    hx_pos = dense(x_pos, None, k0[:n_x])  # (B, H)
-    hx_neg = dense(x_neg, None, k0[:n_x])  # (N, H)
-    ha = dense(a, None, k0[n_x:]) + b0  # (B, H)
+    hx_pos = dense(x_pos, k0[:n_x])  # (B, H)
+    hx_neg = dense(x_neg, k0[:n_x])  # (N, H)
+    ha = dense(a, k0[n_x:]) + b0  # (B, H)
     grid = jnp.concatenate([hx_pos[:, None], jnp.broadcast_to(hx_neg[None], (a.shape[0],) + hx_neg.shape)], 1)
     h = nn.silu(grid + ha[:, None, :])
     for i in range(1, len(hidden)):
-        h = nn.silu(dense(h, p[f"hidden_{i}"]) + p[f"hidden_{i}"]["bias"])
-    return (dense(h, p["out"]) + p["out"]["bias"])[..., 0]
+        h = nn.silu(dense(h, p[f"hidden_{i}"]["kernel"]) + p[f"hidden_{i}"]["bias"])
+    return (dense(h, p["out"]["kernel"]) + p["out"]["bias"])[..., 0]

@@ -72,9 +72,10 @@ def prepare(static: dict, out_dir: Path, log=print, reuse: Path | None = None) -
     out_dir/pretrained/HASH; `reuse` names another sweep directory whose cache is tried first."""
     data = emg.load(static["data"])
     validation = static["validation"]
-    cache = out_dir / "pretrained" / pretrain_hash(static)
-    if reuse is not None and (Path(reuse) / "pretrained" / pretrain_hash(static) / "meta.json").is_file():
-        cache = Path(reuse) / "pretrained" / pretrain_hash(static)
+    name = pretrain_hash(static)
+    cache = out_dir / "pretrained" / name
+    if reuse is not None and (Path(reuse) / "pretrained" / name / "meta.json").is_file():
+        cache = Path(reuse) / "pretrained" / name
     loss = config.loss_config(static)
     split = pretraining_set.default_split(data, static["target"], validation)
     if (cache / "meta.json").is_file():
