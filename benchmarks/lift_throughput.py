@@ -35,10 +35,12 @@ def peak_tflops() -> dict | None:
     return next((v for k, v in PEAK_TFLOPS.items() if k in kind), None)
 
 
-def critic_flops(loss: LossConfig, batch: int) -> float:
+def critic_flops(loss: LossConfig, batch: int, batches: int = 2) -> float:
+    """Forward + backward FLOPs of one step's InfoNCE critic over `batches` batches (the
+    fine-tuning and the labelled one; copy-the-teacher computes only the labelled one)."""
     h = loss.hidden
     macs = (8 + 3) * h[0] + sum(a * b for a, b in zip(h[:-1], h[1:])) + h[-1]
-    pairs = 2 * batch * (loss.n_negatives + 1)
+    pairs = batches * batch * (loss.n_negatives + 1)
     return 2 * macs * pairs * 3
 
 

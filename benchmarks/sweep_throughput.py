@@ -5,7 +5,8 @@
 The vectorised run is `liftjax sweep` itself; the serial baseline runs the first few cells
 with `--serial` (the same code, one cell per call, what a W&B agent looping over runs gets)
 and is extrapolated per cell to the whole grid (it reuses the vectorised run's
-pre-training and is charged the same pre-training time). The FLOP fraction counts the critic's
+pre-training and is charged the same pre-training time; with its one-off costs, host
+preparation and compile waits, measured as they came). The FLOP fraction counts the critic's
 analytic FLOPs (benchmarks/lift_throughput.py) over every gradient step of the grid.
 """
 
@@ -28,8 +29,12 @@ from liftjax.sweep import engine, sweepfile  # noqa: E402
 
 
 def _summed(timings: dict, key: str) -> float:
-    """A per-program time (compile_s, prepare_s) summed over a run's programs."""
+    """A per-program time (compile_s, pretrain_s) summed over a run's programs."""
     return sum(pr.get(key, 0.0) for pr in timings["programs"])
+
+
+def _chunk_seconds(timings: dict) -> float:
+    return sum(c.get("seconds", 0.0) for pr in timings["programs"] for c in pr["chunks"])
 
 
 def main() -> None:
@@ -49,8 +54,8 @@ def main() -> None:
     sweep = engine.Sweep(cells, axes, notes, text, args.file)
     payload = {"sweep": args.file, "overrides": args.overrides, "cells": len(cells)}
     steps = sum(sum(config.finetune_config(c).session_steps()) for c in cells)
-    flops = sum(critic_flops(config.loss_config(c), c["batch_size"]) * sum(config.finetune_config(c).session_steps())
-                for c in cells)
+    flops = sum(critic_flops(config.loss_config(c), c["batch_size"], 1 if c["copy_teacher"] else 2)
+                * sum(config.finetune_config(c).session_steps()) for c in cells)
     payload["cell_steps"] = steps
     with tempfile.TemporaryDirectory() as tmp:
         if args.vectorised_run:  # a completed `liftjax sweep` of this file: take its run.json
@@ -71,15 +76,16 @@ def main() -> None:
             payload["fraction_of_dense_peak_end_to_end"] = payload["critic_tflops_end_to_end"] / peak[dtype]
         k = min(args.serial_cells, len(cells))
         sub = dataclasses.replace(sweep, cells=cells[:k])
-        prepare_s = _summed(t, "prepare_s")
+        pretrain_s = _summed(t, "pretrain_s")
         info = engine.run(sub, Path(tmp) / "serial", serial=True, reuse_pretrained=vec_out)
         t = info["timings"]
-        compile_s = _summed(t, "compile_s")
-        per_cell = (t["total_s"] - compile_s - _summed(t, "prepare_s")) / k
-        # the serial grid pays the same one-off pre-training as the vectorised run
-        payload["serial"] = {"cells_run": k, "wall_s": t["total_s"], "compile_s": compile_s,
-                             "per_cell_s": per_cell, "pretraining_s": prepare_s,
-                             "extrapolated_grid_s": prepare_s + compile_s + per_cell * len(cells)}
+        per_cell = _chunk_seconds(t) / k
+        # everything but the cells (host preparation, waiting for compiles) is paid once; the
+        # serial grid pays the vectorised run's pre-training in place of loading it
+        overhead = t["total_s"] - _chunk_seconds(t) - _summed(t, "pretrain_s")
+        payload["serial"] = {"cells_run": k, "wall_s": t["total_s"], "compile_s": _summed(t, "compile_s"),
+                             "overhead_s": overhead, "per_cell_s": per_cell, "pretraining_s": pretrain_s,
+                             "extrapolated_grid_s": pretrain_s + overhead + per_cell * len(cells)}
         payload["serial_over_vectorised"] = payload["serial"]["extrapolated_grid_s"] / payload["vectorised"]["wall_s"]
     name = "sweep_throughput_" + Path(args.file).stem + (f"_{args.tag}" if args.tag else "")
     common.write(name, payload)

@@ -1,6 +1,7 @@
 """LIFT's networks, losses and fine-tuning (issue: LIFT as pure functions)."""
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -10,7 +11,7 @@ import pytest
 from liftjax import emg, users
 from liftjax.emg import pretraining_set
 from liftjax.lift import losses
-from liftjax.lift.finetune import FinetuneConfig, SimUser, hparams, make_finetune
+from liftjax.lift.finetune import FinetuneConfig, SimUser, Start, hparams, make_finetune
 from liftjax.lift.losses import LossConfig
 from liftjax.lift.networks import critic_pair_logits, gaussian_entropy
 from liftjax.lift.pretrain import PretrainConfig, init_params, make_pretrain, networks
@@ -78,11 +79,11 @@ def _batches(seed=0):
     return ft, pt
 
 
-def _grads(params, hp, teacher_log_prob):
+def _grads(params, hp, teacher_log_prob, with_infonce=True):
     decoder, _ = networks(LOSS)
     ft, pt = _batches()
     return jax.value_and_grad(losses.finetune_loss, has_aux=True)(
-        params, decoder, LOSS, teacher_log_prob, ft, pt, hp, KEY)
+        params, decoder, LOSS, teacher_log_prob, ft, pt, hp, KEY, with_infonce)
 
 
 def _norm(tree):
@@ -97,6 +98,17 @@ def test_gradients_reach_both_networks(params):
     # copy-the-teacher without the labelled term: the critic gets no gradient at all
     (_, _), g = _grads(params, hparams(lam=0.0, copy_teacher=1.0), teacher)
     assert _norm(g["critic"]) == 0.0 and _norm(g["decoder"]) > 0
+
+
+def test_copy_teacher_without_infonce_is_the_same_loss(params):
+    teacher = lambda obs, a: -jnp.sum((a - jnp.tanh(obs[:3])) ** 2)  # noqa: E731
+    hp = hparams(lam=0.5, copy_teacher=1.0)
+    (l1, p1), g1 = _grads(params, hp, teacher)
+    (l2, p2), g2 = _grads(params, hp, teacher, with_infonce=False)
+    np.testing.assert_allclose(float(l2), float(l1), rtol=1e-6)
+    for a, b in zip(jax.tree_util.tree_leaves(g1), jax.tree_util.tree_leaves(g2)):
+        np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-7)
+    assert np.isnan(float(p2["mi"])) and np.isfinite(float(p1["mi"]))
 
 
 def test_beta_zero_leaves_teacher_out_exactly(params):
@@ -127,7 +139,8 @@ def setup():
         KEY, norm(ps.train_x), ps.train_y, norm(ps.val_x), ps.val_y)
     tparams, meta = users.load()
     policy = users.Policy(users.make_networks(meta["obs_size"], meta["hidden"]))
-    ft = make_finetune(SMOKE, (policy, tparams), pre, (norm(ps.train_x), ps.train_y))
+    start = Start(pre, norm(ps.train_x), ps.train_y)
+    ft = functools.partial(make_finetune(SMOKE, (policy, tparams)), start=start)
     bank = emg.feature_bank(data.people[split.target], normalize=norm)
     batched = jax.jit(jax.vmap(ft, in_axes=(0, SimUser(0, 0, 0, None), 0)))
     return ft, batched, bank

@@ -122,6 +122,13 @@ def test_dry_run_json_splits_programs(tiny, capsys):
     assert main(["sweep", str(two), "--dry-run", "--json"]) == 0
     plan = json.loads(capsys.readouterr().out)
     assert plan["cells"] == 8 and [p["cells"] for p in plan["programs"]] == [4, 4]
+    # each method gets its own program (copy-the-teacher leaves the fine-tuning InfoNCE out)
+    both = tiny.with_name("both.yaml")
+    both.write_text(TINY + "      only_copy_teacher: {values: [false, true]}\n")
+    capsys.readouterr()
+    assert main(["sweep", str(both), "--dry-run", "--json"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert [(p["method"], p["cells"]) for p in plan["programs"]] == [("lift", 4), ("copy_teacher", 4)]
 
 
 @pytest.fixture(scope="module")

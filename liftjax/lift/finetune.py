@@ -1,12 +1,18 @@
 """Interactive fine-tuning for one simulated user, as one pure function (paper section 2.3).
 
-`make_finetune(config, teacher, pretrained, pt_data)` returns
-`finetune(key, user, hparams) -> metrics`, pure, jit-able and vmap-able over every argument:
+`make_finetune(config, teacher)` returns `finetune(key, user, hparams, start) -> metrics`,
+pure, jit-able and vmap-able over every argument:
 
 - `user` (`SimUser`): beliefs k, b, expertise alpha, and the target person's feature bank
   (normalised) from which the EMG simulator draws.
 - `hparams`: beta, lam, copy_teacher (0 = LIFT, 1 = copy-the-teacher) and lr, all arrays,
   so both methods and every beta/lambda share one compiled program.
+- `start` (`Start`): the pre-trained parameters and the labelled pre-training set, shared by
+  all cells (vmap with in_axes None). They are arguments, not constants, so a program can be
+  compiled from their shapes while the pre-training still runs.
+
+`config.finetune_infonce=False` builds a copy-the-teacher-only program: the fine-tuning
+batch's InfoNCE, which that method weighs by 0, is not computed (its `mi` metric is NaN).
 
 Each of `n_sessions` sessions rolls out the current decoder with the user in FetchReach
 (`samples_per_session` steps as parallel episodes of `episode_length`): the user samples an
@@ -22,9 +28,9 @@ an offset and a std, clipped to their ranges: the original's noise_drift / alpha
 `metrics` has a leading axis of n_sessions + 1 (the sessions, then the validation): intent MAE
 (decoder mode vs intended action), mean reward, teacher_mae (teacher mode vs intended action),
 the mean training losses of the steps that followed that session's rollout (over the finite
-steps; zero for the validation), and `diverged`: from the first step whose loss, gradients or update were not
+steps; NaN if none was; zero for the validation), and `diverged`: from the first step whose loss, gradients or update were not
 finite (it was skipped) or the first rollout whose metrics were not, onward. A metric that is
-not finite only ever appears with `diverged` set.
+not finite only ever appears with `diverged` set (or as the `mi` a program did not compute).
 """
 
 from __future__ import annotations
@@ -64,6 +70,7 @@ class FinetuneConfig:
     alpha_range: tuple = (1.0, 3.0)
     d_min: float = 0.0
     d_max: float = 0.15
+    finetune_infonce: bool = True  # False: copy-the-teacher only, the fine-tuning InfoNCE left out
     loss: LossConfig = LossConfig()
 
     def __post_init__(self):
@@ -79,6 +86,15 @@ class FinetuneConfig:
     def session_steps(self) -> list[int]:
         return [min(self.max_steps, self.epochs * math.ceil(self.train_ratio * n / self.batch_size))
                 for n in self.session_sizes()]
+
+
+@struct.dataclass
+class Start:
+    """What every cell starts from: pre-trained params and the normalised labelled set."""
+
+    params: dict
+    pt_x: jax.Array  # (M, 8)
+    pt_y: jax.Array  # (M, 3)
 
 
 @struct.dataclass
@@ -105,15 +121,12 @@ def _drift(key, value, drift, bounds):
     return jnp.clip(value + offset + std * jax.random.normal(key), *bounds)
 
 
-def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pretrained: dict,
-                  pt_data: tuple[jax.Array, jax.Array]):
-    """pt_data: the normalised labelled pre-training set (x (M, 8), y (M, 3))."""
+def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
     policy, teacher_params = teacher
     policy = dataclasses.replace(policy, d_min=cfg.d_min, d_max=cfg.d_max)
     env = envs.make("FetchReach", robot=cfg.robot, episode_length=cfg.episode_length)
     decoder, _ = networks(cfg.loss)
     tx = optim.make(cfg.grad_clip)
-    pt_x, pt_y = jnp.asarray(pt_data[0]), jnp.asarray(pt_data[1])
     n_envs = cfg.samples_per_session // cfg.episode_length
     capacity = cfg.samples_per_session * (cfg.n_sessions if cfg.aggregate else 1)
     teacher_log_prob = lambda obs, a: policy.teacher_log_prob(teacher_params, obs, a)  # noqa: E731
@@ -142,7 +155,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pre
                  "teacher_mae": jnp.mean(jnp.abs(teacher_a - intended))}
         return (flat(obs), flat(x), flat(intended)), stats
 
-    def train_session(key, params, buf_x, buf_obs, n_valid, n_train, n_steps, hp):
+    def train_session(key, params, buf_x, buf_obs, n_valid, n_train, n_steps, hp, pt_x, pt_y):
         """n_steps guarded Adam steps on a random n_train share of the first n_valid buffer rows
         (all three traced int32 scalars, so every session runs the same compiled loop)."""
         k_perm, k_steps = jax.random.split(key)
@@ -156,7 +169,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pre
             pt_rows = jax.random.randint(k_pt, (cfg.batch_size,), 0, pt_x.shape[0])
             ft, pt = (buf_x[rows], buf_obs[rows]), (pt_x[pt_rows], pt_y[pt_rows])
             (loss, parts), grads = jax.value_and_grad(finetune_loss, has_aux=True)(
-                params, decoder, cfg.loss, teacher_log_prob, ft, pt, hp, k_loss)
+                params, decoder, cfg.loss, teacher_log_prob, ft, pt, hp, k_loss, cfg.finetune_infonce)
             params, opt_state, finite = optim.apply(tx, params, opt_state, grads, loss, hp["lr"])
             ok = {k: jnp.isfinite(v) for k, v in parts.items()}
             sums = {k: sums[k] + jnp.where(ok[k], parts[k], 0.0) for k in sums}
@@ -166,7 +179,8 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pre
         zeros = {k: jnp.zeros(()) for k in LOSS_KEYS}
         params, _, diverged, sums, counts = jax.lax.fori_loop(
             0, n_steps, step, (params, tx.init(params), jnp.zeros((), bool), zeros, dict(zeros)))
-        losses = {k: sums[k] / jnp.maximum(counts[k], 1) for k in LOSS_KEYS}  # mean over the finite steps
+        losses = {k: jnp.where(counts[k] > 0, sums[k] / jnp.maximum(counts[k], 1), jnp.nan)
+                  for k in LOSS_KEYS}  # mean over the finite steps
         return params, losses, diverged
 
     sizes = cfg.session_sizes()
@@ -174,7 +188,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pre
                 "n_steps": cfg.session_steps(),
                 "start": [s * cfg.samples_per_session if cfg.aggregate else 0 for s in range(cfg.n_sessions)]}
 
-    def finetune(key, user: SimUser, hp: dict) -> dict:
+    def finetune(key, user: SimUser, hp: dict, start: Start) -> dict:
         keys = jax.random.split(key, cfg.n_sessions + 1)
 
         def session(carry, xs):
@@ -186,14 +200,15 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pre
             buf_x = jax.lax.dynamic_update_slice(buf_x, x, (xs["start"], 0))
             buf_obs = jax.lax.dynamic_update_slice(buf_obs, obs, (xs["start"], 0))
             params, losses, div = train_session(k_train, params, buf_x, buf_obs, xs["n_valid"], xs["n_train"],
-                                                xs["n_steps"], hp)
+                                                xs["n_steps"], hp, jnp.asarray(start.pt_x),
+                                                jnp.asarray(start.pt_y))
             diverged = diverged | div
             out = {**stats, **losses, "diverged": diverged, "b": b, "alpha": alpha}
             b = _drift(k_drift_b, b, cfg.noise_drift, cfg.noise_range)
             alpha = _drift(k_drift_a, alpha, cfg.alpha_drift, cfg.alpha_range)
             return (params, buf_x, buf_obs, diverged, b, alpha), out
 
-        init = (pretrained, jnp.zeros((capacity, 8)), jnp.zeros((capacity, envs.fetch_reach.OBS_SIZE)),
+        init = (start.params, jnp.zeros((capacity, 8)), jnp.zeros((capacity, envs.fetch_reach.OBS_SIZE)),
                 jnp.zeros((), bool), jnp.asarray(user.b, jnp.float32), jnp.asarray(user.alpha, jnp.float32))
         xs = {"key": keys[:-1], **{k: jnp.asarray(v, jnp.int32) for k, v in schedule.items()}}
         (params, _, _, diverged, b, alpha), sessions = jax.lax.scan(session, init, xs)

@@ -75,23 +75,30 @@ def pretrain_loss(params, decoder, cfg: LossConfig, x, y, x_neg, key):
     return w_mi * mi + w_kl * kl + w_sl * sl, {"mi": mi, "kl": kl, "sl": sl}
 
 
-def finetune_loss(params, decoder, cfg: LossConfig, teacher_log_prob: Callable, ft, pt, hp, key):
+def finetune_loss(params, decoder, cfg: LossConfig, teacher_log_prob: Callable, ft, pt, hp, key,
+                  with_infonce: bool = True):
     """L_ft + lambda * L_pt for a fine-tuning batch ft = (x (B, 8), obs (B, 16)) and a labelled
-    batch pt = (x (B, 8), y (B, 3)); hp holds beta, lam and copy_teacher (0/1) as arrays."""
+    batch pt = (x (B, 8), y (B, 3)); hp holds beta, lam and copy_teacher (0/1) as arrays.
+    with_infonce=False (copy-the-teacher only, which weighs it by 0) leaves out the fine-tuning
+    batch's InfoNCE: the same loss and gradients, without its cost; its `mi` part is NaN."""
     k_neg, k_ft, k_pt = jax.random.split(key, 3)
     x_all = jnp.concatenate([pt[0], ft[0]])
     x_neg = x_all[jax.random.randint(k_neg, (cfg.n_negatives,), 0, x_all.shape[0])]
     pt_total, pt_parts = pretrain_loss(params, decoder, cfg, pt[0], pt[1], x_neg, k_pt)
 
     z, log_std = sample_actions(decoder, params["decoder"], ft[0], k_ft)
-    mi = infonce(params["critic"], cfg, ft[0], z, x_neg)
     teacher_nll = -jnp.mean(jax.vmap(teacher_log_prob)(ft[1], z))
     entropy = jnp.mean(gaussian_entropy(log_std))
     copy = hp["copy_teacher"]
     w_mi = 1.0 - copy
     w_teacher = copy + (1.0 - copy) * hp["beta"]
     w_entropy = cfg.entropy_weight * jnp.where((copy > 0) | (hp["beta"] > 0), 1.0, 0.0)
-    ft_total = w_mi * mi + w_teacher * teacher_nll - w_entropy * entropy
+    ft_total = w_teacher * teacher_nll - w_entropy * entropy
+    if with_infonce:
+        mi = infonce(params["critic"], cfg, ft[0], z, x_neg)
+        ft_total = ft_total + w_mi * mi
+    else:
+        mi = jnp.full((), jnp.nan)
     total = ft_total + hp["lam"] * pt_total
     parts = {"loss": total, "mi": mi, "kl": w_teacher * teacher_nll - w_entropy * entropy,
              "teacher_nll": teacher_nll, "pt_loss": pt_total, "pt_mi": pt_parts["mi"],

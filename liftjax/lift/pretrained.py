@@ -1,8 +1,8 @@
 """A pre-trained decoder and critic with their feature normaliser: run, save and load.
 
-`run` builds the pre-training set (recorded windows + KNN augmentations of every training
-person; target and validation people held out), fits the normaliser on the training set,
-and pre-trains. The checkpoint (liftjax.checkpoints layout) holds params and normaliser;
+`training_set` builds the pre-training set (recorded windows + KNN augmentations of every
+training person; target and validation people held out) with its normaliser fitted on the
+training set; `run` pre-trains on it. The checkpoint (liftjax.checkpoints layout) holds params and normaliser;
 its meta.json records the data source (and whether it was synthetic), the split, the sample
 counts and the validation MAE per epoch.
 """
@@ -30,11 +30,8 @@ class Pretrained:
     meta: dict
 
 
-def run(data: emg.EMGData, cfg: PretrainConfig, seed: int = 0, target: str | None = None,
-        validation: list[str] | None = None, n_augment: int = pretraining_set.N_AUGMENT):
-    """(Pretrained, PretrainingSet) for `data`."""
-    split = pretraining_set.default_split(data, target, validation)
-    ps = training_set(data, split, seed, n_augment)
+def run(data: emg.EMGData, split, ps, cfg: PretrainConfig, seed: int, n_augment: int) -> Pretrained:
+    """Pre-trains on ps = training_set(data, split, seed, n_augment)."""
     key_train = _keys(seed)[1]
     norm = ps.normalizer
     t0 = time.perf_counter()
@@ -49,7 +46,7 @@ def run(data: emg.EMGData, cfg: PretrainConfig, seed: int = 0, target: str | Non
         "val_mae": np.asarray(history["val_mae"]).round(5).tolist(),
         "seconds": seconds, "device": jax.devices()[0].device_kind,
     }
-    return Pretrained(params, norm, meta), ps
+    return Pretrained(params, norm, meta)
 
 
 def _keys(seed: int):
@@ -58,7 +55,7 @@ def _keys(seed: int):
 
 
 def training_set(data: emg.EMGData, split, seed: int, n_augment: int):
-    """The PretrainingSet that `run` with this seed trains on (rebuilt identically on reload)."""
+    """The PretrainingSet that `run` with this seed trains on (built identically every time)."""
     return pretraining_set.build(_keys(seed)[0], data, split, n_augment)
 
 

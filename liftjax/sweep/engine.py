@@ -14,7 +14,9 @@ import json
 import math
 import os
 import platform
+import threading
 import time
+from concurrent.futures import Future
 from pathlib import Path
 
 import jax
@@ -26,6 +28,7 @@ from tqdm import tqdm
 
 from liftjax import checkpoints, config
 from liftjax.errors import UserError
+from liftjax.lift.finetune import SimUser
 from liftjax.sweep import programs
 
 BYTES_PER_FLOAT = 4
@@ -136,8 +139,33 @@ def _write_results(out: Path, rows: list[dict]) -> None:
                  lambda p: df.astype({"session": str}).to_parquet(p, index=False))
 
 
+def _background(fn, *args) -> Future:
+    """fn(*args) in a daemon thread (XLA compiles without holding the GIL)."""
+    fut: Future = Future()
+
+    def work():
+        try:
+            fut.set_result(fn(*args))
+        except BaseException as e:  # re-raised by fut.result() in the caller
+            fut.set_exception(e)
+
+    threading.Thread(target=work, daemon=True).start()
+    return fut
+
+
+def _compile(prepared: programs.Prepared, static: dict, size: int, shardings):
+    """(compiled batched finetune for chunks of `size` cells, its compile seconds)."""
+    t0 = time.perf_counter()
+    keys, user, hp = programs.cell_inputs([static] * size, prepared.bank)
+    compiled = jax.jit(prepared.batched, in_shardings=shardings).lower(
+        keys, user, hp, prepared.start_shape).compile()
+    return compiled, time.perf_counter() - t0
+
+
 def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False, log=None,
         reuse_pretrained: Path | None = None) -> dict:
+    """Runs (or resumes) a sweep into `out`. Every program with chunks left is compiled in the
+    background from the start, while the pre-training and the earlier programs run."""
     out = Path(out)
     progs = sweep.programs()
     n_dev = jax.local_device_count()
@@ -148,59 +176,69 @@ def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False,
     log = log or (lambda msg: tqdm.write(msg))
     devices = np.array(jax.local_devices()[:1] if serial else jax.local_devices())
     mesh = Mesh(devices, ("cells",))
-    shard = NamedSharding(mesh, PartitionSpec("cells"))
+    shard, rep = NamedSharding(mesh, PartitionSpec("cells")), NamedSharding(mesh, PartitionSpec())
+    shardings = (shard, SimUser(shard, shard, shard, rep), shard, rep)  # keys, users, hparams, start
+    chunks = {p.index: [p.cells[i:i + sizes[p.index]] for i in range(0, len(p.cells), sizes[p.index])]
+              for p in progs}
+    ckpt = lambda p, c: out / "chunks" / f"p{p}_c{c}"  # noqa: E731
+    todo = [p for p in progs if any(not (ckpt(p.index, c) / checkpoints.META).is_file()
+                                    for c in range(len(chunks[p.index])))]
     timings = {"programs": [], "started": time.time()}
+    t_start = time.perf_counter()
+    prepared, compiles = {}, {}
+    for p in todo:
+        t0 = time.perf_counter()
+        prepared[p.index] = programs.prepare(p.static)
+        compiles[p.index] = _background(_compile, prepared[p.index], p.static, sizes[p.index], shardings)
+        timings["programs"].append({"program": p.index, "method": programs.method(p.static), "cells": len(p.cells),
+                                    "chunk": sizes[p.index], "prepare_s": time.perf_counter() - t0, "chunks": []})
+    prog_ts = {t["program"]: t for t in timings["programs"]}
+    starts: dict[str, tuple] = {}  # pre-training hash -> (Start on the devices, meta)
     all_rows: list[dict] = []
     done_cells = 0
     bar = tqdm(total=len(sweep.cells), unit="cell", desc="sweep", dynamic_ncols=True)
-    t_start = time.perf_counter()
     for prog in progs:
-        size = sizes[prog.index]
-        chunks = [prog.cells[i:i + size] for i in range(0, len(prog.cells), size)]
-        t_prep = time.perf_counter()
-        prepared = None
-        compiled = None
-        prog_t = {"program": prog.index, "cells": len(prog.cells), "chunk": size, "chunks": []}
-        for c, ids in enumerate(chunks):
-            ckpt = out / "chunks" / f"p{prog.index}_c{c}"
-            if (ckpt / checkpoints.META).is_file():
-                metrics = _load_chunk(ckpt, ids)
+        prog_t = prog_ts.setdefault(prog.index, {"program": prog.index, "method": programs.method(prog.static),
+                                                 "cells": len(prog.cells), "chunk": sizes[prog.index], "chunks": []})
+        for c, ids in enumerate(chunks[prog.index]):
+            if (ckpt(prog.index, c) / checkpoints.META).is_file():
+                metrics = _load_chunk(ckpt(prog.index, c), ids)
                 prog_t["chunks"].append({"chunk": c, "resumed": True})
             else:
-                if prepared is None:
-                    prepared = programs.prepare(prog.static, out, log, reuse_pretrained)
-                    prog_t["prepare_s"] = time.perf_counter() - t_prep
-                padded = ids + [ids[-1]] * (size - len(ids))
-                inputs = programs.cell_inputs([sweep.cells[i] for i in padded], prepared.bank)
-                keys, user, hp = inputs
-                user = user.replace(k=jax.device_put(user.k, shard), b=jax.device_put(user.b, shard),
-                                    alpha=jax.device_put(user.alpha, shard))
-                keys = jax.device_put(keys, shard)
-                hp = jax.device_put(hp, shard)
-                t0 = time.perf_counter()
-                if compiled is None:
-                    compiled = jax.jit(prepared.batched).lower(keys, user, hp).compile()
-                    prog_t["compile_s"] = time.perf_counter() - t0
+                name = programs.pretrain_hash(prog.static)
+                if name not in starts:
                     t0 = time.perf_counter()
-                res = jax.block_until_ready(compiled(keys, user, hp))
+                    start, meta = programs.pretrained_start(prog.static, out, log, reuse_pretrained)
+                    starts[name] = (jax.device_put(start, rep), meta)
+                    prog_t["pretrain_s"] = time.perf_counter() - t0
+                start, prog_t["pretrained"] = starts[name]
+                prog_t["teacher"] = {k: prepared[prog.index].teacher_meta.get(k)
+                                     for k in ("robot", "hidden", "training")}
+                if "compile_s" not in prog_t:
+                    t0 = time.perf_counter()
+                    compiled, prog_t["compile_s"] = compiles[prog.index].result()
+                    prog_t["compile_wait_s"] = time.perf_counter() - t0
+                padded = ids + [ids[-1]] * (sizes[prog.index] - len(ids))
+                inputs = jax.device_put(programs.cell_inputs([sweep.cells[i] for i in padded],
+                                                             prepared[prog.index].bank), shardings[:3])
+                t0 = time.perf_counter()
+                res = jax.block_until_ready(compiled(*inputs, start))
                 seconds = time.perf_counter() - t0
                 metrics = {k: np.asarray(v)[: len(ids)] for k, v in jax.device_get(res).items()}
-                _save_chunk(ckpt, ids, metrics)
+                _save_chunk(ckpt(prog.index, c), ids, metrics)
                 prog_t["chunks"].append({"chunk": c, "cells": len(ids), "seconds": seconds})
                 rate = len(ids) / seconds * 3600
-                log(f"program {prog.index} chunk {c + 1}/{len(chunks)}: {len(ids)} cells in {seconds:.1f} s "
-                    f"({rate:,.0f} cells/h); mean val MAE {metrics['mae'][:, -1].mean():.4f}")
+                log(f"program {prog.index} ({programs.method(prog.static)}) chunk {c + 1}/{len(chunks[prog.index])}: "
+                    f"{len(ids)} cells in {seconds:.1f} s ({rate:,.0f} cells/h); "
+                    f"mean val MAE {metrics['mae'][:, -1].mean():.4f}")
             all_rows += _rows(sweep, ids, metrics)
             _write_results(out, all_rows)
             done_cells += len(ids)
             bar.update(len(ids))
             elapsed = time.perf_counter() - t_start
             bar.set_postfix_str(f"{done_cells / max(elapsed, 1e-9) * 3600:,.0f} cells/h")
-        if prepared is not None:
-            prog_t["pretrained"] = prepared.pretrained_meta
-            prog_t["teacher"] = {k: prepared.teacher_meta.get(k) for k in ("robot", "hidden", "training")}
-        timings["programs"].append(prog_t)
     bar.close()
+    timings["programs"].sort(key=lambda t: t["program"])
     timings["total_s"] = time.perf_counter() - t_start
     info = {"source": sweep.source, "cells": len(sweep.cells), "axes": sweep.axes, "notes": sweep.notes,
             "resolved_cells": sweep.cells, "serial": serial, "versions": checkpoints.versions(),

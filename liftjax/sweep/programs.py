@@ -1,14 +1,18 @@
 """One compiled program of a sweep: everything its cells share, and its batched finetune.
 
-Cells that agree on every static key (liftjax.config) form one program. Preparing it loads
-the EMG data and the teacher, pre-trains the decoder (or loads the pre-training cached in
-the output directory under a hash of the pre-training keys), and builds
-`batched(keys, users, hparams)`: finetune vmapped over cells.
+Cells that agree on every static key (liftjax.config) and on the method form one program:
+a copy-the-teacher-only program leaves out the fine-tuning InfoNCE, which that method weighs
+by 0 (same numbers, a quarter less critic work per step). `prepare` does the host-side work
+(EMG data, pre-training set, teacher) and builds `batched(keys, users, hparams, start)`:
+finetune vmapped over cells, whose shapes are known before any pre-training has run, so the
+engine compiles it while `pretrained_start` pre-trains the decoder (or loads the pre-training
+cached in the output directory under a hash of the pre-training keys).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 from pathlib import Path
@@ -20,28 +24,34 @@ import numpy as np
 from liftjax import checkpoints, config, emg, users
 from liftjax.emg import pretraining_set
 from liftjax.lift import pretrained
-from liftjax.lift.finetune import SimUser, hparams, make_finetune
+from liftjax.lift.finetune import SimUser, Start, hparams, make_finetune
+from liftjax.lift.pretrain import init_params
 
 
 @dataclasses.dataclass
 class Program:
     index: int
     cells: list[int]  # indices into the sweep's cell list
-    static: dict  # one representative cell (its static keys are the program's)
+    static: dict  # one representative cell (its static keys and method are the program's)
 
     def describe(self, all_cells: list[dict]) -> dict:
         swept = {k for k in config.TRACED if len({repr(all_cells[i][k]) for i in self.cells}) > 1}
         return {"program": self.index, "cells": len(self.cells), "vmapped_axes": sorted(swept),
+                "method": method(self.static),
                 "sessions": self.static["n_sessions"], "samples_per_session": self.static["samples_per_session"],
                 "steps_per_session": config.finetune_config(self.static).session_steps(),
                 "hidden": self.static["hidden"], "robot": self.static["robot"],
                 "data": self.static["data"] or "synthetic"}
 
 
+def method(cell: dict) -> str:
+    return "copy_teacher" if cell["copy_teacher"] else "lift"
+
+
 def plan(cells: list[dict]) -> list[Program]:
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(cells):
-        groups.setdefault(config.static_key(c), []).append(i)
+        groups.setdefault((config.static_key(c), c["copy_teacher"]), []).append(i)
     return [Program(p, idx, cells[idx[0]]) for p, idx in enumerate(groups.values())]
 
 
@@ -61,42 +71,61 @@ def validate(static: dict) -> None:
 
 @dataclasses.dataclass
 class Prepared:
-    batched: callable
+    batched: callable  # (keys, users, hparams, start) -> metrics, each with a leading cell axis
     bank: emg.FeatureBank
-    pretrained_meta: dict
+    start_shape: Start  # of jax.ShapeDtypeStruct: what `pretrained_start` returns
     teacher_meta: dict
 
 
-def prepare(static: dict, out_dir: Path, log=print, reuse: Path | None = None) -> Prepared:
-    """Everything a program's cells share. The pre-trained decoder is cached in
-    out_dir/pretrained/HASH; `reuse` names another sweep directory whose cache is tried first."""
-    data = emg.load(static["data"])
-    validation = static["validation"]
+@functools.lru_cache(maxsize=2)
+def _pretraining_set(data_path, target, validation, seed, n_augment):
+    """(EMG data, split, PretrainingSet): shared by the programs of one sweep."""
+    data = emg.load(data_path)
+    split = pretraining_set.default_split(data, target, None if validation is None else list(validation))
+    return data, split, pretrained.training_set(data, split, seed, n_augment)
+
+
+def _training_data(static: dict):
+    validation = None if static["validation"] is None else tuple(static["validation"])
+    return _pretraining_set(static["data"], static["target"], validation,
+                            static["pretrain_seed"], static["n_augment"])
+
+
+def prepare(static: dict) -> Prepared:
+    """The host-side part of a program (no pre-training): data, teacher and the batched function."""
+    data, split, ps = _training_data(static)
+    teacher_params, teacher_meta = users.load(static["teacher"], robot=static["robot"])
+    policy = users.Policy(users.make_networks(teacher_meta["obs_size"], teacher_meta["hidden"]))
+    cfg = dataclasses.replace(config.finetune_config(static), finetune_infonce=not static["copy_teacher"])
+    finetune = make_finetune(cfg, (policy, teacher_params))
+    bank = emg.feature_bank(data.people[split.target], normalize=ps.normalizer)
+    batched = jax.vmap(finetune, in_axes=(0, SimUser(0, 0, 0, None), 0, None))
+    params = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), config.loss_config(static)))
+    f32 = lambda n: jax.ShapeDtypeStruct((ps.train_x.shape[0], n), jnp.float32)  # noqa: E731
+    return Prepared(batched, bank, Start(params, f32(ps.train_x.shape[1]), f32(ps.train_y.shape[1])),
+                    teacher_meta)
+
+
+def pretrained_start(static: dict, out_dir: Path, log=print, reuse: Path | None = None) -> tuple[Start, dict]:
+    """(Start, pre-training meta). The pre-trained decoder is cached in out_dir/pretrained/HASH;
+    `reuse` names another sweep directory whose cache is tried first."""
+    data, split, ps = _training_data(static)
     name = pretrain_hash(static)
     cache = out_dir / "pretrained" / name
     if reuse is not None and (Path(reuse) / "pretrained" / name / "meta.json").is_file():
         cache = Path(reuse) / "pretrained" / name
-    loss = config.loss_config(static)
-    split = pretraining_set.default_split(data, static["target"], validation)
     if (cache / "meta.json").is_file():
-        pre = pretrained.load(cache, loss)
-        ps = pretrained.training_set(data, split, static["pretrain_seed"], static["n_augment"])
+        pre = pretrained.load(cache, config.loss_config(static))
         log(f"pre-trained decoder loaded from {cache} (val MAE {pre.meta['best_val_mae']:.4f})")
     else:
         log(f"pre-training on {data.source} ({static['pretrain_epochs']} epochs)...")
-        pre, ps = pretrained.run(data, config.pretrain_config(static), static["pretrain_seed"],
-                                 static["target"], validation, static["n_augment"])
+        pre = pretrained.run(data, split, ps, config.pretrain_config(static), static["pretrain_seed"],
+                             static["n_augment"])
         pretrained.save(cache, pre)
         log(f"pre-trained in {pre.meta['seconds']:.1f} s, val MAE {pre.meta['best_val_mae']:.4f} -> {cache}")
-    teacher_params, teacher_meta = users.load(static["teacher"], robot=static["robot"])
-    policy = users.Policy(users.make_networks(teacher_meta["obs_size"], teacher_meta["hidden"]))
     norm = pre.normalizer
-    finetune = make_finetune(config.finetune_config(static), (policy, teacher_params), pre.params,
-                             (norm(ps.train_x), ps.train_y))
-    bank = emg.feature_bank(data.people[split.target], normalize=norm)
-    user_axes = SimUser(0, 0, 0, None)
-    batched = jax.vmap(finetune, in_axes=(0, user_axes, 0))
-    return Prepared(batched, bank, {**pre.meta, "cache": str(cache)}, teacher_meta)
+    start = Start(pre.params, jnp.asarray(norm(ps.train_x), jnp.float32), jnp.asarray(ps.train_y, jnp.float32))
+    return start, {**pre.meta, "cache": str(cache)}
 
 
 def cell_inputs(cells: list[dict], bank: emg.FeatureBank):
