@@ -38,8 +38,9 @@ VARIANTS = {
     "xla-bf16": ("xla", "bfloat16", None),
     "fused-f32": ("fused", "float32", critic_kernel.Tuning(rows=8, block=64, warps=4)),
     "fused-bf16": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=64, warps=4)),
+    "fused-bf16-w8": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=64, warps=8)),
+    "fused-bf16-b32": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=32, warps=4)),
     "fused-bf16-b128": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=128, warps=8)),
-    "fused-bf16-r16": ("fused", "bfloat16", critic_kernel.Tuning(rows=16, block=64, warps=4)),
 }
 
 

@@ -65,23 +65,32 @@ def _silu(z):
     return z * s, s * (1.0 + z * (1.0 - s))  # silu(z), silu'(z)
 
 
-def _row_forward(r, hxp_ref, ha_ref, hxn_ref, w_refs, b_refs, wout_ref, *, jp, nb, hb, dtype):
-    """Row r through the MLP, in column blocks: (pre-activations, activations) per layer and
-    the logits (JP,)."""
+def _row_forward(r, hxp_ref, ha_ref, hxn_ref, w_refs, b_refs, wout_ref, *, jp, nb, hb, dtype, store=None):
+    """Row r through the MLP, in column blocks, keeping only what the backward needs:
+    (the last layer's activations (f32 blocks), silu'(z_l) per layer l >= 1 in the matmul dtype,
+    the logits (JP,)). store(l, h) receives each h_{l-1} (matmul dtype) as layer l consumes it."""
     cols = [pl.ds(c * hb, hb) for c in range(nb)]
+    h = [_silu(zc)[0] for zc in _first_layer(r, hxp_ref, ha_ref, hxn_ref, jp=jp, nb=nb, hb=hb)]
+    slopes = []
+    for layer in range(1, len(w_refs) + 1):
+        w, b = w_refs[layer - 1], b_refs[layer - 1]
+        hd = [hc.astype(dtype) for hc in h]
+        if store is not None:
+            store(layer, hd)
+        z = [sum(jnp.dot(hd[k], w[cols[k], cols[c]], preferred_element_type=jnp.float32)
+                 for k in range(nb)) + b[cols[c]][None, :] for c in range(nb)]
+        act = [_silu(zc) for zc in z]
+        h = [a[0] for a in act]
+        slopes.append([a[1].astype(dtype) for a in act])
+    logits = sum(jnp.sum(h[c] * wout_ref[cols[c]][None, :], axis=1) for c in range(nb))
+    return h, slopes, logits
+
+
+def _first_layer(r, hxp_ref, ha_ref, hxn_ref, *, jp, nb, hb):
+    """z0 blocks (JP, hb) of row r: candidate 0 is the positive, the others the negatives."""
     first = jax.lax.broadcasted_iota(jnp.int32, (jp, 1), 0) == 0
-    z = [jnp.where(first, hxp_ref[pl.ds(r, 1), cols[c]], hxn_ref[:, cols[c]]) + ha_ref[pl.ds(r, 1), cols[c]]
-         for c in range(nb)]
-    zs, hs = [], []
-    for layer in range(len(w_refs) + 1):
-        if layer:
-            w, b = w_refs[layer - 1], b_refs[layer - 1]
-            z = [sum(jnp.dot(hs[-1][k].astype(dtype), w[cols[k], cols[c]], preferred_element_type=jnp.float32)
-                     for k in range(nb)) + b[cols[c]][None, :] for c in range(nb)]
-        zs.append(z)
-        hs.append([_silu(zc)[0] for zc in z])
-    logits = sum(jnp.sum(hs[-1][c] * wout_ref[cols[c]][None, :], axis=1) for c in range(nb))
-    return zs, hs, logits
+    return [jnp.where(first, hxp_ref[pl.ds(r, 1), pl.ds(c * hb, hb)], hxn_ref[:, pl.ds(c * hb, hb)])
+            + ha_ref[pl.ds(r, 1), pl.ds(c * hb, hb)] for c in range(nb)]
 
 
 def _forward_kernel(hxp_ref, ha_ref, hxn_ref, *refs, n_layers, jp, nb, hb, rows, dtype):
@@ -105,11 +114,19 @@ def _grad_kernel(hxp_ref, ha_ref, hxn_ref, *refs, n_layers, n_valid, jp, nb, hb,
     cols = [pl.ds(c * hb, hb) for c in range(nb)]
     j = jax.lax.broadcasted_iota(jnp.int32, (jp, 1), 0)
     first, valid = j == 0, j < n_valid
+    for c in range(nb):  # d(W_x x'_j) accumulates over the program's rows in its output block
+        dhxn_ref[:, cols[c]] = jnp.zeros((jp, hb), jnp.float32)
 
     def body(r, carry):
-        losses, dhxn, db, dwout = carry
-        zs, hs, o = _row_forward(r, hxp_ref, ha_ref, hxn_ref, w_refs, b_refs, wout_ref,
-                                 jp=jp, nb=nb, hb=hb, dtype=dtype)
+        losses, db, dwout = carry
+        rows_out = pl.ds(r * jp, jp)
+
+        def store(layer, hd):
+            for c in range(nb):
+                store_refs[2 * (layer - 1)][rows_out, cols[c]] = hd[c]
+
+        h, slopes, o = _row_forward(r, hxp_ref, ha_ref, hxn_ref, w_refs, b_refs, wout_ref,
+                                    jp=jp, nb=nb, hb=hb, dtype=dtype, store=store)
         o = jnp.where(valid[:, 0], o, -jnp.inf)
         m = jnp.max(o)
         e = jnp.exp(o - m)
@@ -117,31 +134,31 @@ def _grad_kernel(hxp_ref, ha_ref, hxn_ref, *refs, n_layers, n_valid, jp, nb, hb,
         o0 = jnp.sum(jnp.where(first[:, 0], o, 0.0))
         losses = jnp.where(jax.lax.broadcasted_iota(jnp.int32, (rows,), 0) == r, m + jnp.log(s) - o0, losses)
         g = (e / s - jnp.where(first[:, 0], 1.0, 0.0))[:, None]  # d loss_r / d logits, (JP, 1)
-        dwout = [dwout[c] + jnp.sum(hs[-1][c] * g, axis=0) for c in range(nb)]
-        dz = [g * wout_ref[cols[c]][None, :] * _silu(zs[-1][c])[1] for c in range(nb)]
-        rows_out = pl.ds(r * jp, jp)
+        dwout = [dwout[c] + jnp.sum(h[c] * g, axis=0) for c in range(nb)]
+        dz = [g * wout_ref[cols[c]][None, :] * slopes[-1][c] for c in range(nb)]
         for layer in range(n_layers - 1, 0, -1):
             w = w_refs[layer - 1]
-            h_ref, dz_ref = store_refs[2 * (layer - 1)], store_refs[2 * (layer - 1) + 1]
+            dzd = [d.astype(dtype) for d in dz]
             for c in range(nb):
-                h_ref[rows_out, cols[c]] = hs[layer - 1][c].astype(h_ref.dtype)
-                dz_ref[rows_out, cols[c]] = dz[c].astype(dz_ref.dtype)
+                store_refs[2 * (layer - 1) + 1][rows_out, cols[c]] = dzd[c]
             db[layer - 1] = [db[layer - 1][c] + jnp.sum(dz[c], axis=0) for c in range(nb)]
-            dz = [sum(jnp.dot(dz[c].astype(dtype), w[cols[k], cols[c]].T, preferred_element_type=jnp.float32)
-                      for c in range(nb)) * _silu(zs[layer - 1][k])[1] for k in range(nb)]
+            if layer > 1:
+                below = slopes[layer - 2]
+            else:  # silu'(z0) recomputed from the first layer's two loaded vectors
+                below = [_silu(zc)[1] for zc in _first_layer(r, hxp_ref, ha_ref, hxn_ref, jp=jp, nb=nb, hb=hb)]
+            dz = [sum(jnp.dot(dzd[c], w[cols[k], cols[c]].T, preferred_element_type=jnp.float32)
+                      for c in range(nb)) * below[k] for k in range(nb)]
         for c in range(nb):
             dha_ref[pl.ds(r, 1), cols[c]] = jnp.sum(dz[c], axis=0)[None, :]
             dhxp_ref[pl.ds(r, 1), cols[c]] = jnp.sum(jnp.where(first, dz[c], 0.0), axis=0)[None, :]
-        dhxn = [dhxn[c] + jnp.where(first, 0.0, dz[c]) for c in range(nb)]
-        return losses, dhxn, db, dwout
+            dhxn_ref[:, cols[c]] += jnp.where(first, 0.0, dz[c])
+        return losses, db, dwout
 
     zero_h = [jnp.zeros((hb,), jnp.float32) for _ in range(nb)]
-    init = (jnp.zeros((rows,), jnp.float32), [jnp.zeros((jp, hb), jnp.float32) for _ in range(nb)],
-            [list(zero_h) for _ in range(n_w)], list(zero_h))
-    losses, dhxn, db, dwout = jax.lax.fori_loop(0, rows, body, init)
+    init = (jnp.zeros((rows,), jnp.float32), [list(zero_h) for _ in range(n_w)], list(zero_h))
+    losses, db, dwout = jax.lax.fori_loop(0, rows, body, init)
     loss_ref[...] = losses
     for c in range(nb):
-        dhxn_ref[:, cols[c]] = dhxn[c]
         dwout_ref[cols[c]] = dwout[c]
         for layer in range(n_w):
             db_refs[layer][cols[c]] = db[layer][c]
