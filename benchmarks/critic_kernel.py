@@ -90,6 +90,7 @@ def main() -> None:
     p.add_argument("--cells", nargs="+", type=int, default=[1, 64, 400])
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    p.add_argument("--skip-checks", action="store_true", help="time only (each check compiles every variant once more)")
     args = p.parse_args()
     peak = peak_tflops()
     flops = critic_flops(LossConfig(n_negatives=N_NEG), BATCH)
@@ -101,7 +102,7 @@ def main() -> None:
                "checks": checks, "results": rows}
     data = jax.vmap(cell_data)(jax.random.split(jax.random.PRNGKey(0), 4))
     ref = {d: jax.jit(jax.vmap(loss_fn("xla", d, None)))(*data) for d in ("float32", "bfloat16")}
-    for name in args.variants:  # correctness on the device, 4 cells, against XLA f32 and same-dtype XLA
+    for name in [] if args.skip_checks else args.variants:  # on the device, 4 cells, vs XLA f32 and same-dtype XLA
         kernel, dtype, tuning = VARIANTS[name]
         if kernel != "fused" and dtype == "float32":
             continue
@@ -110,6 +111,7 @@ def main() -> None:
             checks.append({"variant": name, "vs": f"xla-{vs}", "loss_rel_error": max_rel_error(got[0], ref[vs][0]),
                            "grad_rel_error": max_rel_error(got[1], ref[vs][1])})
             print(json.dumps(checks[-1]), flush=True)
+            common.write("critic_kernel", payload)
     for n in args.cells:
         data = jax.vmap(cell_data)(jax.random.split(jax.random.PRNGKey(1), n))
         for name in args.variants:
