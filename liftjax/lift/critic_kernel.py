@@ -9,13 +9,20 @@ at a time. `critic_pair_logits` (the forward kernel) writes only the (B, JP) log
 
 `infonce` wraps the forward+backward kernel in a custom VJP. Because each program holds whole
 rows, it computes the row's log-softmax and its gradient g = softmax - onehot(0) in place and
-backpropagates through the MLP right away (no recompute, no stored forward): it writes the
-per-row losses and the small gradients (d(W_a a_i + b0) per row, d(W_x x_i) per row, d(W_x x'_j)
-and the bias/output-weight gradients as per-program partial sums). The hidden-layer weight
-gradients dW_l = sum over pairs h_{l-1}^T dz_l need 2 x H^2 f32 accumulators (512 KiB at
-H = 256), more than an SM's shared memory and registers hold, so the kernel writes h_{l-1} and
-dz_l in the matmul dtype and an XLA matmul reduces them over the pairs: the one pair-sized
-tensor traffic left, and what bounds the kernel (benchmarks/critic_kernel.py).
+backpropagates through the MLP right away, without a second forward pass. Of the forward it keeps
+only silu'(z_l) of each hidden layer l >= 1, in the matmul dtype; silu'(z0) is recomputed from the
+two loaded first-layer vectors. It writes the per-row losses and the small gradients (d(W_a a_i + b0)
+per row, d(W_x x_i) per row, d(W_x x'_j), accumulated in the program's output block, and the
+bias/output-weight gradients as per-program partial sums). The hidden-layer weight gradients
+dW_l = sum over pairs h_{l-1}^T dz_l need 2 x H^2 f32 accumulators (512 KiB at H = 256), more than
+an SM's shared memory and registers hold, so the kernel writes h_{l-1} and dz_l in the matmul
+dtype and an XLA matmul reduces them over the pairs.
+
+Measured on one H100 (benchmarks/critic_kernel.py, 400 cells, bf16): 0.645 ms per cell-step
+against XLA's 0.265 ms, so `xla` stays the default. What bounds it, by reasoning rather than a
+profile: each row is a 64 x H tile whose forward and backward state (three to four 64 x 256 tensors)
+does not fit the registers of one program, the weight blocks are re-read for every row, and the
+h/dz traffic for the weight gradients (~134 MB per cell-step) alone is ~0.045 ms.
 
 Matmuls take the matmul dtype (float32: TF32 on the GPU; bfloat16) and accumulate in float32.
 Off the GPU the kernels run in Pallas interpret mode (tests, CPU runs): same numbers, slow.
