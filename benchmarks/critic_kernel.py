@@ -1,7 +1,7 @@
 """The InfoNCE critic's forward+backward per cell-step: XLA (f32, bf16) against the fused
 Pallas kernel (liftjax/lift/critic_kernel.py), at 1, 64 and 400 cells vmapped, side by side.
 
-    python benchmarks/critic_kernel.py [--cells 1 64 400] [--steps 10] [--variants ...]
+    python benchmarks/critic_kernel.py [--cells 1 64 400] [--steps 10] [--variants ...] [--skip-checks]
 
 One cell-step is what a LIFT gradient step asks of the critic: the InfoNCE loss and its
 gradient (critic weights and actions) for the fine-tuning batch and the labelled batch, 256 rows
@@ -42,6 +42,9 @@ VARIANTS = {
     "fused-bf16-b32": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=32, warps=4)),
     "fused-bf16-b128": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=128, warps=8)),
 }
+
+# the issue's four; the tuning variants are asked for by name (each fused one compiles for ~25 s or more)
+DEFAULT_VARIANTS = ["xla-f32", "xla-bf16", "fused-f32", "fused-bf16"]
 
 
 def loss_fn(kernel: str, dtype: str, tuning):
@@ -89,7 +92,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--cells", nargs="+", type=int, default=[1, 64, 400])
     p.add_argument("--steps", type=int, default=10)
-    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    p.add_argument("--variants", nargs="+", default=DEFAULT_VARIANTS, choices=list(VARIANTS))
     p.add_argument("--skip-checks", action="store_true", help="time only (each check compiles every variant once more)")
     args = p.parse_args()
     peak = peak_tflops()

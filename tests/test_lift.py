@@ -167,6 +167,21 @@ def test_vmap_over_users_equals_separate_calls(setup):
     assert out["mae"].shape == (3, SMOKE.n_sessions + 1)
 
 
+def test_copy_teacher_program_without_infonce_gives_the_same_numbers(setup):
+    ft, batched, bank = setup
+    tparams, meta = users.load()
+    policy = users.Policy(users.make_networks(meta["obs_size"], meta["hidden"]))
+    copy_only = functools.partial(make_finetune(dataclasses.replace(SMOKE, finetune_infonce=False), (policy, tparams)),
+                                  start=ft.keywords["start"])
+    batched_copy = jax.jit(jax.vmap(copy_only, in_axes=(0, SimUser(0, 0, 0, None), 0)))
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(2))
+    u, hp = _users(bank, [0.0, 1.0]), hparams(jnp.full(2, 0.5), jnp.full(2, 0.5), jnp.ones(2), jnp.full(2, 1e-3))
+    want, got = batched(keys, u, hp), batched_copy(keys, u, hp)
+    for name in ("mae", "reward", "teacher_mae", "loss", "kl", "pt_loss", "pt_mi"):
+        np.testing.assert_allclose(got[name], want[name], rtol=1e-4, atol=1e-5, err_msg=name)
+    assert np.all(np.isnan(got["mi"][:, :-1])) and np.all(np.isfinite(want["mi"]))  # not computed
+
+
 def test_finetuning_lowers_mae_for_misspecified_user(setup):
     _, batched, bank = setup
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(4))

@@ -48,6 +48,25 @@ def test_report_user_adaptation(tmp_path, capsys):
         assert (out / f).read_bytes()[:4] == PNG and (out / f).stat().st_size > 10_000, f
         assert f in md and f in (out / "report.html").read_text()
     assert "32 of 32 cells finished" in md
+    assert "LIFT's gain by believed noise b" in md and "Best cell per α" in md and "Reward gap" in md
+
+
+def test_numbers_against_hand_computation():
+    from liftjax.report import numbers
+
+    rows = []
+    for b, seed, copy, lift in [(0.0, 0, 0.30, 0.28), (0.0, 1, 0.30, 0.31), (1.0, 0, 0.40, 0.30), (1.0, 1, 0.50, 0.40)]:
+        for method, mae in (("copy_teacher", copy), ("lift", lift)):
+            rows.append({"noise": b, "noise_slope": 0.0, "alpha": 1.0, "seed": seed, "method": method,
+                         "session": "val", "mae": mae, "reward": -mae})
+    df = pd.DataFrame(rows)
+    gain = numbers.gain_by(df, "noise")
+    np.testing.assert_allclose(gain["mean"], [0.005, 0.10])
+    np.testing.assert_allclose(gain["lift_better"], [0.5, 1.0])
+    assert list(gain["n"]) == [2, 2]
+    best = numbers.best_cells(df).loc[1.0]
+    assert best["noise"] == 1.0 and abs(best["gain"] - 0.10) < 1e-12 and abs(best["relative"] - 0.10 / 0.45) < 1e-12
+    np.testing.assert_allclose(numbers.reward_gap(df)["mean"], [(0.02 - 0.01 + 0.10 + 0.10) / 4])
 
 
 def test_report_teacher_importance_partial(tmp_path):
@@ -55,7 +74,7 @@ def test_report_teacher_importance_partial(tmp_path):
     fake_results(tmp_path / "ti", cells, sessions=1, partial=True)
     assert main(["report", str(tmp_path / "ti"), "--out", str(tmp_path / "rep")]) == 0
     md = (tmp_path / "rep" / "report.md").read_text()
-    assert "partial results" in md and "beta_lambda.png" in md
+    assert "partial results" in md and "beta_lambda.png" in md and "Validation MAE by β" in md
     assert (tmp_path / "rep" / "beta_lambda.png").stat().st_size > 10_000
 
 

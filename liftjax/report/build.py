@@ -9,13 +9,36 @@ from pathlib import Path
 import pandas as pd
 
 from liftjax.errors import UserError
-from liftjax.report import figures
+from liftjax.report import figures, numbers
 
 
 def _missing(out_dir: Path, df: pd.DataFrame) -> tuple[int, int]:
     cells_file = out_dir / "cells.json"
     total = len(json.loads(cells_file.read_text())) if cells_file.is_file() else df["cell"].nunique()
     return df["cell"].nunique(), total
+
+
+def _tables(df: pd.DataFrame, noise_varies: bool, beta_varies: bool) -> list[tuple[str, str, pd.DataFrame]]:
+    """(title, text, table) for the numbers that apply to this sweep (liftjax.report.numbers)."""
+    out = []
+    if noise_varies and numbers.paired(df, "mae") is not None:
+        out += [("LIFT's gain by believed noise b",
+                 "Validation MAE of copy-the-teacher minus LIFT's, per b over slopes, α and seeds (positive: "
+                 "LIFT better); lift_better is the share of those pairs where LIFT is better.",
+                 numbers.gain_by(df, "noise")),
+                ("LIFT's gain by expertise α", "The same per α, over b, k and seeds (paper Fig. 6).",
+                 numbers.gain_by(df, "alpha")),
+                ("Best cell per α", "The (b, k) cell of the largest seed-mean gain; relative = gain / "
+                 "copy-the-teacher's MAE; ci95 over seeds (paper Fig. 3's best case).", numbers.best_cells(df)),
+                ("Reward gap", "LIFT minus copy-the-teacher validation reward, m per step, over every user type "
+                 "and seed (paper Fig. 7).", numbers.reward_gap(df))]
+    out.append(("MAE by session", "Mean intent MAE per method and session; session 0 is the pre-trained "
+                "decoder's rollout, val the one after the last training (paper Fig. 8).",
+                numbers.by_session(df, "mae")))
+    if beta_varies and (table := numbers.mae_by_beta(df)) is not None:
+        out.append(("Validation MAE by β", "LIFT's validation MAE per β (mean and sd over λ and seeds), beside the "
+                    "pre-trained decoder's session-0 MAE (paper Fig. 2).", table))
+    return out
 
 
 def build(results_dir: str | Path, out: str | Path | None = None, user_model: str | Path | None = None) -> Path:
@@ -52,6 +75,7 @@ def build(results_dir: str | Path, out: str | Path | None = None, user_model: st
         figures.beta_lambda_heatmap(df, out / "beta_lambda.png")
         sections.append(("Teacher importance", "Validation MAE of LIFT over β × λ (paper Fig. 2).",
                          ["beta_lambda.png"]))
+    tables = _tables(df, varies("noise"), varies("beta"))
     if user_model is not None:
         rows = json.loads(Path(user_model).read_text())["rows"]
         figures.user_model_plots(rows, out / "user_model.png")
@@ -70,12 +94,16 @@ def build(results_dir: str | Path, out: str | Path | None = None, user_model: st
     md += ["## Validation means by method", "", summary.to_markdown(), ""]
     for title, text, files in sections:
         md += [f"## {title}", "", text, ""] + [f"![{f}]({f})" for f in files] + [""]
+    for title, text, table in tables:
+        md += [f"## {title}", "", text, "", table.round(4).to_markdown(), ""]
     (out / "report.md").write_text("\n".join(md))
     body = [f"<h1>liftjax report: {html.escape(str(rdir))}</h1>", f"<p>{html.escape(status.replace('**', ''))}</p>",
             "<h2>Validation means by method</h2>", summary.to_html()]
     for title, text, files in sections:
         body += [f"<h2>{html.escape(title)}</h2>", f"<p>{html.escape(text)}</p>"] + \
                 [f'<img src="{f}" alt="{f}" style="max-width:100%">' for f in files]
+    for title, text, table in tables:
+        body += [f"<h2>{html.escape(title)}</h2>", f"<p>{html.escape(text)}</p>", table.round(4).to_html()]
     (out / "report.html").write_text("<!doctype html><html><head><meta charset='utf-8'><title>liftjax report"
                                      "</title></head><body>" + "\n".join(body) + "</body></html>\n")
     return out
