@@ -21,8 +21,9 @@ EMG features x, and the decoder's mode u drives the env. Samples aggregate over 
 (or only the latest are kept); then min(max_steps, epochs x ceil(train_ratio x n / batch))
 Adam steps (the original's Lightning schedule: `epochs` passes over a random train_ratio
 share of the samples, capped at max_steps) continue from the previous session's weights.
-All sessions run one compiled session body (a scan over sessions; each session's step count is
-a traced loop bound), so compile time does not grow with n_sessions. A final rollout is the validation. Between sessions b and alpha may drift (Gaussian, with
+All sessions and the final validation rollout run one compiled round (a scan over n_sessions + 1
+rounds; each round's step count is a traced loop bound, 0 for the validation), so the rollout is
+compiled once and compile time does not grow with n_sessions. Between sessions b and alpha may drift (Gaussian, with
 an offset and a std, clipped to their ranges: the original's noise_drift / alpha_drift).
 
 `metrics` has a leading axis of n_sessions + 1 (the sessions, then the validation): intent MAE
@@ -184,25 +185,31 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
         return params, losses, diverged
 
     sizes = cfg.session_sizes()
-    schedule = {"n_valid": sizes, "n_train": [max(1, int(cfg.train_ratio * n)) for n in sizes],
-                "n_steps": cfg.session_steps(),
-                "start": [s * cfg.samples_per_session if cfg.aggregate else 0 for s in range(cfg.n_sessions)]}
+    # one round per session and a last one, the validation: its rollout is not trained on
+    schedule = {"n_valid": sizes + sizes[-1:], "n_train": [max(1, int(cfg.train_ratio * n)) for n in sizes + sizes[-1:]],
+                "n_steps": cfg.session_steps() + [0],
+                "start": [s * cfg.samples_per_session if cfg.aggregate else 0 for s in range(cfg.n_sessions + 1)],
+                "validation": [0] * cfg.n_sessions + [1]}
 
     def finetune(key, user: SimUser, hp: dict, start: Start) -> dict:
         keys = jax.random.split(key, cfg.n_sessions + 1)
+        # (rollout, training, b drift, alpha drift) keys per round; the validation rolls out with its own key
+        round_keys = jax.vmap(lambda k: jax.random.split(k, 4))(keys).at[-1, 0].set(keys[-1])
 
         def session(carry, xs):
             params, buf_x, buf_obs, diverged, b, alpha = carry
-            k_roll, k_train, k_drift_b, k_drift_a = jax.random.split(xs["key"], 4)
+            k_roll, k_train, k_drift_b, k_drift_a = xs["keys"]
             here = user.replace(b=b, alpha=alpha)
             (obs, x, _), stats = rollout(k_roll, params, here)
             diverged = diverged | ~_stats_finite(stats)
+            # the validation round writes past the last session's samples (capacity clamps it); nothing reads them
             buf_x = jax.lax.dynamic_update_slice(buf_x, x, (xs["start"], 0))
             buf_obs = jax.lax.dynamic_update_slice(buf_obs, obs, (xs["start"], 0))
             params, losses, div = train_session(k_train, params, buf_x, buf_obs, xs["n_valid"], xs["n_train"],
                                                 xs["n_steps"], hp, jnp.asarray(start.pt_x),
                                                 jnp.asarray(start.pt_y))
             diverged = diverged | div
+            losses = {k: jnp.where(xs["validation"] > 0, 0.0, v) for k, v in losses.items()}
             out = {**stats, **losses, "diverged": diverged, "b": b, "alpha": alpha}
             b = _drift(k_drift_b, b, cfg.noise_drift, cfg.noise_range)
             alpha = _drift(k_drift_a, alpha, cfg.alpha_drift, cfg.alpha_range)
@@ -210,11 +217,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
 
         init = (start.params, jnp.zeros((capacity, 8)), jnp.zeros((capacity, envs.fetch_reach.OBS_SIZE)),
                 jnp.zeros((), bool), jnp.asarray(user.b, jnp.float32), jnp.asarray(user.alpha, jnp.float32))
-        xs = {"key": keys[:-1], **{k: jnp.asarray(v, jnp.int32) for k, v in schedule.items()}}
-        (params, _, _, diverged, b, alpha), sessions = jax.lax.scan(session, init, xs)
-        _, stats = rollout(keys[-1], params, user.replace(b=b, alpha=alpha))
-        diverged = diverged | ~_stats_finite(stats)
-        val = {**stats, **{k: jnp.zeros(()) for k in LOSS_KEYS}, "diverged": diverged, "b": b, "alpha": alpha}
-        return jax.tree_util.tree_map(lambda v, last: jnp.concatenate([v, last[None]]), sessions, val)
+        xs = {"keys": round_keys, **{k: jnp.asarray(v, jnp.int32) for k, v in schedule.items()}}
+        return jax.lax.scan(session, init, xs)[1]
 
     return finetune
