@@ -26,7 +26,8 @@ import jax.numpy as jnp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
-from benchmarks.lift_throughput import critic_flops, peak_tflops  # noqa: E402
+from benchmarks.lift_throughput import peak_tflops  # noqa: E402
+from liftjax.lift.losses import critic_flops  # noqa: E402
 from liftjax.lift import critic_kernel, losses  # noqa: E402
 from liftjax.lift.losses import LossConfig  # noqa: E402
 from liftjax.lift.pretrain import init_params  # noqa: E402

@@ -23,7 +23,7 @@ from benchmarks import common  # noqa: E402
 from liftjax import users  # noqa: E402
 from liftjax.lift import optim  # noqa: E402
 from liftjax.lift.finetune import hparams  # noqa: E402
-from liftjax.lift.losses import LossConfig, finetune_loss  # noqa: E402
+from liftjax.lift.losses import LossConfig, critic_flops, finetune_loss  # noqa: E402
 from liftjax.lift.pretrain import init_params, networks  # noqa: E402
 
 PEAK_TFLOPS = {"H100": {"float32": 494.7, "bfloat16": 989.4}, "H200": {"float32": 494.7, "bfloat16": 989.4}}
@@ -33,15 +33,6 @@ def peak_tflops() -> dict | None:
     """The dense peak (TFLOP/s per matmul dtype) of device 0, where we know it."""
     kind = jax.devices()[0].device_kind
     return next((v for k, v in PEAK_TFLOPS.items() if k in kind), None)
-
-
-def critic_flops(loss: LossConfig, batch: int, batches: int = 2) -> float:
-    """Forward + backward FLOPs of one step's InfoNCE critic over `batches` batches (the
-    fine-tuning and the labelled one; copy-the-teacher computes only the labelled one)."""
-    h = loss.hidden
-    macs = (8 + 3) * h[0] + sum(a * b for a, b in zip(h[:-1], h[1:])) + h[-1]
-    pairs = batches * batch * (loss.n_negatives + 1)
-    return 2 * macs * pairs * 3
 
 
 def make_steps(loss: LossConfig, batch: int, n_steps: int):

@@ -23,7 +23,8 @@ import jax
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
-from benchmarks.lift_throughput import critic_flops, peak_tflops  # noqa: E402
+from benchmarks.lift_throughput import peak_tflops  # noqa: E402
+from liftjax.lift.losses import critic_flops  # noqa: E402
 from liftjax import config  # noqa: E402
 from liftjax.sweep import engine, sweepfile  # noqa: E402
 
@@ -54,8 +55,8 @@ def main() -> None:
     sweep = engine.Sweep(cells, axes, notes, text, args.file)
     payload = {"sweep": args.file, "overrides": args.overrides, "cells": len(cells)}
     steps = sum(sum(config.finetune_config(c).session_steps()) for c in cells)
-    flops = sum(critic_flops(config.loss_config(c), c["batch_size"], 1 if c["copy_teacher"] else 2)
-                * sum(config.finetune_config(c).session_steps()) for c in cells)
+    flops = sum(critic_flops(config.loss_config(c), c["batch_size"], 1 if p.method == "copy_teacher" else 2)
+                * sum(config.finetune_config(c).session_steps()) for p in sweep.programs() for c in (cells[i] for i in p.cells))
     payload["cell_steps"] = steps
     with tempfile.TemporaryDirectory() as tmp:
         if args.vectorised_run:  # a completed `liftjax sweep` of this file: take its run.json

@@ -122,13 +122,23 @@ def test_dry_run_json_splits_programs(tiny, capsys):
     assert main(["sweep", str(two), "--dry-run", "--json"]) == 0
     plan = json.loads(capsys.readouterr().out)
     assert plan["cells"] == 8 and [p["cells"] for p in plan["programs"]] == [4, 4]
-    # each method gets its own program (copy-the-teacher leaves the fine-tuning InfoNCE out)
+    # a small grid keeps both methods in one program (a second compile would cost more than it saves)
     both = tiny.with_name("both.yaml")
     both.write_text(TINY + "      only_copy_teacher: {values: [false, true]}\n")
     capsys.readouterr()
     assert main(["sweep", str(both), "--dry-run", "--json"]) == 0
     plan = json.loads(capsys.readouterr().out)
-    assert [(p["method"], p["cells"]) for p in plan["programs"]] == [("lift", 4), ("copy_teacher", 4)]
+    assert [(p["method"], p["cells"]) for p in plan["programs"]] == [("both", 8)]
+
+
+def test_paper_sized_copy_teacher_cells_get_their_own_program():
+    from liftjax import config
+    from liftjax.sweep import programs
+
+    cells = [config.resolve({"copy_teacher": m, "seed": s}) for s in (0, 1) for m in (False, True)]
+    assert [(p.method, p.cells) for p in programs.plan(cells)] == [("lift", [0, 2]), ("copy_teacher", [1, 3])]
+    small = [dict(c, max_steps=1) for c in cells]
+    assert [(p.method, p.cells) for p in programs.plan(small)] == [("both", [0, 1, 2, 3])]
 
 
 @pytest.fixture(scope="module")

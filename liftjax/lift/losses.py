@@ -58,6 +58,15 @@ def infonce(critic_params, cfg: LossConfig, x, z, x_neg):
     return -jnp.mean(jax.nn.log_softmax(logits, axis=-1)[:, 0])
 
 
+def critic_flops(cfg: LossConfig, batch: int, batches: int = 2) -> float:
+    """Forward + backward FLOPs of one step's InfoNCE critic over `batches` batches of `batch`
+    rows (a LIFT step has two: the fine-tuning and the labelled one); the first layer counted
+    per pair, as if it were not factorised."""
+    h = cfg.hidden
+    macs = (8 + 3) * h[0] + sum(a * b for a, b in zip(h[:-1], h[1:])) + h[-1]
+    return 2 * macs * batches * batch * (cfg.n_negatives + 1) * 3
+
+
 def label_nll(cfg: LossConfig, z, y):
     """-log N(z | y, s^2) per row, summed over dims. By symmetry it is also the likelihood
     term -log N(y | z, s^2); the two differ only in which argument the gradient reaches."""

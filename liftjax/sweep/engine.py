@@ -188,9 +188,9 @@ def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False,
     prepared, compiles = {}, {}
     for p in todo:
         t0 = time.perf_counter()
-        prepared[p.index] = programs.prepare(p.static)
+        prepared[p.index] = programs.prepare(p)
         compiles[p.index] = _background(_compile, prepared[p.index], p.static, sizes[p.index], shardings)
-        timings["programs"].append({"program": p.index, "method": programs.method(p.static), "cells": len(p.cells),
+        timings["programs"].append({"program": p.index, "method": p.method, "cells": len(p.cells),
                                     "chunk": sizes[p.index], "prepare_s": time.perf_counter() - t0, "chunks": []})
     prog_ts = {t["program"]: t for t in timings["programs"]}
     starts: dict[str, tuple] = {}  # pre-training hash -> (Start on the devices, meta)
@@ -198,7 +198,7 @@ def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False,
     done_cells = 0
     bar = tqdm(total=len(sweep.cells), unit="cell", desc="sweep", dynamic_ncols=True)
     for prog in progs:
-        prog_t = prog_ts.setdefault(prog.index, {"program": prog.index, "method": programs.method(prog.static),
+        prog_t = prog_ts.setdefault(prog.index, {"program": prog.index, "method": prog.method,
                                                  "cells": len(prog.cells), "chunk": sizes[prog.index], "chunks": []})
         for c, ids in enumerate(chunks[prog.index]):
             if (ckpt(prog.index, c) / checkpoints.META).is_file():
@@ -228,7 +228,7 @@ def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False,
                 _save_chunk(ckpt(prog.index, c), ids, metrics)
                 prog_t["chunks"].append({"chunk": c, "cells": len(ids), "seconds": seconds})
                 rate = len(ids) / seconds * 3600
-                log(f"program {prog.index} ({programs.method(prog.static)}) chunk {c + 1}/{len(chunks[prog.index])}: "
+                log(f"program {prog.index} ({prog.method}) chunk {c + 1}/{len(chunks[prog.index])}: "
                     f"{len(ids)} cells in {seconds:.1f} s ({rate:,.0f} cells/h); "
                     f"mean val MAE {metrics['mae'][:, -1].mean():.4f}")
             all_rows += _rows(sweep, ids, metrics)

@@ -1,8 +1,9 @@
 """One compiled program of a sweep: everything its cells share, and its batched finetune.
 
-Cells that agree on every static key (liftjax.config) and on the method form one program:
-a copy-the-teacher-only program leaves out the fine-tuning InfoNCE, which that method weighs
-by 0 (same numbers, a quarter less critic work per step). `prepare` does the host-side work
+Cells that agree on every static key (liftjax.config) form one program. Where that program's
+copy-the-teacher cells would spend at least SPLIT_FLOPS on the fine-tuning InfoNCE, which that
+method weighs by 0, they get a program of their own that leaves it out (same numbers, half the
+critic work per step); below it, a second compile costs more than it saves. `prepare` does the host-side work
 (EMG data, pre-training set, teacher) and builds `batched(keys, users, hparams, start)`:
 finetune vmapped over cells, whose shapes are known before any pre-training has run, so the
 engine compiles it while `pretrained_start` pre-trains the decoder (or loads the pre-training
@@ -24,35 +25,53 @@ import numpy as np
 from liftjax import checkpoints, config, emg, users
 from liftjax.emg import pretraining_set
 from liftjax.lift import pretrained
+from liftjax.lift.losses import critic_flops
 from liftjax.lift.finetune import SimUser, Start, hparams, make_finetune
 from liftjax.lift.pretrain import init_params
+
+
+# Critic FLOPs copy-the-teacher cells must save before they get their own program: about what a
+# 2-core CPU computes in the ~20 s a second compile of a sweep program costs there (on a GPU host
+# that compile overlaps the first program's run, and any grid this large gains).
+SPLIT_FLOPS = 1e12
 
 
 @dataclasses.dataclass
 class Program:
     index: int
     cells: list[int]  # indices into the sweep's cell list
-    static: dict  # one representative cell (its static keys and method are the program's)
+    static: dict  # one representative cell (its static keys are the program's)
+    method: str  # "lift", "copy_teacher" (the fine-tuning InfoNCE left out) or "both"
 
     def describe(self, all_cells: list[dict]) -> dict:
         swept = {k for k in config.TRACED if len({repr(all_cells[i][k]) for i in self.cells}) > 1}
         return {"program": self.index, "cells": len(self.cells), "vmapped_axes": sorted(swept),
-                "method": method(self.static),
+                "method": self.method,
                 "sessions": self.static["n_sessions"], "samples_per_session": self.static["samples_per_session"],
                 "steps_per_session": config.finetune_config(self.static).session_steps(),
                 "hidden": self.static["hidden"], "robot": self.static["robot"],
                 "data": self.static["data"] or "synthetic"}
 
 
-def method(cell: dict) -> str:
-    return "copy_teacher" if cell["copy_teacher"] else "lift"
+def _saved_flops(cells: list[dict]) -> float:
+    """Critic FLOPs the copy-the-teacher cells spend on the fine-tuning InfoNCE."""
+    return sum(critic_flops(config.loss_config(c), c["batch_size"], 1) * sum(config.finetune_config(c).session_steps())
+               for c in cells if c["copy_teacher"])
 
 
 def plan(cells: list[dict]) -> list[Program]:
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(cells):
-        groups.setdefault((config.static_key(c), c["copy_teacher"]), []).append(i)
-    return [Program(p, idx, cells[idx[0]]) for p, idx in enumerate(groups.values())]
+        groups.setdefault(config.static_key(c), []).append(i)
+    progs: list[tuple[list[int], str]] = []
+    for idx in groups.values():
+        by_method = {m: [i for i in idx if cells[i]["copy_teacher"] == (m == "copy_teacher")]
+                     for m in ("lift", "copy_teacher")}
+        if all(by_method.values()) and _saved_flops([cells[i] for i in idx]) < SPLIT_FLOPS:
+            progs.append((idx, "both"))
+        else:
+            progs += [(ids, m) for m, ids in by_method.items() if ids]
+    return [Program(p, idx, cells[idx[0]], m) for p, (idx, m) in enumerate(progs)]
 
 
 def pretrain_hash(cell: dict) -> str:
@@ -91,12 +110,13 @@ def _training_data(static: dict):
                             static["pretrain_seed"], static["n_augment"])
 
 
-def prepare(static: dict) -> Prepared:
+def prepare(prog: Program) -> Prepared:
     """The host-side part of a program (no pre-training): data, teacher and the batched function."""
+    static = prog.static
     data, split, ps = _training_data(static)
     teacher_params, teacher_meta = users.load(static["teacher"], robot=static["robot"])
     policy = users.Policy(users.make_networks(teacher_meta["obs_size"], teacher_meta["hidden"]))
-    cfg = dataclasses.replace(config.finetune_config(static), finetune_infonce=not static["copy_teacher"])
+    cfg = dataclasses.replace(config.finetune_config(static), finetune_infonce=prog.method != "copy_teacher")
     finetune = make_finetune(cfg, (policy, teacher_params))
     bank = emg.feature_bank(data.people[split.target], normalize=ps.normalizer)
     batched = jax.vmap(finetune, in_axes=(0, SimUser(0, 0, 0, None), 0, None))
