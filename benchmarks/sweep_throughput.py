@@ -55,8 +55,8 @@ def main() -> None:
     sweep = engine.Sweep(cells, axes, notes, text, args.file)
     payload = {"sweep": args.file, "overrides": args.overrides, "cells": len(cells)}
     steps = sum(sum(config.finetune_config(c).session_steps()) for c in cells)
-    flops = sum(critic_flops(config.loss_config(c), c["batch_size"], 1 if p.method == "copy_teacher" else 2)
-                * sum(config.finetune_config(c).session_steps()) for p in sweep.programs() for c in (cells[i] for i in p.cells))
+    flops = sum(critic_flops(config.loss_config(cells[i]), cells[i]["batch_size"], 1 if p.method == "copy_teacher" else 2)
+                * sum(config.finetune_config(cells[i]).session_steps()) for p in sweep.programs() for i in p.cells)
     payload["cell_steps"] = steps
     with tempfile.TemporaryDirectory() as tmp:
         if args.vectorised_run:  # a completed `liftjax sweep` of this file: take its run.json

@@ -29,8 +29,9 @@ an offset and a std, clipped to their ranges: the original's noise_drift / alpha
 `metrics` has a leading axis of n_sessions + 1 (the sessions, then the validation): intent MAE
 (decoder mode vs intended action), mean reward, teacher_mae (teacher mode vs intended action),
 the mean training losses of the steps that followed that session's rollout (over the finite
-steps; NaN if none was; zero for the validation), and `diverged`: from the first step whose loss, gradients or update were not
-finite (it was skipped) or the first rollout whose metrics were not, onward. A metric that is
+steps; NaN if none was; zero for the validation), and `diverged`: from the first step whose
+loss, gradients or update were not finite (it was skipped) or the first rollout whose metrics
+were not, onward. A metric that is
 not finite only ever appears with `diverged` set (or as the `mi` a program did not compute).
 """
 
@@ -186,7 +187,8 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
 
     sizes = cfg.session_sizes()
     # one round per session and a last one, the validation: its rollout is not trained on
-    schedule = {"n_valid": sizes + sizes[-1:], "n_train": [max(1, int(cfg.train_ratio * n)) for n in sizes + sizes[-1:]],
+    rounds = sizes + sizes[-1:]
+    schedule = {"n_valid": rounds, "n_train": [max(1, int(cfg.train_ratio * n)) for n in rounds],
                 "n_steps": cfg.session_steps() + [0],
                 "start": [s * cfg.samples_per_session if cfg.aggregate else 0 for s in range(cfg.n_sessions + 1)],
                 "validation": [0] * cfg.n_sessions + [1]}

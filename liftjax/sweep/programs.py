@@ -3,11 +3,13 @@
 Cells that agree on every static key (liftjax.config) form one program. Where that program's
 copy-the-teacher cells would spend at least SPLIT_FLOPS on the fine-tuning InfoNCE, which that
 method weighs by 0, they get a program of their own that leaves it out (same numbers, half the
-critic work per step); below it, a second compile costs more than it saves. `prepare` does the host-side work
-(EMG data, pre-training set, teacher) and builds `batched(keys, users, hparams, start)`:
-finetune vmapped over cells, whose shapes are known before any pre-training has run, so the
-engine compiles it while `pretrained_start` pre-trains the decoder (or loads the pre-training
-cached in the output directory under a hash of the pre-training keys).
+critic work per step); below that, a second compile costs more than it saves.
+
+`prepare` does the host-side work (EMG data, pre-training set, teacher) and builds
+`batched(keys, users, hparams, start)`: finetune vmapped over cells, whose shapes are known
+before any pre-training has run, so the engine compiles it while `pretrained_start` pre-trains
+the decoder (or loads the pre-training cached in the output directory under a hash of the
+pre-training keys).
 """
 
 from __future__ import annotations
@@ -25,8 +27,8 @@ import numpy as np
 from liftjax import checkpoints, config, emg, users
 from liftjax.emg import pretraining_set
 from liftjax.lift import pretrained
-from liftjax.lift.losses import critic_flops
 from liftjax.lift.finetune import SimUser, Start, hparams, make_finetune
+from liftjax.lift.losses import critic_flops
 from liftjax.lift.pretrain import init_params
 
 
@@ -55,8 +57,8 @@ class Program:
 
 def _saved_flops(cells: list[dict]) -> float:
     """Critic FLOPs the copy-the-teacher cells spend on the fine-tuning InfoNCE."""
-    return sum(critic_flops(config.loss_config(c), c["batch_size"], 1) * sum(config.finetune_config(c).session_steps())
-               for c in cells if c["copy_teacher"])
+    return sum(critic_flops(config.loss_config(c), c["batch_size"], 1)
+               * sum(config.finetune_config(c).session_steps()) for c in cells if c["copy_teacher"])
 
 
 def plan(cells: list[dict]) -> list[Program]:
