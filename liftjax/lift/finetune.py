@@ -11,7 +11,7 @@ pure, jit-able and vmap-able over every argument:
   all cells (vmap with in_axes None). They are arguments, not constants, so a program can be
   compiled from their shapes while the pre-training still runs.
 
-`config.finetune_infonce=False` builds a copy-the-teacher-only program: the fine-tuning
+`FinetuneConfig.finetune_infonce=False` builds a copy-the-teacher-only program: the fine-tuning
 batch's InfoNCE, which that method weighs by 0, is not computed (its `mi` metric is NaN).
 
 Each of `n_sessions` sessions rolls out the current decoder with the user in FetchReach
@@ -23,16 +23,17 @@ Adam steps (the original's Lightning schedule: `epochs` passes over a random tra
 share of the samples, capped at max_steps) continue from the previous session's weights.
 All sessions and the final validation rollout run one compiled round (a scan over n_sessions + 1
 rounds; each round's step count is a traced loop bound, 0 for the validation), so the rollout is
-compiled once and compile time does not grow with n_sessions. Between sessions b and alpha may drift (Gaussian, with
-an offset and a std, clipped to their ranges: the original's noise_drift / alpha_drift).
+compiled once and compile time does not grow with n_sessions. Between sessions b and alpha may
+drift (Gaussian, with an offset and a std, clipped to their ranges: the original's noise_drift /
+alpha_drift).
 
 `metrics` has a leading axis of n_sessions + 1 (the sessions, then the validation): intent MAE
 (decoder mode vs intended action), mean reward, teacher_mae (teacher mode vs intended action),
 the mean training losses of the steps that followed that session's rollout (over the finite
 steps; NaN if none was; zero for the validation), and `diverged`: from the first step whose
 loss, gradients or update were not finite (it was skipped) or the first rollout whose metrics
-were not, onward. A metric that is
-not finite only ever appears with `diverged` set (or as the `mi` a program did not compute).
+were not, onward. A metric that is not finite only ever appears with `diverged` set (or as the
+`mi` a program did not compute).
 """
 
 from __future__ import annotations
