@@ -5,7 +5,7 @@ Pallas kernel (liftjax/lift/critic_kernel.py), at 1, 64 and 400 cells vmapped, s
 
 One cell-step is what a LIFT gradient step asks of the critic: the InfoNCE loss and its
 gradient (critic weights and actions) for the fine-tuning batch and the labelled batch, 256 rows
-each, 50 shared negatives, critic 3 x 256 SiLU (~21 GFLOP, benchmarks/lift_throughput.py).
+each, 50 shared negatives, critic 3 x 256 SiLU (~21 GFLOP, liftjax.lift.losses.critic_flops).
 `steps` cell-steps run in a scan per call (weights nudged by each gradient so nothing is
 hoisted). Before timing, each bf16 or fused variant's loss and gradients are checked on the
 device against XLA f32 (and the fused ones against XLA in their own dtype): the max error
@@ -27,9 +27,8 @@ import jax.numpy as jnp
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
 from benchmarks.lift_throughput import peak_tflops  # noqa: E402
-from liftjax.lift.losses import critic_flops  # noqa: E402
 from liftjax.lift import critic_kernel, losses  # noqa: E402
-from liftjax.lift.losses import LossConfig  # noqa: E402
+from liftjax.lift.losses import LossConfig, critic_flops  # noqa: E402
 from liftjax.lift.pretrain import init_params  # noqa: E402
 
 BATCH, N_NEG = 256, 50

@@ -20,6 +20,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
+from liftjax.report import figures  # noqa: E402
 from liftjax.sweep import engine, sweepfile  # noqa: E402
 
 VARIANTS = {"xla-f32": ["critic_kernel=xla", "matmul_dtype=float32"],
@@ -45,7 +46,7 @@ def main() -> None:
             cells = sweepfile.cells(axes)
             info = engine.run(engine.Sweep(cells, axes, notes, text, args.file), Path(tmp) / name)
             df = pd.read_csv(Path(tmp) / name / "results.csv")
-            val = df[df["session"] == "val"].sort_values("cell")
+            val = figures.validation(df).sort_values("cell")
             results[name] = {"final_mae": val["mae"].round(6).tolist(), "wall_s": info["timings"]["total_s"],
                              "diverged": bool(val["diverged"].any())}
     ref = results.get("xla-f32")

@@ -7,7 +7,8 @@ with `--serial` (the same code, one cell per call, what a W&B agent looping over
 and is extrapolated per cell to the whole grid (it reuses the vectorised run's
 pre-training and is charged the same pre-training time; with its one-off costs, host
 preparation and compile waits, measured as they came). The FLOP fraction counts the critic's
-analytic FLOPs (benchmarks/lift_throughput.py) over every gradient step of the grid.
+analytic FLOPs (liftjax.lift.losses.critic_flops; one batch for a copy-the-teacher-only
+program) over every gradient step of the grid.
 """
 
 from __future__ import annotations

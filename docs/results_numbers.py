@@ -12,7 +12,7 @@ import sys
 
 import pandas as pd
 
-from liftjax.report import numbers
+from liftjax.report import figures, numbers
 
 
 def user_adaptation(df: pd.DataFrame) -> None:
@@ -21,7 +21,7 @@ def user_adaptation(df: pd.DataFrame) -> None:
                   numbers.reward_gap(df), numbers.by_session(df, "mae"), numbers.by_session(df, "reward"),
                   numbers.by_session(df[df["noise"] >= 0.5], "mae").rename_axis("method, b >= 0.5")):
         print(table.round(4).to_string(), end="\n\n")
-    val = numbers.validation(df)
+    val = figures.validation(df)
     corner = val[(val["noise"] == 1) & (val["noise_slope"] == 1) & (val["method"] == "copy_teacher")]
     print("copy-the-teacher val MAE at b = k = 1 by alpha:", corner.groupby("alpha")["mae"].mean().round(4).to_dict())
     teacher = val.groupby(["noise", "noise_slope"])["teacher_mae"].mean()
@@ -32,7 +32,7 @@ def user_adaptation(df: pd.DataFrame) -> None:
 def teacher_importance(df: pd.DataFrame) -> None:
     print("## teacher_importance")
     print(numbers.mae_by_beta(df).round(4).to_string())
-    val = numbers.validation(df)
+    val = figures.validation(df)
     print("val MAE at beta = 0 by lambda:", val[val["beta"] == 0].groupby("lam")["mae"].mean().round(4).to_dict())
     print("diverged cells:", int(df.groupby("cell")["diverged"].any().sum()))
 

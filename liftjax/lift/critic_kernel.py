@@ -37,6 +37,8 @@ import jax
 import jax.numpy as jnp
 from jax.experimental import pallas as pl
 
+from liftjax.lift import networks
+
 try:  # the Triton backend's compiler options (GPU builds)
     from jax.experimental.pallas import triton as plgpu
 except ImportError:  # pragma: no cover
@@ -194,13 +196,8 @@ def _prepare(params: dict, hidden, x_pos, a, x_neg, dtype):
     weights and biases, the output weight (H,) and bias ()."""
     p = params["params"]["mlp"]
     n_layers = len(hidden)
-    k0, b0 = p["hidden_0"]["kernel"], p["hidden_0"]["bias"]
-    n_x = x_pos.shape[-1]
-    wx, wa = k0[:n_x].astype(dtype), k0[n_x:].astype(dtype)
     f32 = jnp.float32
-    hxp = jnp.dot(x_pos.astype(dtype), wx, preferred_element_type=f32)
-    ha = jnp.dot(a.astype(dtype), wa, preferred_element_type=f32) + b0
-    hxn = jnp.dot(x_neg.astype(dtype), wx, preferred_element_type=f32)
+    hxp, ha, hxn = networks.first_layer(params, x_pos, a, x_neg, dtype)
     jp = padded_candidates(x_neg.shape[0])
     hxn = jnp.pad(hxn, ((1, jp - 1 - x_neg.shape[0]), (0, 0)))
     ws = tuple(p[f"hidden_{i}"]["kernel"].astype(dtype) for i in range(1, n_layers))

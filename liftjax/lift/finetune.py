@@ -195,6 +195,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
                 "validation": [0] * cfg.n_sessions + [1]}
 
     def finetune(key, user: SimUser, hp: dict, start: Start) -> dict:
+        pt_x, pt_y = jnp.asarray(start.pt_x), jnp.asarray(start.pt_y)
         keys = jax.random.split(key, cfg.n_sessions + 1)
         # (rollout, training, b drift, alpha drift) keys per round; the validation rolls out with its own key
         round_keys = jax.vmap(lambda k: jax.random.split(k, 4))(keys).at[-1, 0].set(keys[-1])
@@ -209,8 +210,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
             buf_x = jax.lax.dynamic_update_slice(buf_x, x, (xs["start"], 0))
             buf_obs = jax.lax.dynamic_update_slice(buf_obs, obs, (xs["start"], 0))
             params, losses, div = train_session(k_train, params, buf_x, buf_obs, xs["n_valid"], xs["n_train"],
-                                                xs["n_steps"], hp, jnp.asarray(start.pt_x),
-                                                jnp.asarray(start.pt_y))
+                                                xs["n_steps"], hp, pt_x, pt_y)
             diverged = diverged | div
             losses = {k: jnp.where(xs["validation"] > 0, 0.0, v) for k, v in losses.items()}
             out = {**stats, **losses, "diverged": diverged, "b": b, "alpha": alpha}

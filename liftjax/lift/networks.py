@@ -77,18 +77,23 @@ def critic_pair_logits(params: dict, hidden: Sequence[int], x_pos, a, x_neg, dty
     in float32, so the bias gradients (sums over all B (1 + N) pairs) are float32 sums.
     """
     p = params["params"]["mlp"]
-    f32 = jnp.float32
-
-    def dense(h, kernel):  # matmul inputs in `dtype`, accumulation in float32
-        return jnp.dot(h.astype(dtype), kernel.astype(dtype), preferred_element_type=f32)
-
-    k0, b0 = p["hidden_0"]["kernel"], p["hidden_0"]["bias"]
-    n_x = x_pos.shape[-1]
-    hx_pos = dense(x_pos, k0[:n_x])  # (B, H)
-    hx_neg = dense(x_neg, k0[:n_x])  # (N, H)
-    ha = dense(a, k0[n_x:]) + b0  # (B, H)
+    hx_pos, ha, hx_neg = first_layer(params, x_pos, a, x_neg, dtype)
     grid = jnp.concatenate([hx_pos[:, None], jnp.broadcast_to(hx_neg[None], (a.shape[0],) + hx_neg.shape)], 1)
     h = nn.silu(grid + ha[:, None, :])
     for i in range(1, len(hidden)):
-        h = nn.silu(dense(h, p[f"hidden_{i}"]["kernel"]) + p[f"hidden_{i}"]["bias"])
-    return (dense(h, p["out"]["kernel"]) + p["out"]["bias"])[..., 0]
+        h = nn.silu(dense(h, p[f"hidden_{i}"]["kernel"], dtype) + p[f"hidden_{i}"]["bias"])
+    return (dense(h, p["out"]["kernel"], dtype) + p["out"]["bias"])[..., 0]
+
+
+def dense(h, kernel, dtype):
+    """h @ kernel with matmul inputs in `dtype` and float32 accumulation."""
+    return jnp.dot(h.astype(dtype), kernel.astype(dtype), preferred_element_type=jnp.float32)
+
+
+def first_layer(params: dict, x_pos, a, x_neg, dtype=jnp.float32):
+    """The critic's factorised first layer (float32): W_x x_pos (B, H), W_a a + b0 (B, H) and
+    W_x x_neg (N, H); the pair (i, j) pre-activation is the sum of a row of each."""
+    p = params["params"]["mlp"]
+    k0, b0 = p["hidden_0"]["kernel"], p["hidden_0"]["bias"]
+    n_x = x_pos.shape[-1]
+    return dense(x_pos, k0[:n_x], dtype), dense(a, k0[n_x:], dtype) + b0, dense(x_neg, k0[:n_x], dtype)

@@ -81,7 +81,7 @@ def build(results_dir: str | Path, out: str | Path | None = None, user_model: st
         figures.user_model_plots(rows, out / "user_model.png")
         sections.append(("User model", "The simulated users over believed b × k (paper Fig. 4 and 5), from "
                          "`liftjax teacher eval --table --json`.", ["user_model.png"]))
-    val = df[df["session"].astype(str) == "val"]
+    val = figures.validation(df)
     summary = val.groupby("method")[["mae", "reward", "teacher_mae"]].mean().round(4)
     status = (f"{done} of {total} cells finished" + ("" if done == total else
               f" — **partial results**: {total - done} cells are missing; figures show what has finished"))

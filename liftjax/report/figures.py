@@ -15,6 +15,11 @@ METRICS = {"mae": ("intent MAE", "MAE of decoded vs intended action (action unit
            "reward": ("reward", "mean reward per step (−m to goal)")}
 
 
+def validation(df: pd.DataFrame) -> pd.DataFrame:
+    """The rows of the validation rollouts (session "val")."""
+    return df[df["session"].astype(str) == "val"]
+
+
 def ci95(values: pd.Series) -> float:
     """Half-width of the 95% t-interval of the mean (0 for a single value)."""
     n = values.count()
@@ -46,7 +51,7 @@ def _heatmap(ax, table: pd.DataFrame, rows: str, cols: str, title: str, cbar: st
 
 def method_heatmaps(df: pd.DataFrame, metric: str, alpha: float, path) -> None:
     """Copy-the-teacher, LIFT and the improvement over noise b x slope k (Fig. 3/6/7)."""
-    val = df[(df["session"].astype(str) == "val") & (df["alpha"] == alpha)]
+    val = validation(df)[lambda v: v["alpha"] == alpha]
     name, unit = METRICS[metric]
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
     tables = {m: summarise(val[val["method"] == m], ["noise", "noise_slope"], metric) for m in ("copy_teacher", "lift")}
@@ -94,7 +99,7 @@ def sessions_plot(df: pd.DataFrame, path) -> None:
 
 def beta_lambda_heatmap(df: pd.DataFrame, path) -> None:
     """Validation MAE over teacher weight beta x pre-training weight lambda (Fig. 2)."""
-    val = df[(df["session"].astype(str) == "val") & (df["method"] == "lift")]
+    val = validation(df)[lambda v: v["method"] == "lift"]
     fig, ax = plt.subplots(figsize=(7, 5))
     _heatmap(ax, summarise(val, ["beta", "lam"], "mae"), "beta", "lam", "LIFT intent MAE over β × λ",
              METRICS["mae"][1], "viridis_r")

@@ -8,13 +8,9 @@ from __future__ import annotations
 
 import pandas as pd
 
-from liftjax.report.figures import ci95
+from liftjax.report.figures import ci95, validation
 
 USER = ["noise", "noise_slope", "alpha", "seed"]
-
-
-def validation(df: pd.DataFrame) -> pd.DataFrame:
-    return df[df["session"].astype(str) == "val"]
 
 
 def paired(df: pd.DataFrame, metric: str) -> pd.DataFrame | None:

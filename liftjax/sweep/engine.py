@@ -183,23 +183,22 @@ def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False,
     ckpt = lambda p, c: out / "chunks" / f"p{p}_c{c}"  # noqa: E731
     todo = [p for p in progs if any(not (ckpt(p.index, c) / checkpoints.META).is_file()
                                     for c in range(len(chunks[p.index])))]
-    timings = {"programs": [], "started": time.time()}
+    prog_ts = {p.index: {"program": p.index, "method": p.method, "cells": len(p.cells), "chunk": sizes[p.index],
+                         "chunks": []} for p in progs}
+    timings = {"programs": list(prog_ts.values()), "started": time.time()}
     t_start = time.perf_counter()
     prepared, compiles = {}, {}
     for p in todo:
         t0 = time.perf_counter()
         prepared[p.index] = programs.prepare(p)
         compiles[p.index] = _background(_compile, prepared[p.index], p.static, sizes[p.index], shardings)
-        timings["programs"].append({"program": p.index, "method": p.method, "cells": len(p.cells),
-                                    "chunk": sizes[p.index], "prepare_s": time.perf_counter() - t0, "chunks": []})
-    prog_ts = {t["program"]: t for t in timings["programs"]}
+        prog_ts[p.index]["prepare_s"] = time.perf_counter() - t0
     starts: dict[str, tuple] = {}  # pre-training hash -> (Start on the devices, meta)
     all_rows: list[dict] = []
     done_cells = 0
     bar = tqdm(total=len(sweep.cells), unit="cell", desc="sweep", dynamic_ncols=True)
     for prog in progs:
-        prog_t = prog_ts.setdefault(prog.index, {"program": prog.index, "method": prog.method,
-                                                 "cells": len(prog.cells), "chunk": sizes[prog.index], "chunks": []})
+        prog_t = prog_ts[prog.index]
         for c, ids in enumerate(chunks[prog.index]):
             if (ckpt(prog.index, c) / checkpoints.META).is_file():
                 metrics = _load_chunk(ckpt(prog.index, c), ids)
@@ -212,9 +211,9 @@ def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False,
                     starts[name] = (jax.device_put(start, rep), meta)
                     prog_t["pretrain_s"] = time.perf_counter() - t0
                 start, prog_t["pretrained"] = starts[name]
-                prog_t["teacher"] = {k: prepared[prog.index].teacher_meta.get(k)
-                                     for k in ("robot", "hidden", "training")}
                 if "compile_s" not in prog_t:
+                    prog_t["teacher"] = {k: prepared[prog.index].teacher_meta.get(k)
+                                         for k in ("robot", "hidden", "training")}
                     t0 = time.perf_counter()
                     compiled, prog_t["compile_s"] = compiles[prog.index].result()
                     prog_t["compile_wait_s"] = time.perf_counter() - t0
@@ -238,7 +237,6 @@ def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False,
             elapsed = time.perf_counter() - t_start
             bar.set_postfix_str(f"{done_cells / max(elapsed, 1e-9) * 3600:,.0f} cells/h")
     bar.close()
-    timings["programs"].sort(key=lambda t: t["program"])
     timings["total_s"] = time.perf_counter() - t_start
     info = {"source": sweep.source, "cells": len(sweep.cells), "axes": sweep.axes, "notes": sweep.notes,
             "resolved_cells": sweep.cells, "serial": serial, "versions": checkpoints.versions(),
