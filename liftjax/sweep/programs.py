@@ -33,7 +33,8 @@ from liftjax.lift.pretrain import init_params
 
 
 # Critic FLOPs copy-the-teacher cells must save before they get their own program: about what a
-# 2-core CPU computes in the ~20 s a second compile of a sweep program costs there (on a GPU host
+# 2-core CPU computes in the ~15 s a second compile of a sweep program costs there (trace, lower and
+# compile: benchmarks/results/compile_time_smoke-cpu.json; on a GPU host
 # that compile overlaps the first program's run, and any grid this large gains).
 SPLIT_FLOPS = 1e12
 
