@@ -41,6 +41,7 @@ VARIANTS = {
     "fused-bf16-w8": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=64, warps=8)),
     "fused-bf16-b32": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=32, warps=4)),
     "fused-bf16-b128": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=128, warps=8)),
+    "mgpu-bf16": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, backend="mgpu")),  # lift/critic_mgpu.py
 }
 
 # the four; the tuning variants are asked for by name (each fused one compiles for ~25 s or more)

@@ -11,7 +11,7 @@ import pytest
 from liftjax import config, emg
 from liftjax.emg import pretraining_set
 from liftjax.errors import UserError
-from liftjax.lift import critic_kernel, losses
+from liftjax.lift import critic_kernel, critic_mgpu, losses
 from liftjax.lift.losses import LossConfig
 from liftjax.lift.networks import critic_pair_logits
 from liftjax.lift.pretrain import init_params, networks
@@ -108,3 +108,31 @@ def test_config_switch_and_shape_errors():
         config.loss_config(config.resolve({"critic_kernel": "fused", "hidden": [64, 32]}))
     with pytest.raises(UserError, match="critic_kernel"):
         config.resolve({"critic_kernel": "triton"})
+
+
+def test_mgpu_xla_side_matches_xla(monkeypatch):
+    """The Mosaic GPU backend with its kernel replaced by the kernel's contract in jnp
+    (critic_mgpu.reference; the kernel itself is checked against XLA on the GPU by
+    benchmarks/critic_kernel.py): loss and gradients as XLA's float32 ones, to bf16 rounding."""
+    monkeypatch.setattr(critic_mgpu, "pair_grads", lambda *a, **kw: critic_mgpu.reference(*a))
+    hidden, mgpu = (256, 256, 256), critic_kernel.Tuning(backend="mgpu")
+    params = init_params(jax.random.PRNGKey(7), LossConfig(hidden=hidden, n_negatives=50))["critic"]
+    x, a, xn = _inputs(8, 16, 50)
+    got = jax.value_and_grad(lambda p: critic_kernel.infonce(p, hidden, x, a, xn, jnp.bfloat16, mgpu))(params)
+    want = jax.value_and_grad(lambda p: -jnp.mean(jax.nn.log_softmax(
+        critic_pair_logits(p, hidden, x, a, xn), -1)[:, 0]))(params)
+    assert abs(float(got[0]) - float(want[0])) < 1e-3 * abs(float(want[0]))
+    want[1]["params"]["mlp"]["out"]["bias"] *= 0
+    for (path, w), g in zip(jax.tree_util.tree_leaves_with_path(want[1]), jax.tree_util.tree_leaves(got[1])):
+        err = float(jnp.max(jnp.abs(g - w))) / max(float(jnp.max(jnp.abs(w))), 1e-6)
+        assert err < 2e-2, f"{jax.tree_util.keystr(path)}: relative error {err:.2e}"
+
+
+def test_mgpu_kernel_lowers_for_the_gpu():
+    """The Mosaic GPU kernel, vmapped over cells, lowers for CUDA on this CPU: its layouts,
+    transfers and shared-memory budget (an over-budget kernel is refused here as on the device)."""
+    f32 = jnp.float32
+    shapes = (((3, 256, 256), f32), ((3, 256, 256), f32), ((64, 256), f32), ((3, 4, 256, 256), jnp.bfloat16),
+              ((3, 3, 256), f32))
+    fn = jax.vmap(lambda *v: critic_mgpu.pair_grads(*v, n_valid=51), in_axes=(0, 0, None, 0, 0))
+    jax.jit(fn).trace(*(jax.ShapeDtypeStruct(s, d) for s, d in shapes)).lower(lowering_platforms=("cuda",))

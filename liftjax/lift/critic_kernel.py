@@ -26,6 +26,7 @@ h/dz traffic for the weight gradients (~134 MB per cell-step) alone is ~0.045 ms
 
 Matmuls take the matmul dtype (float32: TF32 on the GPU; bfloat16) and accumulate in float32.
 Off the GPU the kernels run in Pallas interpret mode (tests, CPU runs): same numbers, slow.
+`Tuning(backend="mgpu")` swaps in the Mosaic GPU kernel of lift/critic_mgpu.py (GPU only).
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ import jax
 import jax.numpy as jnp
 from jax.experimental import pallas as pl
 
-from liftjax.lift import networks
+from liftjax.lift import critic_mgpu, networks
 
 try:  # the Triton backend's compiler options (GPU builds)
     from jax.experimental.pallas import triton as plgpu
@@ -47,12 +48,16 @@ except ImportError:  # pragma: no cover
 
 @dataclasses.dataclass(frozen=True)
 class Tuning:
-    """rows: batch rows per program (looped on chip); block: column block of the hidden
-    layers (the unit of every on-chip matmul); warps: Triton warps per program."""
+    """backend: "triton" (this module's kernels: any power-of-two width, float32 or bfloat16,
+    interpret mode off the GPU) or "mgpu" (lift/critic_mgpu.py: bfloat16, the 3 x 256 critic, at
+    most 63 negatives, an H100-class GPU only). rows: batch rows per program (looped on chip).
+    Triton only: block, the column block of the hidden layers (the unit of every on-chip matmul);
+    warps per program."""
 
     rows: int = 8
     block: int = 64
     warps: int = 4
+    backend: str = "triton"
 
 
 def padded_candidates(n_negatives: int) -> int:
@@ -241,10 +246,29 @@ def _grad_outputs(n_layers, batch, jp, h, dtype, rows):
     return [jax.ShapeDtypeStruct(s, d) for s, d in zip(shapes, dtypes)], specs
 
 
+def _mgpu_grads(n_valid, tuning, hxp, ha, hxn, ws, bs, wout):
+    """_fused_grads from the Mosaic GPU kernel and XLA's reductions of its bf16 pair tensors."""
+    w_all = jnp.stack([ws[0], ws[1], ws[1].T, ws[0].T]).astype(jnp.bfloat16)
+    logits, dwout, h0, h1, dz1, dz2, dz0 = critic_mgpu.pair_grads(
+        hxp, ha, hxn, w_all, jnp.stack([bs[0], bs[1], wout]), n_valid, rows=tuning.rows)
+    o = logits[:, :n_valid]
+    losses = jax.nn.logsumexp(o, axis=1) - o[:, 0]
+    f32 = jnp.float32
+    mm = lambda a, b: jax.lax.dot_general(a, b, (((0,), (0,)), ((), ())), preferred_element_type=f32)  # noqa: E731
+    dz0 = dz0.reshape(hxp.shape[0], hxn.shape[0], -1).astype(f32)
+    first = (jnp.arange(hxn.shape[0]) == 0)[None, :, None]
+    grads = (dz0[:, 0], dz0.sum(1), jnp.where(first, 0.0, dz0).sum(0),
+             (mm(h0, dz1).astype(ws[0].dtype), mm(h1, dz2).astype(ws[1].dtype)),
+             (dz1.astype(f32).sum(0), dz2.astype(f32).sum(0)), dwout.sum(0))
+    return losses, grads
+
+
 def _fused_grads(static, hxp, ha, hxn, ws, bs, wout):
     """Per-row losses and the gradients of their sum with respect to every kernel input."""
     n_layers, n_valid, dtype, tuning = static
     dtype = jnp.dtype(dtype)
+    if tuning.backend == "mgpu":
+        return _mgpu_grads(n_valid, tuning, hxp, ha, hxn, ws, bs, wout)
     batch, h = hxp.shape
     jp = hxn.shape[0]
     outputs = functools.partial(_grad_outputs, n_layers, batch, jp, h, dtype)
@@ -262,6 +286,8 @@ def _fused_grads(static, hxp, ha, hxn, ws, bs, wout):
 @functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
 def _fused_loss(static, hxp, ha, hxn, ws, bs, wout):
     n_layers, n_valid, dtype, tuning = static
+    if tuning.backend == "mgpu":  # no forward-only kernel: the forward+backward one, its gradients unused
+        return jnp.mean(_fused_grads(static, hxp, ha, hxn, ws, bs, wout)[0])
     logits = _logits(n_layers, jnp.dtype(dtype), tuning, hxp, ha, hxn, ws, bs, wout)[:, :n_valid]
     return -jnp.mean(jax.nn.log_softmax(logits, axis=-1)[:, 0])
 
