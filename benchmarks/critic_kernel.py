@@ -110,7 +110,12 @@ def main() -> None:
         kernel, dtype, tuning = VARIANTS[name]
         if kernel != "fused" and dtype == "float32":
             continue
-        got = jax.jit(jax.vmap(loss_fn(kernel, dtype, tuning)))(*data)
+        try:
+            got = jax.jit(jax.vmap(loss_fn(kernel, dtype, tuning)))(*data)
+        except Exception as e:  # noqa: BLE001 (a variant that does not build is a result, as in the timings)
+            checks.append({"variant": name, "error": f"{type(e).__name__}: {str(e)[:300]}"})
+            print(json.dumps(checks[-1]), flush=True)
+            continue
         for vs in dict.fromkeys(("float32", dtype) if kernel == "fused" else ("float32",)):
             checks.append({"variant": name, "vs": f"xla-{vs}", "loss_rel_error": max_rel_error(got[0], ref[vs][0]),
                            "grad_rel_error": max_rel_error(got[1], ref[vs][1])})

@@ -128,11 +128,23 @@ def test_mgpu_xla_side_matches_xla(monkeypatch):
         assert err < 2e-2, f"{jax.tree_util.keystr(path)}: relative error {err:.2e}"
 
 
+def test_mgpu_refuses_what_it_does_not_handle():
+    params = init_params(jax.random.PRNGKey(9), LossConfig(hidden=(32, 32, 32), n_negatives=7))["critic"]
+    x, a, xn = _inputs(10, 8, 7)
+    mgpu = critic_kernel.Tuning(backend="mgpu")
+    with pytest.raises(ValueError, match="hidden \\[256, 256, 256\\]"):
+        critic_kernel.infonce(params, (32, 32, 32), x, a, xn, jnp.bfloat16, mgpu)
+    with pytest.raises(ValueError, match="GPU only"):
+        critic_mgpu.pair_grads(jnp.zeros((8, 256)), jnp.zeros((8, 256)), jnp.zeros((64, 256)),
+                               jnp.zeros((4, 256, 256), jnp.bfloat16), jnp.zeros((3, 256)), n_valid=8)
+
+
 def test_mgpu_kernel_lowers_for_the_gpu():
-    """The Mosaic GPU kernel, vmapped over cells, lowers for CUDA on this CPU: its layouts,
-    transfers and shared-memory budget (an over-budget kernel is refused here as on the device)."""
+    """The Mosaic GPU kernel, vmapped over cells (critic_mgpu._cells: pair_grads without its
+    GPU check), lowers for CUDA on this CPU: its layouts, transfers and shared-memory budget (an
+    over-budget kernel is refused here as on the device)."""
     f32 = jnp.float32
-    shapes = (((3, 256, 256), f32), ((3, 256, 256), f32), ((64, 256), f32), ((3, 4, 256, 256), jnp.bfloat16),
-              ((3, 3, 256), f32))
-    fn = jax.vmap(lambda *v: critic_mgpu.pair_grads(*v, n_valid=51), in_axes=(0, 0, None, 0, 0))
+    shapes = (((3, 1, 256, 256), f32), ((3, 1, 256, 256), f32), ((1, 64, 256), f32),
+              ((3, 1, 4, 256, 256), jnp.bfloat16), ((3, 1, 3, 256), f32))
+    fn = jax.vmap(critic_mgpu._cells(51, 8), in_axes=(0, 0, None, 0, 0))
     jax.jit(fn).trace(*(jax.ShapeDtypeStruct(s, d) for s, d in shapes)).lower(lowering_platforms=("cuda",))

@@ -229,6 +229,8 @@ def infonce(params: dict, hidden, x_pos, a, x_neg, dtype=jnp.float32, tuning: Tu
     """Mean InfoNCE cross-entropy of the positive, with the fused forward+backward kernel."""
     check_shapes(hidden)
     dtype = jnp.dtype(dtype)
+    if tuning.backend == "mgpu":
+        critic_mgpu.check(hidden, x_neg.shape[0], dtype)
     hxp, ha, hxn, ws, bs, wout, _ = _prepare(params, hidden, x_pos, a, x_neg, dtype)
     return _fused_loss((len(hidden), x_neg.shape[0] + 1, dtype.name, tuning), hxp, ha, hxn, ws, bs, wout)
 

@@ -144,12 +144,22 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
     plgpu.wait_smem_to_gmem(0)
 
 
+def check(hidden, n_negatives: int, dtype) -> None:
+    """What the kernel handles: bfloat16, the 3 x 256 critic, at most JP - 1 negatives."""
+    if tuple(hidden) != (H, H, H) or n_negatives + 1 > JP or jnp.dtype(dtype) != jnp.bfloat16:
+        raise ValueError(f"the Mosaic GPU critic kernel needs hidden {[H] * 3}, at most {JP - 1} negatives and "
+                         f"bfloat16 matmuls; got hidden {list(hidden)}, {n_negatives} negatives, {jnp.dtype(dtype).name}")
+
+
 def pair_grads(hxp, ha, hxn, w_all, vecs, n_valid: int, rows: int = 8):
     """hxp, ha (B, H) f32; hxn (JP, H) f32 (row 0 and padding zero); w_all (4, H, H) bf16 =
     [W1, W2, W2^T, W1^T]; vecs (3, H) f32 = [b1, b2, wout]. Returns the logits (B, JP) without
     the output bias (-inf past n_valid), the output weight's gradient per row (B, H), and h0, h1,
     dz1, dz2, dz0 as (B * JP, H) bf16, where dz_l is the row loss's gradient at layer l's
     pre-activation. vmap-able: a vmapped call is one kernel over all the cells."""
+    if jax.default_backend() != "gpu":
+        raise ValueError("the Mosaic GPU critic kernel runs on a GPU only (no interpret mode): "
+                         "use critic_kernel.Tuning(backend='triton') off the GPU")
     args = (hxp, ha, hxn, w_all, vecs)
     return jax.tree_util.tree_map(lambda o: o[0], _cells(n_valid, rows)(*(a[None] for a in args)))
 
