@@ -82,6 +82,10 @@ def make_run(grad, steps: int):
     return jax.jit(jax.vmap(one_cell))
 
 
+def _error(e: Exception) -> str:
+    return f"{type(e).__name__}: {str(e)[:300]}"
+
+
 def max_rel_error(got, want) -> float:
     errs = [float(jnp.max(jnp.abs(g.astype(jnp.float32) - w.astype(jnp.float32))) / max(float(jnp.max(jnp.abs(w))), 1e-6))
             for (path, w), g in zip(jax.tree_util.tree_leaves_with_path(want), jax.tree_util.tree_leaves(got))
@@ -113,7 +117,7 @@ def main() -> None:
         try:
             got = jax.jit(jax.vmap(loss_fn(kernel, dtype, tuning)))(*data)
         except Exception as e:  # noqa: BLE001 (a variant that does not build is a result, as in the timings)
-            checks.append({"variant": name, "error": f"{type(e).__name__}: {str(e)[:300]}"})
+            checks.append({"variant": name, "error": _error(e)})
             print(json.dumps(checks[-1]), flush=True)
             continue
         for vs in dict.fromkeys(("float32", dtype) if kernel == "fused" else ("float32",)):
@@ -129,7 +133,7 @@ def main() -> None:
             try:
                 first, best = common.timed(make_run(loss_fn(kernel, dtype, tuning), args.steps), *data, repeats=3)
             except Exception as e:  # noqa: BLE001 (an out-of-memory variant is a result, not a crash)
-                row["error"] = f"{type(e).__name__}: {str(e)[:300]}"
+                row["error"] = _error(e)
             else:
                 per = best / (n * args.steps)
                 row.update(compile_and_first_s=first, seconds=best, ms_per_cell_step=per * 1e3,

@@ -248,6 +248,11 @@ def _grad_outputs(n_layers, batch, jp, h, dtype, rows):
     return [jax.ShapeDtypeStruct(s, d) for s, d in zip(shapes, dtypes)], specs
 
 
+def _pair_sum(h, dz, dtype):
+    """A hidden weight's gradient: sum over the pairs of h_{l-1}^T dz_l ((P, H) each), in f32, as dtype."""
+    return jax.lax.dot_general(h, dz, (((0,), (0,)), ((), ())), preferred_element_type=jnp.float32).astype(dtype)
+
+
 def _mgpu_grads(n_valid, tuning, hxp, ha, hxn, ws, bs, wout):
     """_fused_grads from the Mosaic GPU kernel and XLA's reductions of its bf16 pair tensors."""
     w_all = jnp.stack([ws[0], ws[1], ws[1].T, ws[0].T]).astype(jnp.bfloat16)
@@ -256,11 +261,10 @@ def _mgpu_grads(n_valid, tuning, hxp, ha, hxn, ws, bs, wout):
     o = logits[:, :n_valid]
     losses = jax.nn.logsumexp(o, axis=1) - o[:, 0]
     f32 = jnp.float32
-    mm = lambda a, b: jax.lax.dot_general(a, b, (((0,), (0,)), ((), ())), preferred_element_type=f32)  # noqa: E731
     dz0 = dz0.reshape(hxp.shape[0], hxn.shape[0], -1).astype(f32)
     first = (jnp.arange(hxn.shape[0]) == 0)[None, :, None]
     grads = (dz0[:, 0], dz0.sum(1), jnp.where(first, 0.0, dz0).sum(0),
-             (mm(h0, dz1).astype(ws[0].dtype), mm(h1, dz2).astype(ws[1].dtype)),
+             (_pair_sum(h0, dz1, ws[0].dtype), _pair_sum(h1, dz2, ws[1].dtype)),
              (dz1.astype(f32).sum(0), dz2.astype(f32).sum(0)), dwout.sum(0))
     return losses, grads
 
@@ -279,8 +283,7 @@ def _fused_grads(static, hxp, ha, hxn, ws, bs, wout):
     n_w = n_layers - 1
     losses, dha, dhxp, dhxn, dwout = out[:5]
     dbs, stores = out[5:5 + n_w], out[5 + n_w:]
-    dws = tuple(jax.lax.dot_general(stores[2 * i], stores[2 * i + 1], (((0,), (0,)), ((), ())),
-                                    preferred_element_type=jnp.float32).astype(ws[i].dtype) for i in range(n_w))
+    dws = tuple(_pair_sum(stores[2 * i], stores[2 * i + 1], ws[i].dtype) for i in range(n_w))
     grads = (dhxp, dha, dhxn.sum(0), dws, tuple(d.sum(0) for d in dbs), dwout.sum(0))
     return losses, grads
 

@@ -42,6 +42,11 @@ def _sig(z):
     return 1.0 / (1.0 + jnp.exp(-z))
 
 
+def _slope(z, s):
+    """silu'(z), given s = sigmoid(z)."""
+    return s * (1.0 + z * (1.0 - s))
+
+
 def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
             logits_ref, dwout_ref, h0_ref, h1_ref, dz1_ref, dz2_ref, dz0_ref,  # outputs (GMEM)
             ring, buf_a, buf_b, hxn_s, rows_s, vec_s, row_s, col_s, ring_bar, init_bar,
@@ -110,7 +115,7 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
         store(buf_b, h0_ref, row)
         z1 = matmul(buf_b, 0, r) + vec(0)
         s = _sig(z1)
-        slope1 = (s * (1.0 + z1 * (1.0 - s))).astype(jnp.bfloat16)
+        slope1 = _slope(z1, s).astype(jnp.bfloat16)
         buf_a[...] = (z1 * s).astype(jnp.bfloat16)
         store(buf_a, h1_ref, row)
         z2 = matmul(buf_a, 1, r) + vec(1)
@@ -125,7 +130,7 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
         plgpu.wait_smem_to_gmem(1, wait_read_only=True)  # buf_b free (h0 read)
         row_s[...] = o
         col_s[...] = jnp.sum(h2 * gb, axis=0)
-        buf_b[...] = (gb * wout * (s * (1.0 + z2 * (1.0 - s)))).astype(jnp.bfloat16)
+        buf_b[...] = (gb * wout * _slope(z2, s)).astype(jnp.bfloat16)
         plgpu.commit_smem()
         plgpu.copy_smem_to_gmem(row_s, logits_ref.at[row])
         plgpu.copy_smem_to_gmem(col_s, dwout_ref.at[row])
@@ -138,7 +143,7 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
         zin = z0(r)
         s = _sig(zin)
         plgpu.wait_smem_to_gmem(1, wait_read_only=True)  # buf_b free (dz2 read)
-        buf_b[...] = (dh0 * (s * (1.0 + zin * (1.0 - s)))).astype(jnp.bfloat16)
+        buf_b[...] = (dh0 * _slope(zin, s)).astype(jnp.bfloat16)
         store(buf_b, dz0_ref, row)
 
     plgpu.wait_smem_to_gmem(0)
@@ -225,7 +230,7 @@ def reference(hxp, ha, hxn, w_all, vecs, n_valid: int):
     o = jnp.where(jnp.arange(JP) < n_valid, jnp.sum(h2 * vecs[2], -1), -jnp.inf)
     g = jax.nn.softmax(o, -1) - (jnp.arange(JP) == 0)
     dz2 = (g[..., None] * vecs[2] * s2 * (1 + z2 * (1 - s2))).astype(bf)
-    dz1 = (mm(dz2, w_all[2]) * (s1 * (1 + z1 * (1 - s1))).astype(bf).astype(f32)).astype(bf)
+    dz1 = (mm(dz2, w_all[2]) * _slope(z1, s1).astype(bf).astype(f32)).astype(bf)
     s0 = _sig(z0)
     dz0 = (mm(dz1, w_all[3]) * s0 * (1 + z0 * (1 - s0))).astype(bf)
     flat = lambda t: t.reshape(batch * JP, H)  # noqa: E731
