@@ -1,7 +1,9 @@
 """The InfoNCE critic's forward+backward per cell-step: XLA (f32, bf16) against the fused
 Pallas kernel (liftjax/lift/critic_kernel.py), at 1, 64 and 400 cells vmapped, side by side.
 
-    python benchmarks/critic_kernel.py [--cells 1 64 400] [--steps 10] [--variants ...] [--skip-checks]
+    python benchmarks/critic_kernel.py [--cells 1 64 400] [--steps 10] [--variants ...] [--skip-checks] [--tag T]
+
+Results go to benchmarks/results/critic_kernel[_T]-<platform>.json (the tag keeps an earlier run).
 
 One cell-step is what a LIFT gradient step asks of the critic: the InfoNCE loss and its
 gradient (critic weights and actions) for the fine-tuning batch and the labelled batch, 256 rows
@@ -98,8 +100,10 @@ def main() -> None:
     p.add_argument("--cells", nargs="+", type=int, default=[1, 64, 400])
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--variants", nargs="+", default=DEFAULT_VARIANTS, choices=list(VARIANTS))
+    p.add_argument("--tag", default="", help="suffix of the result file's name (keeps an earlier run's JSON)")
     p.add_argument("--skip-checks", action="store_true", help="time only (each check compiles every variant once more)")
     args = p.parse_args()
+    out = "critic_kernel" + (f"_{args.tag}" if args.tag else "")
     peak = peak_tflops()
     flops = critic_flops(LossConfig(n_negatives=N_NEG), BATCH)
     rows, checks = [], []
@@ -124,7 +128,7 @@ def main() -> None:
             checks.append({"variant": name, "vs": f"xla-{vs}", "loss_rel_error": max_rel_error(got[0], ref[vs][0]),
                            "grad_rel_error": max_rel_error(got[1], ref[vs][1])})
             print(json.dumps(checks[-1]), flush=True)
-            common.write("critic_kernel", payload)
+            common.write(out, payload)
     for n in args.cells:
         data = jax.vmap(cell_data)(jax.random.split(jax.random.PRNGKey(1), n))
         for name in args.variants:
@@ -142,12 +146,12 @@ def main() -> None:
                     row["fraction_of_dense_peak"] = row["critic_tflops"] / peak[dtype]
             rows.append(row)
             print(json.dumps(row), flush=True)
-            common.write("critic_kernel", payload)
+            common.write(out, payload)
     base = {(r["cells"]): r["ms_per_cell_step"] for r in rows if r["variant"] == "xla-bf16" and "error" not in r}
     for r in rows:
         if "error" not in r and r["cells"] in base:
             r["speedup_vs_xla_bf16"] = base[r["cells"]] / r["ms_per_cell_step"]
-    common.write("critic_kernel", payload)
+    common.write(out, payload)
 
 
 if __name__ == "__main__":
