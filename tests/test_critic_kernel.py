@@ -20,12 +20,12 @@ MAD = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "MyoArmba
 RTOL = 1e-3
 
 
-def _close(got, want, what):
+def _close(got, want, what, rtol=RTOL):
     """Relative to the largest magnitude of the reference (per array)."""
     for (path, w), g in zip(jax.tree_util.tree_leaves_with_path(want), jax.tree_util.tree_leaves(got)):
         scale = max(float(jnp.max(jnp.abs(w))), 1e-6)
         err = float(jnp.max(jnp.abs(jnp.asarray(g, jnp.float32) - jnp.asarray(w, jnp.float32)))) / scale
-        assert err <= RTOL, f"{what}{jax.tree_util.keystr(path)}: relative error {err:.2e}"
+        assert err <= rtol, f"{what}{jax.tree_util.keystr(path)}: relative error {err:.2e}"
 
 
 def _inputs(seed, b, n):
@@ -121,11 +121,9 @@ def test_mgpu_xla_side_matches_xla(monkeypatch):
     got = jax.value_and_grad(lambda p: critic_kernel.infonce(p, hidden, x, a, xn, jnp.bfloat16, mgpu))(params)
     want = jax.value_and_grad(lambda p: -jnp.mean(jax.nn.log_softmax(
         critic_pair_logits(p, hidden, x, a, xn), -1)[:, 0]))(params)
-    assert abs(float(got[0]) - float(want[0])) < 1e-3 * abs(float(want[0]))
+    _close(got[0], want[0], "loss")
     want[1]["params"]["mlp"]["out"]["bias"] *= 0
-    for (path, w), g in zip(jax.tree_util.tree_leaves_with_path(want[1]), jax.tree_util.tree_leaves(got[1])):
-        err = float(jnp.max(jnp.abs(g - w))) / max(float(jnp.max(jnp.abs(w))), 1e-6)
-        assert err < 2e-2, f"{jax.tree_util.keystr(path)}: relative error {err:.2e}"
+    _close(got[1], want[1], "grad", rtol=2e-2)
 
 
 def test_mgpu_refuses_what_it_does_not_handle():

@@ -255,7 +255,7 @@ def _pair_sum(h, dz, dtype):
 
 def _mgpu_grads(n_valid, tuning, hxp, ha, hxn, ws, bs, wout):
     """_fused_grads from the Mosaic GPU kernel and XLA's reductions of its bf16 pair tensors."""
-    w_all = jnp.stack([ws[0], ws[1], ws[1].T, ws[0].T]).astype(jnp.bfloat16)
+    w_all = jnp.stack([ws[0], ws[1], ws[1].T, ws[0].T])  # bfloat16: critic_mgpu.check
     logits, dwout, h0, h1, dz1, dz2, dz0 = critic_mgpu.pair_grads(
         hxp, ha, hxn, w_all, jnp.stack([bs[0], bs[1], wout]), n_valid, rows=tuning.rows)
     o = logits[:, :n_valid]
