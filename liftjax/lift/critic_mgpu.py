@@ -126,10 +126,10 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
         o = jnp.where(cand(wg.reduce(1)) < n_valid, jnp.sum(h2 * vec(vec_s, 2), axis=1), -jnp.inf)
         # the softmax over the row's candidates: through SMEM into a layout that spans them within each warp
         row_s[...] = o
+        plgpu.commit_smem()  # the warpgroup's writes are visible to its threads and to the TMA store
         oc = plgpu.load(row_s, (), layout=wg.reduce(0))
         m = jnp.max(oc)
         total = jnp.sum(jnp.exp(oc - m))
-        plgpu.commit_smem()
         plgpu.copy_smem_to_gmem(row_s, logits_ref.at[row])
         g = jnp.exp(o - m) / total - jnp.where(cand(wg.reduce(1)) == 0, 1.0, 0.0)
         s = _sig(z2)
