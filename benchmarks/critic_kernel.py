@@ -45,8 +45,6 @@ VARIANTS = {
     "fused-bf16-b128": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=128, warps=8)),
     "mgpu-bf16": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, backend="mgpu")),  # lift/critic_mgpu.py
     "mgpu-bf16-wg2": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, backend="mgpu", warpgroups=2)),
-    "mgpu-bf16-k32s4-wg2": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, backend="mgpu", chunk=32, slots=4,
-                                                                      warpgroups=2)),
 }
 
 # the four; the tuning variants are asked for by name (each fused one compiles for ~25 s or more)

@@ -53,7 +53,7 @@ class Tuning:
     most 63 negatives, an H100-class GPU only). rows: batch rows per program (looped on chip).
     Triton only: block, the column block of the hidden layers (the unit of every on-chip matmul);
     warps per program. Mosaic GPU only: chunk, the K-chunk of the streamed weights; slots of the
-    weight ring; warpgroups per program sharing the ring."""
+    weight ring; warpgroups per program sharing the ring (2 is the faster on an H100: critic_mgpu)."""
 
     rows: int = 8
     block: int = 64

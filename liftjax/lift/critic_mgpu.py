@@ -1,4 +1,4 @@
-"""BRANCH mgpu-v2, NOT YET RUN ON A GPU (main holds the measured revision). The fused InfoNCE critic's forward+backward on Pallas Mosaic GPU (Hopper wgmma and TMA).
+"""The fused InfoNCE critic's forward+backward on Pallas Mosaic GPU (Hopper wgmma and TMA).
 
 The Mosaic GPU backend of lift/critic_kernel.py (`Tuning(backend="mgpu")`): bfloat16 matmuls
 with float32 accumulation, the 3 x 256 critic, at most 63 negatives, an H100-class GPU.
@@ -13,10 +13,17 @@ kernel has no cross-warp reductions (their shared scratch would race between war
 go the logits and, in bfloat16, h0, h1, h2, dz1, dz2 and dz0 (B * JP, H); XLA reduces them
 (critic_kernel._mgpu_grads).
 
-Changes against main's measured revision (one warpgroup, two buffers, in-kernel cross-warp
-reductions; 0.424 ms per cell-step on an H200 against XLA bf16's 0.234): one buffer per
-warpgroup, h2 out and the output weight's gradient in XLA, sigma(z2) recomputed after the softmax,
-tunable kc / slots / wgs. Lowers for CUDA on the CPU; not yet run on a GPU.
+Measured on one H100 (benchmarks/critic_kernel.py, one run, critic_kernel_v2-400-gpu.json), per
+cell-step at 400 cells: wgs=2 0.314 ms, wgs=1 0.434 ms, against XLA bf16's 0.267 ms; gradients
+within 0.72% of XLA float32 (critic_kernel_v2-gpu.json, where XLA bf16 is within 1.2%). What
+bounds it: ptxas gives every tuning 255 registers per thread and ~2.4 KB of spills, so an SM holds
+one program of at most two warpgroups, each on a 64-row tile; the kernel alone (a probe at
+commit b0d123d) takes 0.258 ms of wgs=2's 0.314, i.e. 17.2 GFLOP in-kernel at 67 TFLOP/s (7% of
+the bf16 peak) while its ~100 MB of bf16 pair tensors need ~0.03 ms of HBM: latency-bound, the
+serial chunk wgmma -> wait -> elementwise chain of two warpgroups per SM. Sharing each streamed
+chunk between two rows (wgs=2) is what cut the kernel from 0.378 to 0.258 ms; the chunk shape at
+equal ring bytes does not matter (kc=32, slots=4: 0.262 ms), and SMEM is full (ring, two
+buffers, the float32 negatives), so the ring cannot deepen.
 """
 
 from __future__ import annotations
