@@ -13,17 +13,24 @@ kernel has no cross-warp reductions (their shared scratch would race between war
 go the logits and, in bfloat16, h0, h1, h2, dz1, dz2 and dz0 (B * JP, H); XLA reduces them
 (critic_kernel._mgpu_grads).
 
-Measured on one H100 (benchmarks/critic_kernel.py, one run, critic_kernel_v2-400-gpu.json), per
-cell-step at 400 cells: wgs=2 0.314 ms, wgs=1 0.434 ms, against XLA bf16's 0.267 ms; gradients
-within 0.72% of XLA float32 (critic_kernel_v2-gpu.json, where XLA bf16 is within 1.2%). What
-bounds it: ptxas gives every tuning 255 registers per thread and ~2.4 KB of spills, so an SM holds
-one program of at most two warpgroups, each on a 64-row tile; the kernel alone (a probe at
-commit b0d123d) takes 0.258 ms of wgs=2's 0.314, i.e. 17.2 GFLOP in-kernel at 67 TFLOP/s (7% of
-the bf16 peak) while its ~100 MB of bf16 pair tensors need ~0.03 ms of HBM: latency-bound, the
-serial chunk wgmma -> wait -> elementwise chain of two warpgroups per SM. Sharing each streamed
-chunk between two rows (wgs=2) is what cut the kernel from 0.378 to 0.258 ms; the chunk shape at
-equal ring bytes does not matter (kc=32, slots=4: 0.262 ms), and SMEM is full (ring, two
-buffers, the float32 negatives), so the ring cannot deepen.
+Measured on one H100 (benchmarks/critic_kernel.py, one run, critic_kernel_v3-400-gpu.json), per
+cell-step at 400 cells: wgs=2 0.262 ms against XLA bf16's 0.267 ms, gradients within 0.72% of
+XLA float32 (XLA bf16: 1.2%). Before the sigmoid went through tanh (critic_kernel_v2-400-gpu.json):
+wgs=2 0.314 ms, wgs=1 0.434 ms. XLA's reductions of the pair tensors take ~0.056 ms of that (the
+kernel alone 0.258 of 0.314 ms, probe/mgpu_time.py at commit b0d123d).
+
+What bounds it, from the kernel alone with parts knocked out (probe/ablate.py on branch
+mgpu-ablate, 400 cells, wgs=2). On an H100 (commit 81f5d37): 0.209 ms; without carrying
+silu'(z1) (64 registers a thread) from the forward to the backward 0.086 ms; without the pair
+tensors' TMA stores 0.163 ms; the old exp sigmoid 0.263 ms. On an H200 (commit d433a3b, exp
+sigmoid): 0.234 ms; without the elementwise maths 0.125; without the wgmma 0.057; without maths,
+stores and the carried silu'(z1) 0.044. ptxas gives every tuning 255 registers a thread and ~2.4 KB
+of spills, so an SM holds one program of at most two warpgroups. So the kernel is bound by
+register pressure and the per-element maths, not by the tensor cores (17.2 GFLOP in-kernel per
+cell-step) or HBM (~0.03 ms for its ~100 MB of pair tensors). Sharing each streamed chunk between
+two rows (wgs=2) cut the kernel from 0.378 to 0.258 ms; the chunk shape at equal ring bytes does
+not matter (kc=32, slots=4: 0.262 ms), and SMEM is full (ring, two buffers, the float32
+negatives), so the ring cannot deepen.
 """
 
 from __future__ import annotations
@@ -40,7 +47,8 @@ JP, H = 64, 256  # candidates per row, width
 
 
 def _sig(z):
-    return 1.0 / (1.0 + jnp.exp(-z))
+    """sigmoid(z) through tanh: one tanh.approx.f32 under approx_math, where 1 / (1 + exp(-z)) costs an IEEE division."""
+    return 0.5 * jnp.tanh(0.5 * z) + 0.5
 
 
 def _slope(z, s):
