@@ -44,7 +44,7 @@ VARIANTS = {
     "fused-bf16-b32": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=32, warps=4)),
     "fused-bf16-b128": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=128, warps=8)),
     "mgpu-bf16": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, backend="mgpu")),  # lift/critic_mgpu.py
-    "mgpu-bf16-wg2": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, backend="mgpu", warpgroups=2)),
+    "mgpu-bf16-wg2": ("fused", "bfloat16", losses.MGPU_TUNING),  # critic_kernel: mgpu
 }
 
 # the four; the tuning variants are asked for by name (each fused one compiles for ~25 s or more)

@@ -66,13 +66,14 @@ def main() -> None:
     p.add_argument("--cells", nargs="+", type=int, default=[1, 8, 64, 256, 512] if gpu else [1, 2])
     p.add_argument("--steps", type=int, default=20 if gpu else 2)
     p.add_argument("--dtypes", nargs="+", default=["float32", "bfloat16"])
-    p.add_argument("--kernels", nargs="+", default=["xla"], choices=["xla", "fused"], help="critic_kernel")
+    p.add_argument("--kernels", nargs="+", default=["xla"], choices=["xla", "fused", "mgpu"],
+                   help="critic_kernel (mgpu: bfloat16 only)")
     args = p.parse_args()
     peak = peak_tflops()
     rows: list[dict] = []
     payload = {"batch": 256, "n_negatives": 50, "hidden": [256, 256, 256], "peak_tflops_assumed": peak,
                "results": rows}
-    for dtype, kernel in [(d, k) for k in args.kernels for d in args.dtypes]:
+    for dtype, kernel in [(d, k) for k in args.kernels for d in args.dtypes if k != "mgpu" or d == "bfloat16"]:
         loss = LossConfig(matmul_dtype=dtype, critic_kernel=kernel)
         flops = critic_flops(loss, 256)
         fn = make_steps(loss, 256, args.steps)

@@ -1,7 +1,8 @@
 """Does the fast path change the science? The smoke grid's final (validation) intent MAE per
-cell under each critic path (XLA f32 / bf16, fused f32 / bf16), against XLA f32.
+cell under each critic path (XLA f32 / bf16, fused f32 / bf16, on the GPU Mosaic GPU bf16), against XLA f32.
 
-    python benchmarks/smoke_agreement.py [sweeps/smoke.yaml] [key=value ...]
+    python benchmarks/smoke_agreement.py [sweeps/smoke.yaml] [key=value ...] [--variants ...]
+    (the Mosaic GPU kernel, on a GPU: ... sweeps/smoke.yaml hidden=[256,256,256] --variants xla-f32 mgpu-bf16 ...)
 
 Every variant runs the same cells with the same seeds through `liftjax sweep`'s engine; the
 JSON gives each variant's per-cell final MAE, its largest per-cell difference from XLA f32 and
@@ -16,6 +17,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+import jax
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -27,6 +29,8 @@ VARIANTS = {"xla-f32": ["critic_kernel=xla", "matmul_dtype=float32"],
             "xla-bf16": ["critic_kernel=xla", "matmul_dtype=bfloat16"],
             "fused-f32": ["critic_kernel=fused", "matmul_dtype=float32"],
             "fused-bf16": ["critic_kernel=fused", "matmul_dtype=bfloat16"],
+            # GPU only, and the 3 x 256 critic: run every variant with the override hidden=[256,256,256]
+            "mgpu-bf16": ["critic_kernel=mgpu", "matmul_dtype=bfloat16"],
             # the yardstick: XLA f32 again with the other seed, i.e. what a different sample path does
             "xla-f32-seed1": ["critic_kernel=xla", "matmul_dtype=float32", "seed=1"]}
 BAR = 0.005
@@ -36,7 +40,9 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("file", nargs="?", default="sweeps/smoke.yaml")
     p.add_argument("overrides", nargs="*")
-    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    gpu = jax.default_backend() == "gpu"
+    p.add_argument("--variants", nargs="+", default=[v for v in VARIANTS if gpu or not v.startswith("mgpu")],
+                   choices=list(VARIANTS))
     args = p.parse_args()
     results: dict[str, dict] = {}
     payload = {"sweep": args.file, "overrides": args.overrides, "bar": BAR, "variants": results}

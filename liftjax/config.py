@@ -43,7 +43,7 @@ SCHEMA: dict[str, tuple[Any, Any, str]] = {
     "n_negatives": (50, int, "InfoNCE negatives per row"),
     "entropy_weight": (0.01, float, "entropy bonus weight in the teacher term"),
     "matmul_dtype": ("float32", str, "critic matmul dtype: float32 or bfloat16"),
-    "critic_kernel": ("xla", str, "InfoNCE critic: xla, or fused (Pallas kernel; interpret mode off the GPU)"),
+    "critic_kernel": ("xla", str, "InfoNCE critic: xla, fused (Pallas Triton kernel; interpret mode off the GPU) or mgpu (Pallas Mosaic GPU kernel: GPU only, bfloat16, hidden [256,256,256])"),
     "kl_approx": ("logp", str, "teacher-term estimator: logp (single-sample -log pi, the paper's)"),
     # static: the interactive sessions
     "n_sessions": (5, int, "interactive sessions"),
@@ -64,7 +64,7 @@ SCHEMA: dict[str, tuple[Any, Any, str]] = {
     "d_max": (0.15, float, "distance (m) from which the user's std scale is alpha"),
 }
 TRACED = ("seed", "noise", "noise_slope", "alpha", "beta", "lam", "copy_teacher", "lr")
-CHOICES = {"robot": ("gripper", "arm"), "matmul_dtype": ("float32", "bfloat16"), "critic_kernel": ("xla", "fused"), "kl_approx": ("logp",)}
+CHOICES = {"robot": ("gripper", "arm"), "matmul_dtype": ("float32", "bfloat16"), "critic_kernel": ("xla", "fused", "mgpu"), "kl_approx": ("logp",)}
 
 
 def _check(key: str, value: Any) -> Any:

@@ -110,6 +110,14 @@ def test_config_switch_and_shape_errors():
         config.resolve({"critic_kernel": "triton"})
 
 
+def test_config_mgpu_refused_with_reasons():
+    """critic_kernel: mgpu names what it needs: bfloat16 (and the 3 x 256 critic), then a GPU."""
+    with pytest.raises(UserError, match="bfloat16 matmuls; got .* float32"):
+        config.loss_config(config.resolve({"critic_kernel": "mgpu"}))
+    with pytest.raises(UserError, match="GPU only"):  # this CPU
+        config.loss_config(config.resolve({"critic_kernel": "mgpu", "matmul_dtype": "bfloat16"}))
+
+
 def test_mgpu_xla_side_matches_xla(monkeypatch):
     """The Mosaic GPU backend with its kernel replaced by the kernel's contract in jnp
     (critic_mgpu.reference; the kernel itself is checked against XLA on the GPU by

@@ -165,6 +165,12 @@ def check(hidden, n_negatives: int, dtype) -> None:
                          f"bfloat16 matmuls; got hidden {list(hidden)}, {n_negatives} negatives, {jnp.dtype(dtype).name}")
 
 
+def require_gpu() -> None:
+    if jax.default_backend() != "gpu":
+        raise ValueError("the Mosaic GPU critic kernel (critic_kernel: mgpu) runs on a GPU only, with no interpret "
+                         "mode: off the GPU use critic_kernel: fused (Triton, interpret mode) or xla")
+
+
 def pair_grads(hxp, ha, hxn, w_all, vecs, n_valid: int, rows: int = 8, kc: int = 64, slots: int = 2,
                wgs: int = 1):
     """hxp, ha (B, H) f32; hxn (JP, H) f32 (row 0 and padding zero); w_all (4, H, H) bf16 =
@@ -173,9 +179,7 @@ def pair_grads(hxp, ha, hxn, w_all, vecs, n_valid: int, rows: int = 8, kc: int =
     dz_l is the row loss's gradient at layer l's pre-activation. vmap-able: a vmapped call is one
     kernel over all the cells. kc: K-chunk of the streamed weights; slots: ring slots; wgs:
     warpgroups per program sharing the ring, one row each."""
-    if jax.default_backend() != "gpu":
-        raise ValueError("the Mosaic GPU critic kernel runs on a GPU only (no interpret mode): "
-                         "use critic_kernel.Tuning(backend='triton') off the GPU")
+    require_gpu()
     args = (hxp, ha, hxn, w_all, vecs)
     return jax.tree_util.tree_map(lambda o: o[0], _cells(n_valid, rows, kc, slots, wgs)(*(a[None] for a in args)))
 

@@ -22,11 +22,13 @@ import jax
 import jax.numpy as jnp
 import jax.scipy.stats.norm as jnorm
 
-from liftjax.lift import critic_kernel
+from liftjax.lift import critic_kernel, critic_mgpu
 from liftjax.lift.networks import critic_pair_logits, gaussian_entropy
 
 ENTROPY_WEIGHT = 0.01
 LABEL_SIGMA = 0.2
+# critic_kernel: mgpu runs the Mosaic GPU kernel with its faster measured tuning (lift/critic_mgpu.py)
+MGPU_TUNING = critic_kernel.Tuning(rows=8, backend="mgpu", warpgroups=2)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,11 +39,14 @@ class LossConfig:
     label_sigma: float = LABEL_SIGMA
     pt_weights: tuple = (1.0, 1.0, 1.0)  # pre-training (MI, prior, likelihood) weights
     matmul_dtype: str = "float32"  # or "bfloat16" for the critic's matmuls
-    critic_kernel: str = "xla"  # or "fused": the Pallas kernel of lift/critic_kernel.py
+    critic_kernel: str = "xla"  # "fused": the Pallas Triton kernel of lift/critic_kernel.py; "mgpu": lift/critic_mgpu.py
 
     def __post_init__(self):
-        if self.critic_kernel == "fused":
+        if self.critic_kernel in ("fused", "mgpu"):
             critic_kernel.check_shapes(self.hidden)
+        if self.critic_kernel == "mgpu":
+            critic_mgpu.check(self.hidden, self.n_negatives, self.matmul_dtype)
+            critic_mgpu.require_gpu()
 
 
 def sample_actions(decoder, params, x, key):
@@ -52,8 +57,9 @@ def sample_actions(decoder, params, x, key):
 
 def infonce(critic_params, cfg: LossConfig, x, z, x_neg):
     """Mean cross-entropy of the positive (column 0) among 1 + N critic logits."""
-    if cfg.critic_kernel == "fused":
-        return critic_kernel.infonce(critic_params, cfg.hidden, x, z, x_neg, jnp.dtype(cfg.matmul_dtype))
+    if cfg.critic_kernel in ("fused", "mgpu"):
+        tuning = MGPU_TUNING if cfg.critic_kernel == "mgpu" else critic_kernel.Tuning()
+        return critic_kernel.infonce(critic_params, cfg.hidden, x, z, x_neg, jnp.dtype(cfg.matmul_dtype), tuning)
     logits = critic_pair_logits(critic_params, cfg.hidden, x, z, x_neg, jnp.dtype(cfg.matmul_dtype))
     return -jnp.mean(jax.nn.log_softmax(logits, axis=-1)[:, 0])
 
