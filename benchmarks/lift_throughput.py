@@ -73,6 +73,8 @@ def main() -> None:
     rows: list[dict] = []
     payload = {"batch": 256, "n_negatives": 50, "hidden": [256, 256, 256], "peak_tflops_assumed": peak,
                "results": rows}
+    if "mgpu" in args.kernels and "float32" in args.dtypes:
+        print("lift_throughput: mgpu runs bfloat16 only; its float32 case is skipped", file=sys.stderr)
     for dtype, kernel in [(d, k) for k in args.kernels for d in args.dtypes if k != "mgpu" or d == "bfloat16"]:
         loss = LossConfig(matmul_dtype=dtype, critic_kernel=kernel)
         flops = critic_flops(loss, 256)
