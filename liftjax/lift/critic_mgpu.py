@@ -218,7 +218,7 @@ def _call(hxp, ha, hxn, w_all, vecs, *, n_valid, rows, kc, slots, wgs):
         plgpu.SMEM((wgs, JP), jnp.float32),  # per warpgroup: logits staging
         plgpu.Barrier(num_barriers=slots),  # ring slot filled
         plgpu.Barrier(num_arrivals=wgs, num_barriers=slots),  # ring slot read by every warpgroup
-        plgpu.Barrier(num_barriers=4),
+        plgpu.Barrier(num_barriers=4),  # one-off loads
     ]
     body = functools.partial(_kernel, rows=rows, n_valid=n_valid, kc=kc, slots=slots, wgs=wgs)
     threads = dict(num_threads=wgs, thread_name="wg") if wgs > 1 else {}
@@ -243,9 +243,9 @@ def reference(hxp, ha, hxn, w_all, vecs, n_valid: int):
     h2 = z2 * s2
     o = jnp.where(jnp.arange(JP) < n_valid, jnp.sum(h2 * vecs[2], -1), -jnp.inf)
     g = jax.nn.softmax(o, -1) - (jnp.arange(JP) == 0)
-    dz2 = (g[..., None] * vecs[2] * s2 * (1 + z2 * (1 - s2))).astype(bf)
+    dz2 = (g[..., None] * vecs[2] * _slope(z2, s2)).astype(bf)
     dz1 = (mm(dz2, w_all[2]) * _slope(z1, s1).astype(bf).astype(f32)).astype(bf)
     s0 = _sig(z0)
-    dz0 = (mm(dz1, w_all[3]) * s0 * (1 + z0 * (1 - s0))).astype(bf)
+    dz0 = (mm(dz1, w_all[3]) * _slope(z0, s0)).astype(bf)
     flat = lambda t: t.reshape(batch * JP, H)  # noqa: E731
     return o, flat(h0), flat(h1), flat(h2.astype(bf)), flat(dz1), flat(dz2), flat(dz0)
