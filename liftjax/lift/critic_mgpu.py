@@ -17,17 +17,19 @@ Measured on one H100 (benchmarks/critic_kernel.py, one run, critic_kernel_v3-400
 cell-step at 400 cells: wgs=2 0.262 ms against XLA bf16's 0.267 ms, gradients within 0.72% of
 XLA float32 (XLA bf16: 1.2%). Before the sigmoid went through tanh (critic_kernel_v2-400-gpu.json):
 wgs=2 0.314 ms, wgs=1 0.434 ms. XLA's reductions of the pair tensors take ~0.056 ms of that (the
-kernel alone 0.258 of 0.314 ms, probe/mgpu_time.py at commit b0d123d).
+kernel alone 0.258 of 0.314 ms, probe/mgpu_time.py at commit b0d123d). The probes' timings and
+ptxas lines are in benchmarks/results/critic_mgpu_probes-gpu.json.
 
 What bounds it, from the kernel alone with parts knocked out (probe/ablate.py on branch
 mgpu-ablate, 400 cells, wgs=2). On an H100 (commit 81f5d37): 0.209 ms; without carrying
 silu'(z1) (64 registers a thread) from the forward to the backward 0.086 ms; without the pair
 tensors' TMA stores 0.163 ms; the old exp sigmoid 0.263 ms. On an H200 (commit d433a3b, exp
 sigmoid): 0.234 ms; without the elementwise maths 0.125; without the wgmma 0.057; without maths,
-stores and the carried silu'(z1) 0.044. ptxas gives every tuning 255 registers a thread and ~2.4 KB
-of spills, so an SM holds one program of at most two warpgroups. So the kernel is bound by
-register pressure and the per-element maths, not by the tensor cores (17.2 GFLOP in-kernel per
-cell-step) or HBM (~0.03 ms for its ~100 MB of pair tensors). Sharing each streamed chunk between
+stores and the carried silu'(z1) 0.044. ptxas gives every tuning of the exp-sigmoid revision 255
+registers a thread and ~2.4 KB of spills, so an SM holds one program of at most two
+warpgroups. So the kernel is bound by register pressure and the per-element maths, not by the
+tensor cores (17.2 GFLOP in-kernel per cell-step) or HBM (~0.03 ms for its ~100 MB of pair
+tensors). Sharing each streamed chunk between
 two rows (wgs=2) cut the kernel from 0.378 to 0.258 ms; the chunk shape at equal ring bytes does
 not matter (kc=32, slots=4: 0.262 ms), and SMEM is full (ring, two buffers, the float32
 negatives), so the ring cannot deepen.
