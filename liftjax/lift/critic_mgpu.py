@@ -1,5 +1,9 @@
 """The fused InfoNCE critic's forward+backward on Pallas Mosaic GPU (Hopper wgmma and TMA).
 
+BRANCH mgpu-v3, NOT YET RUN ON A GPU: silu'(z1) no longer stays in registers from the forward to
+the backward; it goes to dz1's rows in HBM by TMA and comes back once dh1 is done (the knock-out
+that dropped it took the H100 kernel from 0.209 to 0.086 ms). Lowers for CUDA on the CPU.
+
 The Mosaic GPU backend of lift/critic_kernel.py (`Tuning(backend="mgpu")`): bfloat16 matmuls
 with float32 accumulation, the 3 x 256 critic, at most 63 negatives, an H100-class GPU.
 
@@ -10,7 +14,8 @@ one tile of JP = 64 candidates x H = 256. Per row, four wgmma passes over the we
 have read it). Each warpgroup has one SMEM buffer, its wgmma operand and its TMA stores' source.
 The row's softmax goes through SMEM into a layout whose reductions stay within a warp, so the
 kernel has no cross-warp reductions (their shared scratch would race between warpgroups). To HBM
-go the logits and, in bfloat16, h0, h1, h2, dz1, dz2 and dz0 (B * JP, H); XLA reduces them
+go the logits and, in bfloat16, h0, h1, h2, dz1, dz2 and dz0 (B * JP, H) (dz1's rows hold silu'(z1) until
+the backward overwrites them); XLA reduces them
 (critic_kernel._mgpu_grads).
 
 Measured on one H100 (benchmarks/critic_kernel.py, one run, critic_kernel_v3-400-gpu.json), per
@@ -60,7 +65,7 @@ def _slope(z, s):
 
 def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
             logits_ref, h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref,  # outputs (GMEM)
-            ring, bufs, hxn_s, rows_s, vec_s, rows_o, ring_bar, free_bar, init_bar,
+            ring, bufs, hxn_s, rows_s, vec_s, rows_o, ring_bar, free_bar, init_bar, back_bar,
             *, rows, n_valid, kc, slots, wgs):
     n_chunk = H // kc
     steps = 4 * n_chunk  # chunk loads per row; slots divides it, so a step's slot is the same every row
@@ -135,7 +140,7 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
         stage(zin * _sig(zin), h0_ref, row)
         z1 = matmul(0, more) + vec(vec_s, 0)
         s = _sig(z1)
-        slope1 = _slope(z1, s).astype(jnp.bfloat16)
+        stage(_slope(z1, s), dz1_ref, row)  # silu'(z1) waits in dz1's rows for the backward, out of the registers
         stage(z1 * s, h1_ref, row)
         z2 = matmul(1, more) + vec(vec_s, 1)
         h2 = z2 * _sig(z2)
@@ -151,7 +156,12 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
         g = jnp.exp(o - m) / total - jnp.where(cand(wg.reduce(1)) == 0, 1.0, 0.0)
         s = _sig(z2)
         stage(lax.broadcast_in_dim(g, (JP, H), [0]) * vec(vec_s, 2) * _slope(z2, s), dz2_ref, row)
-        stage(matmul(2, more) * slope1.astype(jnp.float32), dz1_ref, row)
+        dh1 = matmul(2, more)
+        plgpu.wait_smem_to_gmem(0)  # every store of the warpgroup done, silu'(z1)'s among them
+        plgpu.copy_gmem_to_smem(dz1_ref.at[pl.ds(row * JP, JP)], buf, back_bar.at[w])
+        plgpu.barrier_wait(back_bar.at[w])
+        slope1 = plgpu.load(buf, (), layout=wg)  # each thread reads the elements its store below overwrites
+        stage(dh1 * slope1.astype(jnp.float32), dz1_ref, row)
         dh0 = matmul(3, more)
         zin = z0(r)
         s = _sig(zin)
@@ -221,6 +231,7 @@ def _call(hxp, ha, hxn, w_all, vecs, *, n_valid, rows, kc, slots, wgs):
         plgpu.Barrier(num_barriers=slots),  # ring slot filled
         plgpu.Barrier(num_arrivals=wgs, num_barriers=slots),  # ring slot read by every warpgroup
         plgpu.Barrier(num_barriers=4),  # one-off loads
+        plgpu.Barrier(num_barriers=wgs),  # per warpgroup: silu'(z1) back in its buffer
     ]
     body = functools.partial(_kernel, rows=rows, n_valid=n_valid, kc=kc, slots=slots, wgs=wgs)
     threads = dict(num_threads=wgs, thread_name="wg") if wgs > 1 else {}
