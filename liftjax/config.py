@@ -43,7 +43,7 @@ SCHEMA: dict[str, tuple[Any, Any, str]] = {
     "n_negatives": (50, int, "InfoNCE negatives per row"),
     "entropy_weight": (0.01, float, "entropy bonus weight in the teacher term"),
     "matmul_dtype": ("float32", str, "critic matmul dtype: float32 or bfloat16"),
-    "critic_kernel": ("xla", str, "InfoNCE critic: xla, fused (Pallas Triton kernel; interpret mode off the GPU) or mgpu (Pallas Mosaic GPU kernel: GPU only, bfloat16, hidden [256,256,256])"),
+    "critic_kernel": ("xla", str, "InfoNCE critic: xla, fused (Pallas Triton kernel; interpret mode off the GPU) or mgpu (Pallas Mosaic GPU kernel: GPU only, bfloat16, hidden [256,256,256]; pre-training uses xla)"),
     "kl_approx": ("logp", str, "teacher-term estimator: logp (single-sample -log pi, the paper's)"),
     # static: the interactive sessions
     "n_sessions": (5, int, "interactive sessions"),
@@ -132,7 +132,16 @@ def loss_config(cell: dict) -> LossConfig:
         raise UserError(str(e)) from e
 
 
+def pretrain_cell(cell: dict) -> dict:
+    """The cell as pre-training sees it. Pre-training is one model, not a grid of cells, and the
+    Mosaic GPU kernel fills the GPU only across many cells, so `critic_kernel: mgpu` pre-trains with
+    XLA (on an H100, 50 epochs with compilation: 43.7 s with the kernel, 20.8 s with XLA;
+    benchmarks/results/sweep_throughput_teacher_importance_{mgpu,xla}-gpu.json)."""
+    return {**cell, "critic_kernel": "xla"} if cell["critic_kernel"] == "mgpu" else cell
+
+
 def pretrain_config(cell: dict) -> PretrainConfig:
+    cell = pretrain_cell(cell)
     return PretrainConfig(epochs=cell["pretrain_epochs"], learning_rate=cell["pretrain_lr"],
                           batch_size=cell["pretrain_batch_size"], loss=loss_config(cell))
 

@@ -15,6 +15,7 @@ from liftjax.lift import critic_kernel, critic_mgpu, losses
 from liftjax.lift.losses import LossConfig
 from liftjax.lift.networks import critic_pair_logits
 from liftjax.lift.pretrain import init_params, networks
+from liftjax.sweep import programs
 
 MAD = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "MyoArmbandDataset"
 RTOL = 1e-3
@@ -118,14 +119,25 @@ def test_config_mgpu_refused_with_reasons():
         config.loss_config(config.resolve({"critic_kernel": "mgpu", "matmul_dtype": "bfloat16"}))
 
 
-def test_mgpu_xla_side_matches_xla(monkeypatch):
+def test_mgpu_pretrains_with_xla():
+    """critic_kernel: mgpu pre-trains with XLA (one model does not fill the GPU) and shares XLA's
+    pre-training cache."""
+    cells = {k: config.resolve({"critic_kernel": k, "matmul_dtype": "bfloat16", "hidden": [256] * 3})
+             for k in ("xla", "mgpu", "fused")}
+    assert config.pretrain_config(cells["mgpu"]).loss.critic_kernel == "xla"
+    assert programs.pretrain_hash(cells["mgpu"]) == programs.pretrain_hash(cells["xla"])
+    assert programs.pretrain_hash(cells["fused"]) != programs.pretrain_hash(cells["xla"])
+
+
+@pytest.mark.parametrize("n_neg", [50, 20])  # 20: fewer candidates than the kernel's tile (the smoke grid's)
+def test_mgpu_xla_side_matches_xla(monkeypatch, n_neg):
     """The Mosaic GPU backend with its kernel replaced by the kernel's contract in jnp
     (critic_mgpu.reference; the kernel itself is checked against XLA on the GPU by
     benchmarks/critic_kernel.py): loss and gradients as XLA's float32 ones, to bf16 rounding."""
     monkeypatch.setattr(critic_mgpu, "pair_grads", lambda *a, **kw: critic_mgpu.reference(*a))
     hidden, mgpu = (256, 256, 256), critic_kernel.Tuning(backend="mgpu")
-    params = init_params(jax.random.PRNGKey(7), LossConfig(hidden=hidden, n_negatives=50))["critic"]
-    x, a, xn = _inputs(8, 16, 50)
+    params = init_params(jax.random.PRNGKey(7), LossConfig(hidden=hidden, n_negatives=n_neg))["critic"]
+    x, a, xn = _inputs(8, 16, n_neg)
     got = jax.value_and_grad(lambda p: critic_kernel.infonce(p, hidden, x, a, xn, jnp.bfloat16, mgpu))(params)
     want = jax.value_and_grad(lambda p: -jnp.mean(jax.nn.log_softmax(
         critic_pair_logits(p, hidden, x, a, xn), -1)[:, 0]))(params)

@@ -260,17 +260,18 @@ def _pair_sum(h, dz, dtype):
 def _mgpu_grads(n_valid, tuning, hxp, ha, hxn, ws, bs, wout):
     """_fused_grads from the Mosaic GPU kernel and XLA's reductions of its bf16 pair tensors."""
     w_all = jnp.stack([ws[0], ws[1], ws[1].T, ws[0].T])  # bfloat16: critic_mgpu.check
+    jp = hxn.shape[0]  # the kernel's tile is critic_mgpu.JP candidates: fewer negatives pad with zeros
     logits, h0, h1, h2, dz1, dz2, dz0 = critic_mgpu.pair_grads(
-        hxp, ha, hxn, w_all, jnp.stack([bs[0], bs[1], wout]), n_valid, rows=tuning.rows, kc=tuning.chunk,
-        slots=tuning.slots, wgs=tuning.warpgroups)
+        hxp, ha, jnp.pad(hxn, ((0, critic_mgpu.JP - jp), (0, 0))), w_all, jnp.stack([bs[0], bs[1], wout]),
+        n_valid, rows=tuning.rows, kc=tuning.chunk, slots=tuning.slots, wgs=tuning.warpgroups)
     o = logits[:, :n_valid]
     losses = jax.nn.logsumexp(o, axis=1) - o[:, 0]
     f32 = jnp.float32
     g = jnp.pad(jax.nn.softmax(o, axis=1), ((0, 0), (0, logits.shape[1] - n_valid))).at[:, 0].add(-1.0)
     dwout = jnp.einsum("bj,bjh->h", g, h2.reshape(*g.shape, -1), preferred_element_type=f32)
-    dz0 = dz0.reshape(hxp.shape[0], hxn.shape[0], -1).astype(f32)
-    first = (jnp.arange(hxn.shape[0]) == 0)[None, :, None]
-    grads = (dz0[:, 0], dz0.sum(1), jnp.where(first, 0.0, dz0).sum(0),
+    dz0 = dz0.reshape(hxp.shape[0], critic_mgpu.JP, -1).astype(f32)
+    first = (jnp.arange(critic_mgpu.JP) == 0)[None, :, None]
+    grads = (dz0[:, 0], dz0.sum(1), jnp.where(first, 0.0, dz0).sum(0)[:jp],
              (_pair_sum(h0, dz1, ws[0].dtype), _pair_sum(h1, dz2, ws[1].dtype)),
              (dz1.astype(f32).sum(0), dz2.astype(f32).sum(0)), dwout)
     return losses, grads

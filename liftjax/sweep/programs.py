@@ -78,6 +78,7 @@ def plan(cells: list[dict]) -> list[Program]:
 
 
 def pretrain_hash(cell: dict) -> str:
+    cell = config.pretrain_cell(cell)
     blob = json.dumps({k: cell[k] for k in config.PRETRAIN_KEYS}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
