@@ -43,6 +43,7 @@ def main() -> None:
     gpu = jax.default_backend() == "gpu"
     p.add_argument("--variants", nargs="+", default=[v for v in VARIANTS if gpu or not v.startswith("mgpu")],
                    choices=list(VARIANTS))
+    p.add_argument("--tag", default="", help="suffix of the result file's name")
     args = p.parse_args()
     results: dict[str, dict] = {}
     payload = {"sweep": args.file, "overrides": args.overrides, "bar": BAR, "variants": results}
@@ -65,7 +66,7 @@ def main() -> None:
             r["grid_mean_within_bar"] = abs(r["grid_mean_diff_vs_xla_f32"]) <= BAR
             print(f"{name}: final MAE {r['final_mae']}  vs xla-f32: max |diff| {r['max_abs_diff_vs_xla_f32']:.4f}, "
                   f"grid mean diff {r['grid_mean_diff_vs_xla_f32']:+.4f}")
-    common.write("smoke_agreement", payload)
+    common.write("smoke_agreement" + (f"_{args.tag}" if args.tag else ""), payload)
 
 
 if __name__ == "__main__":
