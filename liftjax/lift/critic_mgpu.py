@@ -1,9 +1,5 @@
 """The fused InfoNCE critic's forward+backward on Pallas Mosaic GPU (Hopper wgmma and TMA).
 
-BRANCH mgpu-v3, NOT YET RUN ON A GPU: silu'(z1) no longer stays in registers from the forward to
-the backward; it goes to dz1's rows in HBM by TMA and comes back once dh1 is done (the knock-out
-that dropped it took the H100 kernel from 0.209 to 0.086 ms). Lowers for CUDA on the CPU.
-
 The Mosaic GPU backend of lift/critic_kernel.py (`Tuning(backend="mgpu")`): bfloat16 matmuls
 with float32 accumulation, the 3 x 256 critic, at most 63 negatives, an H100-class GPU.
 
@@ -14,30 +10,38 @@ one tile of JP = 64 candidates x H = 256. Per row, four wgmma passes over the we
 have read it). Each warpgroup has one SMEM buffer, its wgmma operand and its TMA stores' source.
 The row's softmax goes through SMEM into a layout whose reductions stay within a warp, so the
 kernel has no cross-warp reductions (their shared scratch would race between warpgroups). To HBM
-go the logits and, in bfloat16, h0, h1, h2, dz1, dz2 and dz0 (B * JP, H) (dz1's rows hold silu'(z1) until
-the backward overwrites them); XLA reduces them
-(critic_kernel._mgpu_grads).
+go the logits and, in bfloat16, h0, h1, h2, dz1, dz2 and dz0 (B * JP, H); XLA reduces them
+(critic_kernel._mgpu_grads). silu'(z1) waits for the backward in dz1's rows in HBM (a TMA store,
+then a TMA load once dh1 is done), not in 64 registers a thread.
 
-Measured on one H100 (benchmarks/critic_kernel.py, one run, critic_kernel_v3-400-gpu.json), per
-cell-step at 400 cells: wgs=2 0.262 ms against XLA bf16's 0.267 ms, gradients within 0.72% of
-XLA float32 (XLA bf16: 1.2%). Before the sigmoid went through tanh (critic_kernel_v2-400-gpu.json):
-wgs=2 0.314 ms, wgs=1 0.434 ms. XLA's reductions of the pair tensors take ~0.056 ms of that (the
-kernel alone 0.258 of 0.314 ms, probe/mgpu_time.py at commit b0d123d). The probes' timings and
-ptxas lines are in benchmarks/results/critic_mgpu_probes-gpu.json.
+Measured on one H100 (benchmarks/critic_kernel.py, one run, critic_kernel_v4-gpu.json), per
+cell-step with wgs=2: 0.195 ms at 400 cells against XLA bf16's 0.266 ms (1.37x) and XLA f32's
+0.297 ms; 0.197 against 0.268 ms at 64 cells; 0.534 against 0.505 ms at one cell (one cell's 256
+rows are 32 programs: a quarter of the SMs). Gradients within 0.72% of XLA float32 (XLA bf16:
+1.22%), the loss within 3.2e-5. Earlier revisions at 400 cells: silu'(z1) kept in registers
+0.262 ms against XLA bf16's 0.267 (critic_kernel_v3-400-gpu.json); that and the exp sigmoid
+1 / (1 + exp(-z)) in place of the tanh form, 0.314 ms with wgs=2 and 0.434 ms with wgs=1
+(critic_kernel_v2-400-gpu.json). XLA's reductions of the pair tensors took ~0.056 ms of the
+0.314 (the kernel alone 0.258 ms, at commit b0d123d). The probes' timings and ptxas lines are in
+benchmarks/results/critic_mgpu_probes-gpu.json.
 
 What bounds it, from the kernel alone with parts knocked out (probe/ablate.py on branch
-mgpu-ablate, 400 cells, wgs=2). On an H100 (commit 81f5d37): 0.209 ms; without carrying
-silu'(z1) (64 registers a thread) from the forward to the backward 0.086 ms; without the pair
-tensors' TMA stores 0.163 ms; the old exp sigmoid 0.263 ms. On an H200 (commit d433a3b, exp
-sigmoid): 0.234 ms; without the elementwise maths 0.125; without the wgmma 0.057; without maths,
-stores and the carried silu'(z1) 0.044. ptxas gives every tuning of the exp-sigmoid revision 255
-registers a thread and ~2.4 KB of spills, so an SM holds one program of at most two
-warpgroups. So the kernel is bound by register pressure and the per-element maths, not by the
-tensor cores (17.2 GFLOP in-kernel per cell-step) or HBM (~0.03 ms for its ~100 MB of pair
-tensors). Sharing each streamed chunk between
-two rows (wgs=2) cut the kernel from 0.378 to 0.258 ms; the chunk shape at equal ring bytes does
-not matter (kc=32, slots=4: 0.262 ms), and SMEM is full (ring, two buffers, the float32
-negatives), so the ring cannot deepen.
+mgpu-ablate, 400 cells, wgs=2), measured before silu'(z1) left the registers. On an H100 (commit
+81f5d37): 0.209 ms; without carrying silu'(z1) (64 registers a thread) from the forward to the
+backward 0.086 ms; without the pair tensors' TMA stores 0.163 ms; the old exp sigmoid 0.263 ms.
+On an H200 (commit d433a3b, exp sigmoid): 0.234 ms; without the elementwise maths 0.125; without
+the wgmma 0.057; without maths, stores and the carried silu'(z1) 0.044. ptxas gave every tuning
+of the exp-sigmoid revision 255 registers a thread and ~2.4 KB of spills, so an SM holds one
+program of at most two warpgroups. Parking silu'(z1) in HBM took the whole path from 0.262 to
+0.195 ms, less than the knock-out's 0.12 ms: the store and reload cost some of it back (not
+profiled; this revision's kernel was not timed alone). The bound is register pressure and the
+per-element maths, not the tensor cores (17.2 GFLOP in-kernel per cell-step, 108 TFLOP/s on the
+whole path) or HBM (~0.03 ms for its ~100 MB of pair tensors). Sharing each streamed chunk
+between two rows (wgs=2) cut the kernel from 0.378 to 0.258 ms; the chunk shape at equal ring
+bytes does not matter (kc=32, slots=4: 0.262 ms), and SMEM is full (ring, two buffers, the
+float32 negatives), so the ring cannot deepen. This design's floor is the pair tensors' round
+trip through HBM, ~0.06 ms per cell-step: below it the weight gradients must be summed in the
+kernel, and their 512 KiB of float32 accumulators do not fit one SM.
 """
 
 from __future__ import annotations
