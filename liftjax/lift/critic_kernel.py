@@ -64,9 +64,10 @@ class Tuning:
     warpgroups: int = 1
 
 
-def padded_candidates(n_negatives: int) -> int:
-    """JP: 1 + N rounded up to a power of two, at least 16 (the GPU's smallest matmul tile)."""
-    return max(16, pl.next_power_of_2(n_negatives + 1))
+def padded_candidates(n_negatives: int, backend: str = "triton") -> int:
+    """JP: 1 + N rounded up to a power of two, at least 16 (the GPU's smallest matmul tile); the
+    Mosaic GPU kernel's tile is always critic_mgpu.JP."""
+    return critic_mgpu.JP if backend == "mgpu" else max(16, pl.next_power_of_2(n_negatives + 1))
 
 
 def check_shapes(hidden) -> None:
@@ -199,7 +200,7 @@ def _call(kernel_fn, inputs, outputs, n_layers, jp, tuning: Tuning, dtype, **kw)
                           name=kernel_fn.__name__.strip("_"))(*inputs)
 
 
-def _prepare(params: dict, hidden, x_pos, a, x_neg, dtype):
+def _prepare(params: dict, hidden, x_pos, a, x_neg, dtype, backend: str = "triton"):
     """The XLA side: the factorised first layer and the weights in the matmul dtype.
     Returns (hxp (B, H), ha (B, H), hxn (JP, H) with row 0 and the padding zero), the hidden
     weights and biases, the output weight (H,) and bias ()."""
@@ -207,7 +208,7 @@ def _prepare(params: dict, hidden, x_pos, a, x_neg, dtype):
     n_layers = len(hidden)
     f32 = jnp.float32
     hxp, ha, hxn = networks.first_layer(params, x_pos, a, x_neg, dtype)
-    jp = padded_candidates(x_neg.shape[0])
+    jp = padded_candidates(x_neg.shape[0], backend)
     hxn = jnp.pad(hxn, ((1, jp - 1 - x_neg.shape[0]), (0, 0)))
     ws = tuple(p[f"hidden_{i}"]["kernel"].astype(dtype) for i in range(1, n_layers))
     bs = tuple(p[f"hidden_{i}"]["bias"].astype(f32) for i in range(1, n_layers))
@@ -235,7 +236,7 @@ def infonce(params: dict, hidden, x_pos, a, x_neg, dtype=jnp.float32, tuning: Tu
     dtype = jnp.dtype(dtype)
     if tuning.backend == "mgpu":
         critic_mgpu.check(hidden, x_neg.shape[0], dtype)
-    hxp, ha, hxn, ws, bs, wout, _ = _prepare(params, hidden, x_pos, a, x_neg, dtype)
+    hxp, ha, hxn, ws, bs, wout, _ = _prepare(params, hidden, x_pos, a, x_neg, dtype, tuning.backend)
     return _fused_loss((len(hidden), x_neg.shape[0] + 1, dtype.name, tuning), hxp, ha, hxn, ws, bs, wout)
 
 
@@ -260,18 +261,17 @@ def _pair_sum(h, dz, dtype):
 def _mgpu_grads(n_valid, tuning, hxp, ha, hxn, ws, bs, wout):
     """_fused_grads from the Mosaic GPU kernel and XLA's reductions of its bf16 pair tensors."""
     w_all = jnp.stack([ws[0], ws[1], ws[1].T, ws[0].T])  # bfloat16: critic_mgpu.check
-    jp = hxn.shape[0]  # the kernel's tile is critic_mgpu.JP candidates: fewer negatives pad with zeros
     logits, h0, h1, h2, dz1, dz2, dz0 = critic_mgpu.pair_grads(
-        hxp, ha, jnp.pad(hxn, ((0, critic_mgpu.JP - jp), (0, 0))), w_all, jnp.stack([bs[0], bs[1], wout]),
-        n_valid, rows=tuning.rows, kc=tuning.chunk, slots=tuning.slots, wgs=tuning.warpgroups)
+        hxp, ha, hxn, w_all, jnp.stack([bs[0], bs[1], wout]), n_valid, rows=tuning.rows, kc=tuning.chunk,
+        slots=tuning.slots, wgs=tuning.warpgroups)
     o = logits[:, :n_valid]
     losses = jax.nn.logsumexp(o, axis=1) - o[:, 0]
     f32 = jnp.float32
     g = jnp.pad(jax.nn.softmax(o, axis=1), ((0, 0), (0, logits.shape[1] - n_valid))).at[:, 0].add(-1.0)
     dwout = jnp.einsum("bj,bjh->h", g, h2.reshape(*g.shape, -1), preferred_element_type=f32)
-    dz0 = dz0.reshape(hxp.shape[0], critic_mgpu.JP, -1).astype(f32)
-    first = (jnp.arange(critic_mgpu.JP) == 0)[None, :, None]
-    grads = (dz0[:, 0], dz0.sum(1), jnp.where(first, 0.0, dz0).sum(0)[:jp],
+    dz0 = dz0.reshape(hxp.shape[0], hxn.shape[0], -1).astype(f32)
+    first = (jnp.arange(hxn.shape[0]) == 0)[None, :, None]
+    grads = (dz0[:, 0], dz0.sum(1), jnp.where(first, 0.0, dz0).sum(0),
              (_pair_sum(h0, dz1, ws[0].dtype), _pair_sum(h1, dz2, ws[1].dtype)),
              (dz1.astype(f32).sum(0), dz2.astype(f32).sum(0)), dwout)
     return losses, grads
