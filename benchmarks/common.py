@@ -47,8 +47,10 @@ def timed(fn, *args, repeats: int = 3) -> tuple[float, float]:
     return first, best
 
 
-def write(name: str, payload: dict) -> Path:
-    """Writes benchmarks/results/NAME-<platform>.json with device, versions and command."""
+def write(name: str, payload: dict, tag: str = "") -> Path:
+    """Writes benchmarks/results/NAME[_TAG]-<platform>.json with device, versions and command (a tag
+    keeps an earlier run's file)."""
+    name += f"_{tag}" if tag else ""
     RESULTS.mkdir(parents=True, exist_ok=True)
     platform_tag = jax.devices()[0].platform
     record = {

@@ -104,7 +104,6 @@ def main() -> None:
     p.add_argument("--tag", default="", help="suffix of the result file's name (keeps an earlier run's JSON)")
     p.add_argument("--skip-checks", action="store_true", help="time only (each check compiles every variant once more)")
     args = p.parse_args()
-    out = "critic_kernel" + (f"_{args.tag}" if args.tag else "")
     peak = peak_tflops()
     flops = critic_flops(LossConfig(n_negatives=N_NEG), BATCH)
     rows, checks = [], []
@@ -129,7 +128,7 @@ def main() -> None:
             checks.append({"variant": name, "vs": f"xla-{vs}", "loss_rel_error": max_rel_error(got[0], ref[vs][0]),
                            "grad_rel_error": max_rel_error(got[1], ref[vs][1])})
             print(json.dumps(checks[-1]), flush=True)
-            common.write(out, payload)
+            common.write("critic_kernel", payload, args.tag)
     for n in args.cells:
         data = jax.vmap(cell_data)(jax.random.split(jax.random.PRNGKey(1), n))
         for name in args.variants:
@@ -147,12 +146,12 @@ def main() -> None:
                     row["fraction_of_dense_peak"] = row["critic_tflops"] / peak[dtype]
             rows.append(row)
             print(json.dumps(row), flush=True)
-            common.write(out, payload)
+            common.write("critic_kernel", payload, args.tag)
     base = {(r["cells"]): r["ms_per_cell_step"] for r in rows if r["variant"] == "xla-bf16" and "error" not in r}
     for r in rows:
         if "error" not in r and r["cells"] in base:
             r["speedup_vs_xla_bf16"] = base[r["cells"]] / r["ms_per_cell_step"]
-    common.write(out, payload)
+    common.write("critic_kernel", payload, args.tag)
 
 
 if __name__ == "__main__":

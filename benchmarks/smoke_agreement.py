@@ -66,7 +66,7 @@ def main() -> None:
             r["grid_mean_within_bar"] = abs(r["grid_mean_diff_vs_xla_f32"]) <= BAR
             print(f"{name}: final MAE {r['final_mae']}  vs xla-f32: max |diff| {r['max_abs_diff_vs_xla_f32']:.4f}, "
                   f"grid mean diff {r['grid_mean_diff_vs_xla_f32']:+.4f}")
-    common.write("smoke_agreement" + (f"_{args.tag}" if args.tag else ""), payload)
+    common.write("smoke_agreement", payload, args.tag)
 
 
 if __name__ == "__main__":

@@ -89,8 +89,7 @@ def main() -> None:
                              "overhead_s": overhead, "per_cell_s": per_cell, "pretraining_s": pretrain_s,
                              "extrapolated_grid_s": pretrain_s + overhead + per_cell * len(cells)}
         payload["serial_over_vectorised"] = payload["serial"]["extrapolated_grid_s"] / payload["vectorised"]["wall_s"]
-    name = "sweep_throughput_" + Path(args.file).stem + (f"_{args.tag}" if args.tag else "")
-    common.write(name, payload)
+    common.write("sweep_throughput_" + Path(args.file).stem, payload, args.tag)
 
 
 if __name__ == "__main__":
