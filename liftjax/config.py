@@ -136,7 +136,7 @@ def pretrain_cell(cell: dict) -> dict:
     """The cell as pre-training sees it. Pre-training is one model, not a grid of cells, and the
     Mosaic GPU kernel fills the GPU only across many cells, so `critic_kernel: mgpu` pre-trains with
     XLA (on an H100, 50 epochs with compilation: 43.7 s with the kernel, 20.8 s with XLA;
-    benchmarks/results/sweep_throughput_teacher_importance_{mgpu,xla}-gpu.json)."""
+    benchmarks/results/sweep_throughput_teacher_importance_{mgpu,xla_beside_mgpu}-gpu.json)."""
     return {**cell, "critic_kernel": "xla"} if cell["critic_kernel"] == "mgpu" else cell
 
 
