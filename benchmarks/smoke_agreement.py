@@ -8,6 +8,7 @@ Every variant runs the same cells with the same seeds through `liftjax sweep`'s 
 JSON gives each variant's per-cell final MAE, its largest per-cell difference from XLA f32 and
 the difference of the grid means (the bar: 0.005). XLA f32 with the other seed is the yardstick:
 a cell's final MAE after 3 closed-loop sessions moves that much when only the sample path changes.
+XLA f32 again, same seed, is the floor: what the same path does run to run on this device.
 """
 
 from __future__ import annotations
@@ -32,7 +33,9 @@ VARIANTS = {"xla-f32": ["critic_kernel=xla", "matmul_dtype=float32"],
             # GPU only, and the 3 x 256 critic: run every variant with the override hidden=[256,256,256]
             "mgpu-bf16": ["critic_kernel=mgpu", "matmul_dtype=bfloat16"],
             # the yardstick: XLA f32 again with the other seed, i.e. what a different sample path does
-            "xla-f32-seed1": ["critic_kernel=xla", "matmul_dtype=float32", "seed=1"]}
+            "xla-f32-seed1": ["critic_kernel=xla", "matmul_dtype=float32", "seed=1"],
+            # the floor: XLA f32 again, same seed (on a GPU, XLA's reductions are not bit-reproducible)
+            "xla-f32-again": ["critic_kernel=xla", "matmul_dtype=float32"]}
 BAR = 0.005
 
 

@@ -39,11 +39,24 @@ def _chunk_seconds(timings: dict) -> float:
     return sum(c.get("seconds", 0.0) for pr in timings["programs"] for c in pr["chunks"])
 
 
+def _serial(sub: engine.Sweep, n_cells: int, vec_out: Path, pretrain_s: float, out: Path) -> dict:
+    """The first cells one at a time, extrapolated to the grid's n_cells. Everything but the cells
+    (host preparation, waiting for compiles) is paid once; the serial grid pays the vectorised
+    run's pre-training (pretrain_s) in place of loading it."""
+    t = engine.run(sub, out, serial=True, reuse_pretrained=vec_out)["timings"]
+    k = len(sub.cells)
+    per_cell = _chunk_seconds(t) / k
+    overhead = t["total_s"] - _chunk_seconds(t) - _summed(t, "pretrain_s")
+    return {"cells_run": k, "wall_s": t["total_s"], "compile_s": _summed(t, "compile_s"), "overhead_s": overhead,
+            "per_cell_s": per_cell, "pretraining_s": pretrain_s,
+            "extrapolated_grid_s": pretrain_s + overhead + per_cell * n_cells}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("file")
     p.add_argument("overrides", nargs="*")
-    p.add_argument("--serial-cells", type=int, default=2)
+    p.add_argument("--serial-cells", type=int, default=2, help="cells of the serial baseline (0: none)")
     p.add_argument("--chunk", type=int, default=None)
     p.add_argument("--out", default=None, help="keep the vectorised run's output here")
     p.add_argument("--vectorised-run", default=None, metavar="DIR",
@@ -77,18 +90,10 @@ def main() -> None:
             dtype = cells[0]["matmul_dtype"]
             payload["fraction_of_dense_peak_end_to_end"] = payload["critic_tflops_end_to_end"] / peak[dtype]
         k = min(args.serial_cells, len(cells))
-        sub = dataclasses.replace(sweep, cells=cells[:k])
-        pretrain_s = _summed(t, "pretrain_s")
-        info = engine.run(sub, Path(tmp) / "serial", serial=True, reuse_pretrained=vec_out)
-        t = info["timings"]
-        per_cell = _chunk_seconds(t) / k
-        # everything but the cells (host preparation, waiting for compiles) is paid once; the
-        # serial grid pays the vectorised run's pre-training in place of loading it
-        overhead = t["total_s"] - _chunk_seconds(t) - _summed(t, "pretrain_s")
-        payload["serial"] = {"cells_run": k, "wall_s": t["total_s"], "compile_s": _summed(t, "compile_s"),
-                             "overhead_s": overhead, "per_cell_s": per_cell, "pretraining_s": pretrain_s,
-                             "extrapolated_grid_s": pretrain_s + overhead + per_cell * len(cells)}
-        payload["serial_over_vectorised"] = payload["serial"]["extrapolated_grid_s"] / payload["vectorised"]["wall_s"]
+        if k:
+            payload["serial"] = _serial(dataclasses.replace(sweep, cells=cells[:k]), len(cells), vec_out,
+                                        _summed(t, "pretrain_s"), Path(tmp) / "serial")
+            payload["serial_over_vectorised"] = payload["serial"]["extrapolated_grid_s"] / t["total_s"]
     common.write("sweep_throughput_" + Path(args.file).stem, payload, args.tag)
 
 

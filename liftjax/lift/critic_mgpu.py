@@ -39,7 +39,10 @@ per-element maths, not the tensor cores (17.2 GFLOP in-kernel per cell-step, 108
 whole path) or HBM (~0.03 ms for its ~100 MB of pair tensors). Sharing each streamed chunk
 between two rows (wgs=2) cut the kernel from 0.378 to 0.258 ms; the chunk shape at equal ring
 bytes does not matter (kc=32, slots=4: 0.262 ms), and SMEM is full (ring, two buffers, the
-float32 negatives), so the ring cannot deepen. This design's floor is the pair tensors' round
+float32 negatives), so the ring cannot deepen. Nor do the wgmma waits bound it: keeping one chunk's
+wgmma in flight while the next is issued (its slot released a chunk later; branch mgpu-v5, not
+merged) took 0.200 ms against 0.192 at 400 cells in one run, and 0.234 with kc=32, slots=4
+(critic_kernel_v5-gpu.json). This design's floor is the pair tensors' round
 trip through HBM, ~0.06 ms per cell-step: below it the weight gradients must be summed in the
 kernel, and their 512 KiB of float32 accumulators do not fit one SM.
 """
