@@ -6,9 +6,11 @@ cell under each critic path (XLA f32 / bf16, fused f32 / bf16, on the GPU Mosaic
 
 Every variant runs the same cells with the same seeds through `liftjax sweep`'s engine; the
 JSON gives each variant's per-cell final MAE, its largest per-cell difference from XLA f32 and
-the difference of the grid means (the bar: 0.005). XLA f32 with the other seed is the yardstick:
-a cell's final MAE after 3 closed-loop sessions moves that much when only the sample path changes.
-XLA f32 again, same seed, is the floor: what the same path does run to run on this device.
+the difference of the grid means with its standard error over the cells (the bar: 0.005;
+benchmarks/agreement.yaml, the smoke grid over 16 seeds, makes that error small). Two
+yardsticks: XLA f32 with the other seed (one-seed grids only), what a cell's final MAE after 3
+closed-loop sessions does when only the sample path changes; and XLA f32 again with the same
+seed, what the same path does run to run on this device (on a GPU it is not bit-reproducible).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import tempfile
 from pathlib import Path
 
 import jax
+import numpy as np
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -39,6 +42,18 @@ VARIANTS = {"xla-f32": ["critic_kernel=xla", "matmul_dtype=float32"],
 BAR = 0.005
 
 
+def _against(diffs: np.ndarray) -> dict:
+    """A variant's per-cell final-MAE differences from XLA f32, summarised: the largest, the mean
+    (with its standard error over the cells, paired), the mean absolute, and the bar on each."""
+    n = len(diffs)
+    se = float(np.std(diffs, ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
+    out = {"max_abs_diff_vs_xla_f32": float(np.abs(diffs).max()), "grid_mean_diff_vs_xla_f32": float(diffs.mean()),
+           "grid_mean_diff_se": se, "mean_abs_diff_vs_xla_f32": float(np.abs(diffs).mean())}
+    out["cells_within_bar"] = out["max_abs_diff_vs_xla_f32"] <= BAR
+    out["grid_mean_within_bar"] = abs(out["grid_mean_diff_vs_xla_f32"]) <= BAR
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("file", nargs="?", default="sweeps/smoke.yaml")
@@ -50,11 +65,16 @@ def main() -> None:
     args = p.parse_args()
     results: dict[str, dict] = {}
     payload = {"sweep": args.file, "overrides": args.overrides, "bar": BAR, "variants": results}
+    sweeps = {}
+    for name in args.variants:
+        axes, notes, text = sweepfile.load(args.file, args.overrides + VARIANTS[name])
+        sweeps[name] = engine.Sweep(sweepfile.cells(axes), axes, notes, text, args.file)
+    sizes = {name: len(s.cells) for name, s in sweeps.items()}
+    if len(set(sizes.values())) > 1:  # e.g. xla-f32-seed1 on a file that sweeps the seed
+        raise SystemExit(f"{args.file}: the variants' grids differ in size ({sizes}), so their cells do not pair up")
     with tempfile.TemporaryDirectory() as tmp:
-        for name in args.variants:
-            axes, notes, text = sweepfile.load(args.file, args.overrides + VARIANTS[name])
-            cells = sweepfile.cells(axes)
-            info = engine.run(engine.Sweep(cells, axes, notes, text, args.file), Path(tmp) / name)
+        for name, sweep in sweeps.items():
+            info = engine.run(sweep, Path(tmp) / name)
             df = pd.read_csv(Path(tmp) / name / "results.csv")
             val = figures.validation(df).sort_values("cell")
             results[name] = {"final_mae": val["mae"].round(6).tolist(), "wall_s": info["timings"]["total_s"],
@@ -62,13 +82,9 @@ def main() -> None:
     ref = results.get("xla-f32")
     if ref:
         for name, r in results.items():
-            diffs = [a - b for a, b in zip(r["final_mae"], ref["final_mae"])]
-            r["max_abs_diff_vs_xla_f32"] = max(abs(d) for d in diffs)
-            r["grid_mean_diff_vs_xla_f32"] = sum(diffs) / len(diffs)
-            r["cells_within_bar"] = r["max_abs_diff_vs_xla_f32"] <= BAR
-            r["grid_mean_within_bar"] = abs(r["grid_mean_diff_vs_xla_f32"]) <= BAR
+            r.update(_against(np.subtract(r["final_mae"], ref["final_mae"])))
             print(f"{name}: final MAE {r['final_mae']}  vs xla-f32: max |diff| {r['max_abs_diff_vs_xla_f32']:.4f}, "
-                  f"grid mean diff {r['grid_mean_diff_vs_xla_f32']:+.4f}")
+                  f"grid mean diff {r['grid_mean_diff_vs_xla_f32']:+.4f} (standard error {r['grid_mean_diff_se']:.4f})")
     common.write("smoke_agreement", payload, args.tag)
 
 
