@@ -2,7 +2,7 @@
 # One device-tool call: install the wheels the GPU machine lacks, then run the GPU benchmarks
 # and sweeps in order of importance, each under its own time limit, copying results to $OUT.
 #   run: bash benchmarks/gpu_session.sh STAGE...   (carry .whl and .gpu; SMOKE_FILE, SMOKE_ARGS: the sweep file, overrides and --variants for smoke)
-# Stages: teacher emg env lift kernel kernel-ptx smoke ti ua ua-serial. ti/ua take KERNEL=xla|fused|mgpu (critic path)
+# Stages: teacher emg env lift kernel kernel-ptx smoke cache ti ua ua-serial. ti/ua take KERNEL=xla|fused|mgpu (critic path)
 # and TAG, a suffix of their result files' names (keeps the results run's JSON); ti/ua take SERIAL_CELLS (default 2,
 # 0 for no serial baseline: a pair of paths, XLA against a kernel, needs only the vectorised runs).
 set -u
@@ -43,6 +43,8 @@ jax.block_until_ready(jax.grad(f)(p))"
       done | tee "$OUT/kernel_ptxas.txt" ;;
     smoke) timeout "${SMOKE_LIMIT:-240}" python3 benchmarks/smoke_agreement.py "${SMOKE_FILE:-sweeps/smoke.yaml}" ${SMOKE_ARGS:-} 2>&1 |
         grep -v "it/s\|cell/s" | tail -6 ;;
+    cache) timeout "${CACHE_LIMIT:-330}" python3 benchmarks/compile_cache.py sweeps/teacher_importance.yaml \
+        data=.gpu/mad_features.npz matmul_dtype=bfloat16 critic_kernel=${KERNEL:-xla} --tag "${KERNEL:-xla}" 2>&1 | tail -4 ;;
     ti|ua)
       file=$([ "$stage" = ti ] && echo teacher_importance || echo user_adaptation)
       kernel=${KERNEL:-xla}

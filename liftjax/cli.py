@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from liftjax import __version__, demo
+from liftjax import __version__, compile_cache, demo
 from liftjax.emg import cli as emg_cli
 from liftjax.report import cli as report_cli
 from liftjax.sweep import cli as sweep_cli
@@ -20,6 +20,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="liftjax", description="LIFT experiments (EMG decoder fine-tuning from a teacher) in JAX/MJX."
     )
     parser.add_argument("--version", action="version", version=f"liftjax {__version__}")
+    parser.add_argument("--compile-cache", metavar="DIR|off", default=None,
+                        help=f"where compiled programs are kept between runs (default: ${compile_cache.ENV}, "
+                             f"else {compile_cache.default_dir()}); off to compile every run afresh")
     sub = parser.add_subparsers(dest="command", metavar="SUBCOMMAND", required=True)
     for module in SUBCOMMANDS:
         module.register(sub)
@@ -28,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    compile_cache.enable(args.compile_cache)
     try:
         return args.func(args)
     except UserError as e:

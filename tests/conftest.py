@@ -1,8 +1,15 @@
 """Shared fixtures: compiled env functions are built once per test session."""
 
+import atexit
 import os
+import shutil
+import tempfile
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+# the CLI's persistent compilation cache (liftjax/compile_cache.py): one per test session, shared
+# by the subprocesses the tests start, never the user's ~/.cache
+os.environ["LIFTJAX_COMPILE_CACHE"] = tempfile.mkdtemp(prefix="liftjax-test-xla-")
+atexit.register(shutil.rmtree, os.environ["LIFTJAX_COMPILE_CACHE"], True)
 
 import jax
 import pytest

@@ -11,6 +11,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from liftjax import compile_cache
 from liftjax.cli import main
 from liftjax.errors import UserError
 from liftjax.sweep import sweepfile
@@ -160,6 +161,29 @@ def test_results_and_run_json(reference):
     run = json.loads((reference / "run.json").read_text())
     assert run["cells"] == 4 and "jax" in run["versions"] and run["devices"] and run["timings"]["total_s"] > 0
     assert (reference / "sweep.yaml").read_text() == TINY
+
+
+def test_compile_cache_reused_and_a_corrupt_entry_recompiled(tiny, reference, tmp_path):
+    """A second run with the same cache loads its compiled program (no new entry); with that entry
+    corrupt it compiles again, with JAX's warning. The results never change. (The reference run
+    used the session's cache, conftest.py; JAX keys entries by the cache directory too.)"""
+    assert json.loads((reference / "run.json").read_text())["compile_cache"] == os.environ[compile_cache.ENV]
+    cache = tmp_path / "xla"
+    entries = lambda: {p.name: p.stat().st_size for p in cache.glob("jit_finetune*")}  # noqa: E731
+    for run in ("first", "second", "corrupt"):
+        r = run_cli("--compile-cache", str(cache), "sweep", str(tiny), "--out", str(tmp_path / run), "--chunk", "1")
+        assert r.returncode == 0, r.stderr
+        pd.testing.assert_frame_equal(pd.read_csv(tmp_path / run / "results.csv"),
+                                      pd.read_csv(reference / "results.csv"))
+        if run == "first":
+            stored = entries()
+            assert len(stored) == 1
+        elif run == "second":
+            assert entries() == stored and "Error reading" not in r.stderr
+            for name in stored:
+                (cache / name).write_bytes(b"not an executable")
+        else:
+            assert "Error reading persistent compilation cache entry for 'jit_finetune'" in r.stderr
 
 
 def test_kill_and_resume_loses_nothing(tiny, reference, tmp_path):
