@@ -47,6 +47,11 @@ def timed(fn, *args, repeats: int = 3) -> tuple[float, float]:
     return first, best
 
 
+def program_sum(timings: dict, key: str) -> float:
+    """A per-program time of a sweep's run.json timings (compile_s, pretrain_s) summed over its programs."""
+    return sum(pr.get(key, 0.0) for pr in timings["programs"])
+
+
 def write(name: str, payload: dict, tag: str = "") -> Path:
     """Writes benchmarks/results/NAME[_TAG]-<platform>.json with device, versions and command (a tag
     keeps an earlier run's file)."""

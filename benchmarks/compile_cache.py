@@ -30,9 +30,8 @@ def _sweep(file: str, overrides: list[str], cache: str, out: Path) -> dict:
                     "--out", str(out)], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     wall = time.perf_counter() - t0
     t = json.loads((out / "run.json").read_text())["timings"]
-    summed = lambda key: sum(p.get(key, 0.0) for p in t["programs"])  # noqa: E731
-    return {"process_wall_s": wall, "total_s": t["total_s"], "pretrain_s": summed("pretrain_s"),
-            "compile_s": summed("compile_s"), "compile_wait_s": summed("compile_wait_s")}
+    return {"process_wall_s": wall, "total_s": t["total_s"],
+            **{key: common.program_sum(t, key) for key in ("pretrain_s", "compile_s", "compile_wait_s")}}
 
 
 def main() -> None:

@@ -30,11 +30,6 @@ from liftjax import config  # noqa: E402
 from liftjax.sweep import engine, sweepfile  # noqa: E402
 
 
-def _summed(timings: dict, key: str) -> float:
-    """A per-program time (compile_s, pretrain_s) summed over a run's programs."""
-    return sum(pr.get(key, 0.0) for pr in timings["programs"])
-
-
 def _chunk_seconds(timings: dict) -> float:
     return sum(c.get("seconds", 0.0) for pr in timings["programs"] for c in pr["chunks"])
 
@@ -46,9 +41,9 @@ def _serial(sub: engine.Sweep, n_cells: int, vec_out: Path, pretrain_s: float, o
     t = engine.run(sub, out, serial=True, reuse_pretrained=vec_out)["timings"]
     k = len(sub.cells)
     per_cell = _chunk_seconds(t) / k
-    overhead = t["total_s"] - _chunk_seconds(t) - _summed(t, "pretrain_s")
-    return {"cells_run": k, "wall_s": t["total_s"], "compile_s": _summed(t, "compile_s"), "overhead_s": overhead,
-            "per_cell_s": per_cell, "pretraining_s": pretrain_s,
+    overhead = t["total_s"] - _chunk_seconds(t) - common.program_sum(t, "pretrain_s")
+    return {"cells_run": k, "wall_s": t["total_s"], "compile_s": common.program_sum(t, "compile_s"),
+            "overhead_s": overhead, "per_cell_s": per_cell, "pretraining_s": pretrain_s,
             "extrapolated_grid_s": pretrain_s + overhead + per_cell * n_cells}
 
 
@@ -92,7 +87,7 @@ def main() -> None:
         k = min(args.serial_cells, len(cells))
         if k:
             payload["serial"] = _serial(dataclasses.replace(sweep, cells=cells[:k]), len(cells), vec_out,
-                                        _summed(t, "pretrain_s"), Path(tmp) / "serial")
+                                        common.program_sum(t, "pretrain_s"), Path(tmp) / "serial")
             payload["serial_over_vectorised"] = payload["serial"]["extrapolated_grid_s"] / t["total_s"]
     common.write("sweep_throughput_" + Path(args.file).stem, payload, args.tag)
 

@@ -26,7 +26,8 @@ def default_dir() -> Path:
 
 
 def choose(flag: str | None) -> str:
-    """The cache directory to use, or OFF, from the flag, then the environment, then the default."""
+    """The cache directory to use, or OFF: the flag, else $LIFTJAX_COMPILE_CACHE, else JAX's own
+    setting (JAX_COMPILATION_CACHE_DIR), else default_dir()."""
     for where in (flag, os.environ.get(ENV), jax.config.jax_compilation_cache_dir):
         if where:
             return where
