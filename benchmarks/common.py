@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime
 import json
+import os
 import platform
 import shlex
 import sys
@@ -64,6 +65,7 @@ def write(name: str, payload: dict, tag: str = "") -> Path:
         "versions": versions(),
         "command": "python " + shlex.join(sys.argv),
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        **({"xla_flags": os.environ["XLA_FLAGS"]} if os.environ.get("XLA_FLAGS") else {}),
         **payload,
     }
     path = RESULTS / f"{name}-{platform_tag}.json"

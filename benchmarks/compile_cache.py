@@ -5,33 +5,48 @@
 Three `liftjax sweep` processes, one after the other, each into its own directory: with
 `--compile-cache off`; with an empty cache; with that cache again (what a rerun, a resumed
 sweep or the same grid with other traced values gets). Per run: the process's wall time and the
-engine's own timings (run.json: end to end, pre-training, compile, the wait for the compile).
+engine's own timings (run.json: end to end, pre-training, compile, the wait for the compile);
+the cache's entries after it; the lines of JAX's cache warnings in its stderr (an executable that
+could not be written or read back); and its cells' final (validation) intent MAE, with the largest
+difference from the cache-off run's (0 where a loaded executable computes what a compiled one does).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
+from liftjax.report import figures  # noqa: E402
 
 RUNS = ("off", "cold", "warm")
+CACHE_WARNING = re.compile(r"persistent (compilation )?cache", re.IGNORECASE)
 
 
 def _sweep(file: str, overrides: list[str], cache: str, out: Path) -> dict:
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "liftjax.cli", "--compile-cache", cache, "sweep", file, *overrides,
-                    "--out", str(out)], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.run([sys.executable, "-m", "liftjax.cli", "--compile-cache", cache, "sweep", file, *overrides,
+                           "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     wall = time.perf_counter() - t0
+    if proc.returncode:
+        raise SystemExit(f"liftjax sweep --compile-cache {cache} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
     t = json.loads((out / "run.json").read_text())["timings"]
+    val = figures.validation(pd.read_csv(out / "results.csv")).sort_values("cell")
+    warnings = sorted({line.strip()[:300] for line in proc.stderr.splitlines() if CACHE_WARNING.search(line)})
     return {"process_wall_s": wall, "total_s": t["total_s"],
-            **{key: common.program_sum(t, key) for key in ("pretrain_s", "compile_s", "compile_wait_s")}}
+            **{key: common.program_sum(t, key) for key in ("pretrain_s", "compile_s", "compile_wait_s")},
+            "cache_entries": len(list(Path(cache).iterdir())) if cache != "off" else 0,
+            "cache_warnings": warnings, "final_mae": val["mae"].round(6).tolist()}
 
 
 def main() -> None:
@@ -44,12 +59,16 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for run in RUNS:
             cache = "off" if run == "off" else str(Path(tmp) / "xla")
-            runs[run] = _sweep(args.file, args.overrides, cache, Path(tmp) / run)
-            print(run, {k: round(v, 1) for k, v in runs[run].items()}, flush=True)
-    ratio = runs["off"]["total_s"] / runs["warm"]["total_s"]
-    print(f"end to end: off {runs['off']['total_s']:.1f} s, warm {runs['warm']['total_s']:.1f} s ({ratio:.2f}x)")
-    common.write("compile_cache_" + Path(args.file).stem, {"sweep": args.file, "overrides": args.overrides,
-                                                           "runs": runs, "off_over_warm": ratio}, args.tag)
+            r = runs[run] = _sweep(args.file, args.overrides, cache, Path(tmp) / run)
+            r["max_abs_mae_diff_vs_off"] = float(np.abs(np.subtract(r["final_mae"], runs["off"]["final_mae"])).max())
+            print(run, {k: round(v, 4) for k, v in r.items() if isinstance(v, float)},
+                  f"{r['cache_entries']} entries, {len(r['cache_warnings'])} cache warnings", flush=True)
+            payload = {"sweep": args.file, "overrides": args.overrides, "runs": runs}
+            if run == "warm":
+                payload["off_over_warm"] = runs["off"]["total_s"] / r["total_s"]
+                print(f"end to end: off {runs['off']['total_s']:.1f} s, warm {r['total_s']:.1f} s "
+                      f"({payload['off_over_warm']:.2f}x)")
+            common.write("compile_cache_" + Path(args.file).stem, payload, args.tag)  # after every run
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # One device-tool call: install the wheels the GPU machine lacks, then run the GPU benchmarks
 # and sweeps in order of importance, each under its own time limit, copying results to $OUT.
-#   run: bash benchmarks/gpu_session.sh STAGE...   (carry .whl and .gpu; SMOKE_FILE, SMOKE_ARGS: the sweep file, overrides and --variants for smoke)
-# Stages: teacher emg env lift kernel kernel-ptx smoke cache ti ua ua-serial. ti/ua take KERNEL=xla|fused|mgpu (critic path)
+#   run: bash benchmarks/gpu_session.sh STAGE...   (carry .whl and .gpu; SMOKE_FILE, SMOKE_ARGS: the sweep file, overrides and --variants for smoke;
+# SMOKE_XLA_FLAGS: XLA_FLAGS for smoke alone, e.g. --xla_gpu_deterministic_ops=true)
+# Stages: teacher emg env lift kernel kernel-ptx smoke cache ti ua ua-serial. cache takes CACHE_KERNELS. ti/ua take KERNEL=xla|fused|mgpu (critic path)
 # and TAG, a suffix of their result files' names (keeps the results run's JSON); ti/ua take SERIAL_CELLS (default 2,
 # 0 for no serial baseline: a pair of paths, XLA against a kernel, needs only the vectorised runs).
 set -u
@@ -41,10 +42,14 @@ jax.block_until_ready(jax.grad(f)(p))"
       for f in $(grep -l "grad_kernel\|forward_kernel" /tmp/xla_dump/*.ptx 2>/dev/null); do
         echo "$f"; "$ptxas" -v -arch=sm_90a "$f" -o /dev/null 2>&1 | grep -E "Used|spill"
       done | tee "$OUT/kernel_ptxas.txt" ;;
-    smoke) timeout "${SMOKE_LIMIT:-240}" python3 benchmarks/smoke_agreement.py "${SMOKE_FILE:-sweeps/smoke.yaml}" ${SMOKE_ARGS:-} 2>&1 |
+    smoke) XLA_FLAGS="${SMOKE_XLA_FLAGS:-${XLA_FLAGS:-}}" timeout "${SMOKE_LIMIT:-240}" python3 benchmarks/smoke_agreement.py "${SMOKE_FILE:-sweeps/smoke.yaml}" ${SMOKE_ARGS:-} 2>&1 |
         grep -v "it/s\|cell/s" | tail -6 ;;
-    cache) timeout "${CACHE_LIMIT:-330}" python3 benchmarks/compile_cache.py sweeps/teacher_importance.yaml \
-        data=.gpu/mad_features.npz matmul_dtype=bfloat16 critic_kernel=${KERNEL:-xla} --tag "${KERNEL:-xla}" 2>&1 | tail -4 ;;
+    cache)  # CACHE_KERNELS: the critic paths, one after the other (default: KERNEL)
+      for k in ${CACHE_KERNELS:-${KERNEL:-xla}}; do
+        timeout "${CACHE_LIMIT:-330}" python3 benchmarks/compile_cache.py sweeps/teacher_importance.yaml \
+          data=.gpu/mad_features.npz matmul_dtype=bfloat16 critic_kernel=$k --tag "$k" 2>&1 | tail -4
+        save
+      done ;;
     ti|ua)
       file=$([ "$stage" = ti ] && echo teacher_importance || echo user_adaptation)
       kernel=${KERNEL:-xla}

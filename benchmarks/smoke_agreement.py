@@ -11,11 +11,17 @@ benchmarks/agreement.yaml, the smoke grid over 16 seeds, makes that error small)
 yardsticks: XLA f32 with the other seed (one-seed grids only), what a cell's final MAE after 3
 closed-loop sessions does when only the sample path changes; and XLA f32 again with the same
 seed, what the same path does run to run on this device (on a GPU it is not bit-reproducible).
+
+    python benchmarks/smoke_agreement.py --summarise RESULT.json [--reference xla-bf16]
+
+re-reads a written result and prints every variant against the reference variant, over all
+cells and per method (LIFT, copy-the-teacher), from its per-cell MAEs.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
 from pathlib import Path
@@ -54,7 +60,37 @@ def _against(diffs: np.ndarray) -> dict:
     return out
 
 
+def summarise(path: str, reference: str) -> None:
+    """Prints each variant of a written result against `reference`, over all cells and per method."""
+    record = json.loads(Path(path).read_text())
+    axes, _, _ = sweepfile.load(record["sweep"], record["overrides"])
+    method = np.array(["copy_teacher" if c["copy_teacher"] else "lift" for c in sweepfile.cells(axes)])
+    variants = record["variants"]
+    if reference not in variants:
+        raise SystemExit(f"{path}: no variant {reference!r} (it has {', '.join(variants)})")
+    ref = np.array(variants[reference]["final_mae"])
+    rows = []
+    for name, v in variants.items():
+        diffs = np.array(v["final_mae"]) - ref
+        for which, keep in (("all", np.ones(len(ref), bool)), ("lift", method == "lift"),
+                            ("copy_teacher", method == "copy_teacher")):
+            if keep.any():
+                a = _against(diffs[keep])
+                rows.append({"variant": name, "cells": which, "n": int(keep.sum()), "max_abs": a["max_abs_diff_vs_xla_f32"],
+                             "mean": a["grid_mean_diff_vs_xla_f32"], "se": a["grid_mean_diff_se"],
+                             "mean_abs": a["mean_abs_diff_vs_xla_f32"]})
+    print(f"{path}: final MAE against {reference}")
+    print(pd.DataFrame(rows).to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+
+
 def main() -> None:
+    if "--summarise" in sys.argv:
+        q = argparse.ArgumentParser(description=__doc__)
+        q.add_argument("--summarise", required=True, metavar="RESULT.json")
+        q.add_argument("--reference", default="xla-f32")
+        a = q.parse_args()
+        summarise(a.summarise, a.reference)
+        return
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("file", nargs="?", default="sweeps/smoke.yaml")
     p.add_argument("overrides", nargs="*")
@@ -79,6 +115,10 @@ def main() -> None:
             val = figures.validation(df).sort_values("cell")
             results[name] = {"final_mae": val["mae"].round(6).tolist(), "wall_s": info["timings"]["total_s"],
                              "diverged": bool(val["diverged"].any())}
+            ref = results.get("xla-f32")
+            if ref:
+                results[name].update(_against(np.subtract(results[name]["final_mae"], ref["final_mae"])))
+            common.write("smoke_agreement", payload, args.tag)  # after every variant: a time limit keeps the done ones
     ref = results.get("xla-f32")
     if ref:
         for name, r in results.items():
