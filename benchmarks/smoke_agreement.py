@@ -76,8 +76,9 @@ def summarise(path: str, reference: str) -> None:
                             ("copy_teacher", method == "copy_teacher")):
             if keep.any():
                 a = _against(diffs[keep])
-                rows.append({"variant": name, "cells": which, "n": int(keep.sum()), "max_abs": a["max_abs_diff_vs_xla_f32"],
-                             "mean": a["grid_mean_diff_vs_xla_f32"], "se": a["grid_mean_diff_se"],
+                rows.append({"variant": name, "cells": which, "n": int(keep.sum()),
+                             "max_abs": a["max_abs_diff_vs_xla_f32"], "mean": a["grid_mean_diff_vs_xla_f32"],
+                             "se": a["grid_mean_diff_se"],
                              "mean_abs": a["mean_abs_diff_vs_xla_f32"]})
     print(f"{path}: final MAE against {reference}")
     print(pd.DataFrame(rows).to_string(index=False, float_format=lambda x: f"{x:.4f}"))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from liftjax import __version__, compile_cache, demo
+from liftjax import __version__, compile_cache, demo, determinism
 from liftjax.emg import cli as emg_cli
 from liftjax.report import cli as report_cli
 from liftjax.sweep import cli as sweep_cli
@@ -23,6 +23,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--compile-cache", metavar="DIR|off", default=None,
                         help=f"where compiled programs are kept between runs (default: ${compile_cache.ENV}, "
                              f"else {compile_cache.default_dir()}); off to compile every run afresh")
+    parser.add_argument("--deterministic", action="store_true",
+                        help="bit-reproducible runs on a GPU: XLA's deterministic kernels and no timing-based "
+                             f"kernel choice ({determinism.FLAG}); the CPU is deterministic already")
     sub = parser.add_subparsers(dest="command", metavar="SUBCOMMAND", required=True)
     for module in SUBCOMMANDS:
         module.register(sub)
@@ -31,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.deterministic:
+        determinism.enable()
     compile_cache.enable(args.compile_cache)
     try:
         return args.func(args)

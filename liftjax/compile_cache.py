@@ -7,6 +7,9 @@ LIFTJAX_COMPILE_CACHE (DIR or off), JAX's own JAX_COMPILATION_CACHE_DIR, else
 $XDG_CACHE_HOME/liftjax/xla (~/.cache/liftjax/xla). Only programs that took at least a second to
 compile are stored (JAX's default). A cache entry that cannot be read is compiled again, with
 JAX's warning; a directory that cannot be created leaves the cache off, with a warning.
+On a GPU the Mosaic GPU kernel's programs are stored and loaded too, and a loaded program gives
+the results of the run that stored it bit for bit (benchmarks/compile_cache.py on an H100,
+docs/sweeps.md).
 """
 
 from __future__ import annotations

@@ -222,14 +222,15 @@ def test_other_sweep_into_same_dir_refused(reference, tmp_path):
 
 
 def test_sharded_over_4_devices_matches_one(tiny, tmp_path):
+    """The 4-device run also takes --deterministic, which keeps the user's XLA_FLAGS (the device count)."""
     outs = {}
     for n in (1, 4):
         outs[n] = tmp_path / f"dev{n}"
-        r = run_cli("sweep", str(tiny), "--out", str(outs[n]), "--chunk", "4",
+        r = run_cli(*(["--deterministic"] if n == 4 else []), "sweep", str(tiny), "--out", str(outs[n]), "--chunk", "4",
                     env={"XLA_FLAGS": f"--xla_force_host_platform_device_count={n}"})
         assert r.returncode == 0, r.stderr
-    run4 = json.loads((outs[4] / "run.json").read_text())
-    assert len(run4["devices"]) == 4
+    run1, run4 = (json.loads((outs[n] / "run.json").read_text()) for n in (1, 4))
+    assert len(run4["devices"]) == 4 and run4["deterministic"] and not run1["deterministic"]
     a, b = (pd.read_csv(outs[n] / "results.csv") for n in (1, 4))
     num = a.select_dtypes("number").columns
     # same cells, same keys: equal up to float reassociation across the shards

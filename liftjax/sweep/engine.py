@@ -26,7 +26,7 @@ import pandas as pd
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm import tqdm
 
-from liftjax import checkpoints, compile_cache, config
+from liftjax import checkpoints, compile_cache, config, determinism
 from liftjax.errors import UserError
 from liftjax.lift.finetune import SimUser
 from liftjax.sweep import programs
@@ -241,7 +241,8 @@ def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False,
     info = {"source": sweep.source, "cells": len(sweep.cells), "axes": sweep.axes, "notes": sweep.notes,
             "resolved_cells": sweep.cells, "serial": serial, "versions": checkpoints.versions(),
             "python": platform.python_version(), "devices": [str(d) for d in jax.devices()],
-            "device_kind": jax.devices()[0].device_kind, "compile_cache": compile_cache.in_use(), "timings": timings}
+            "device_kind": jax.devices()[0].device_kind, "compile_cache": compile_cache.in_use(),
+            "deterministic": determinism.in_use(), "timings": timings}
     atomic_write(out / "run.json", lambda p: p.write_text(json.dumps(info, indent=2, default=str) + "\n"))
     return info
 

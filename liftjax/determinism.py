@@ -1,0 +1,32 @@
+"""Bit-reproducible runs on a GPU: XLA's deterministic mode, on for the command line with
+`liftjax --deterministic`.
+
+On a GPU, XLA chooses among kernels by timing them while it compiles (autotuning), and some of
+its ops sum with atomics, so two compiles of one program can differ in the last bits; three
+closed-loop sessions grow that into differences of up to ~0.02-0.04 in a cell's final MAE
+(docs/results.md). `--xla_gpu_deterministic_ops=true` makes both deterministic. On the CPU runs
+are deterministic already and the flag changes nothing. XLA reads its flags when its backend
+starts, so `enable` must come before the process's first computation.
+"""
+
+from __future__ import annotations
+
+import os
+
+from jax._src import xla_bridge
+
+FLAG = "--xla_gpu_deterministic_ops=true"
+
+
+def enable() -> None:
+    """Adds FLAG to $XLA_FLAGS (keeping what is there) for the backend this process starts."""
+    if in_use():
+        return
+    if xla_bridge.backends_are_initialized():
+        raise RuntimeError("deterministic mode must be enabled before JAX's first computation in this process")
+    os.environ["XLA_FLAGS"] = " ".join(filter(None, (os.environ.get("XLA_FLAGS", ""), FLAG)))
+
+
+def in_use() -> bool:
+    """Whether $XLA_FLAGS asks XLA for deterministic GPU programs (--deterministic or the user's own)."""
+    return FLAG in os.environ.get("XLA_FLAGS", "").split()
