@@ -8,7 +8,9 @@ sweep or the same grid with other traced values gets). Per run: the process's wa
 engine's own timings (run.json: end to end, pre-training, compile, the wait for the compile);
 the cache's entries after it; the lines of JAX's cache warnings in its stderr (an executable that
 could not be written or read back); and its cells' final (validation) intent MAE, with the largest
-difference from the cache-off run's (0 where a loaded executable computes what a compiled one does).
+difference from the cache-off run's and, for the warm run, from the cold run's (whose executables it
+loads: 0 where a loaded program computes what it computed when stored; on a GPU a separate compile,
+the cache-off run, need not give the same bits: liftjax/determinism.py).
 """
 
 from __future__ import annotations
@@ -60,7 +62,9 @@ def main() -> None:
         for run in RUNS:
             cache = "off" if run == "off" else str(Path(tmp) / "xla")
             r = runs[run] = _sweep(args.file, args.overrides, cache, Path(tmp) / run)
-            r["max_abs_mae_diff_vs_off"] = float(np.abs(np.subtract(r["final_mae"], runs["off"]["final_mae"])).max())
+            for other in ("off", "cold") if run == "warm" else ("off",):
+                diff = np.subtract(r["final_mae"], runs[other]["final_mae"])
+                r[f"max_abs_mae_diff_vs_{other}"] = float(np.abs(diff).max())
             print(run, {k: round(v, 4) for k, v in r.items() if isinstance(v, float)},
                   f"{r['cache_entries']} entries, {len(r['cache_warnings'])} cache warnings", flush=True)
             payload = {"sweep": args.file, "overrides": args.overrides, "runs": runs}
