@@ -13,7 +13,11 @@ from __future__ import annotations
 
 import os
 
-from jax._src import xla_bridge
+try:  # JAX's own check (internal, long-standing); without it, enable trusts its caller
+    from jax._src.xla_bridge import backends_are_initialized as _backend_started
+except ImportError:  # pragma: no cover
+    def _backend_started() -> bool:
+        return False
 
 FLAG = "--xla_gpu_deterministic_ops=true"
 
@@ -22,7 +26,7 @@ def enable() -> None:
     """Adds FLAG to $XLA_FLAGS (keeping what is there) for the backend this process starts."""
     if in_use():
         return
-    if xla_bridge.backends_are_initialized():
+    if _backend_started():
         raise RuntimeError("deterministic mode must be enabled before JAX's first computation in this process")
     os.environ["XLA_FLAGS"] = " ".join(filter(None, (os.environ.get("XLA_FLAGS", ""), FLAG)))
 

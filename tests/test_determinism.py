@@ -9,7 +9,7 @@ from liftjax import determinism
 
 
 def test_enable_keeps_the_users_flags_and_adds_the_flag_once(monkeypatch):
-    monkeypatch.setattr(determinism.xla_bridge, "backends_are_initialized", lambda: False)
+    monkeypatch.setattr(determinism, "_backend_started", lambda: False)
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
     assert not determinism.in_use()
     determinism.enable()
@@ -22,7 +22,7 @@ def test_enable_keeps_the_users_flags_and_adds_the_flag_once(monkeypatch):
 
 
 def test_enable_after_the_backend_started_is_refused(monkeypatch):
-    monkeypatch.setattr(determinism.xla_bridge, "backends_are_initialized", lambda: True)
+    monkeypatch.setattr(determinism, "_backend_started", lambda: True)
     monkeypatch.delenv("XLA_FLAGS", raising=False)
     with pytest.raises(RuntimeError, match="before JAX's first computation"):
         determinism.enable()
