@@ -60,6 +60,13 @@ def _against(diffs: np.ndarray) -> dict:
     return out
 
 
+def _compare(results: dict) -> None:
+    """Adds each finished variant's summary against XLA f32 (once that has run) to its entry."""
+    ref = results.get("xla-f32")
+    for r in results.values() if ref else ():
+        r.update(_against(np.subtract(r["final_mae"], ref["final_mae"])))
+
+
 def summarise(path: str, reference: str) -> None:
     """Prints each variant of a written result against `reference`, over all cells and per method."""
     record = json.loads(Path(path).read_text())
@@ -85,21 +92,19 @@ def summarise(path: str, reference: str) -> None:
 
 
 def main() -> None:
-    if "--summarise" in sys.argv:
-        q = argparse.ArgumentParser(description=__doc__)
-        q.add_argument("--summarise", required=True, metavar="RESULT.json")
-        q.add_argument("--reference", default="xla-f32")
-        a = q.parse_args()
-        summarise(a.summarise, a.reference)
-        return
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("file", nargs="?", default="sweeps/smoke.yaml")
     p.add_argument("overrides", nargs="*")
+    p.add_argument("--summarise", metavar="RESULT.json", help="print a written result per method, and run nothing")
+    p.add_argument("--reference", default="xla-f32", help="the variant --summarise compares against")
     gpu = jax.default_backend() == "gpu"
     p.add_argument("--variants", nargs="+", default=[v for v in VARIANTS if gpu or not v.startswith("mgpu")],
                    choices=list(VARIANTS))
     p.add_argument("--tag", default="", help="suffix of the result file's name")
     args = p.parse_args()
+    if args.summarise:
+        summarise(args.summarise, args.reference)
+        return
     results: dict[str, dict] = {}
     payload = {"sweep": args.file, "overrides": args.overrides, "bar": BAR, "variants": results}
     sweeps = {}
@@ -116,17 +121,11 @@ def main() -> None:
             val = figures.validation(df).sort_values("cell")
             results[name] = {"final_mae": val["mae"].round(6).tolist(), "wall_s": info["timings"]["total_s"],
                              "diverged": bool(val["diverged"].any())}
-            ref = results.get("xla-f32")
-            if ref:
-                results[name].update(_against(np.subtract(results[name]["final_mae"], ref["final_mae"])))
+            _compare(results)
             common.write("smoke_agreement", payload, args.tag)  # after every variant: a time limit keeps the done ones
-    ref = results.get("xla-f32")
-    if ref:
-        for name, r in results.items():
-            r.update(_against(np.subtract(r["final_mae"], ref["final_mae"])))
-            print(f"{name}: final MAE {r['final_mae']}  vs xla-f32: max |diff| {r['max_abs_diff_vs_xla_f32']:.4f}, "
-                  f"grid mean diff {r['grid_mean_diff_vs_xla_f32']:+.4f} (standard error {r['grid_mean_diff_se']:.4f})")
-    common.write("smoke_agreement", payload, args.tag)
+    for name, r in results.items() if "xla-f32" in results else ():
+        print(f"{name}: final MAE {r['final_mae']}  vs xla-f32: max |diff| {r['max_abs_diff_vs_xla_f32']:.4f}, "
+              f"grid mean diff {r['grid_mean_diff_vs_xla_f32']:+.4f} (standard error {r['grid_mean_diff_se']:.4f})")
 
 
 if __name__ == "__main__":
