@@ -200,7 +200,7 @@ def _call(kernel_fn, inputs, outputs, n_layers, jp, tuning: Tuning, dtype, **kw)
                           name=kernel_fn.__name__.strip("_"))(*inputs)
 
 
-def _prepare(params: dict, hidden, x_pos, a, x_neg, dtype, backend: str = "triton"):
+def prepare(params: dict, hidden, x_pos, a, x_neg, dtype, backend: str = "triton"):
     """The XLA side: the factorised first layer and the weights in the matmul dtype.
     Returns (hxp (B, H), ha (B, H), hxn (JP, H) with row 0 and the padding zero), the hidden
     weights and biases, the output weight (H,) and bias ()."""
@@ -218,7 +218,7 @@ def _prepare(params: dict, hidden, x_pos, a, x_neg, dtype, backend: str = "trito
 def critic_pair_logits(params: dict, hidden, x_pos, a, x_neg, dtype=jnp.float32, tuning: Tuning = Tuning()):
     """Logits (B, 1 + N) as networks.critic_pair_logits, from the forward kernel."""
     check_shapes(hidden)
-    hxp, ha, hxn, ws, bs, wout, bout = _prepare(params, hidden, x_pos, a, x_neg, jnp.dtype(dtype))
+    hxp, ha, hxn, ws, bs, wout, bout = prepare(params, hidden, x_pos, a, x_neg, jnp.dtype(dtype))
     return _logits(len(hidden), jnp.dtype(dtype), tuning, hxp, ha, hxn, ws, bs, wout)[:, :x_neg.shape[0] + 1] + bout
 
 
@@ -236,7 +236,7 @@ def infonce(params: dict, hidden, x_pos, a, x_neg, dtype=jnp.float32, tuning: Tu
     dtype = jnp.dtype(dtype)
     if tuning.backend == "mgpu":
         critic_mgpu.check(hidden, x_neg.shape[0], dtype)
-    hxp, ha, hxn, ws, bs, wout, _ = _prepare(params, hidden, x_pos, a, x_neg, dtype, tuning.backend)
+    hxp, ha, hxn, ws, bs, wout, _ = prepare(params, hidden, x_pos, a, x_neg, dtype, tuning.backend)
     return _fused_loss((len(hidden), x_neg.shape[0] + 1, dtype.name, tuning), hxp, ha, hxn, ws, bs, wout)
 
 
@@ -260,19 +260,32 @@ def _pair_sum(h, dz, dtype):
 
 def _mgpu_grads(n_valid, tuning, hxp, ha, hxn, ws, bs, wout):
     """_fused_grads from the Mosaic GPU kernel and XLA's reductions of its bf16 pair tensors."""
-    w_all = jnp.stack([ws[0], ws[1], ws[1].T, ws[0].T])  # bfloat16: critic_mgpu.check
-    logits, h0, h1, h2, dz1, dz2, dz0 = critic_mgpu.pair_grads(
-        hxp, ha, hxn, w_all, jnp.stack([bs[0], bs[1], wout]), n_valid, rows=tuning.rows, kc=tuning.chunk,
-        slots=tuning.slots, wgs=tuning.warpgroups)
+    pair = critic_mgpu.pair_grads(hxp, ha, hxn, *mgpu_weights(ws, bs, wout), n_valid, rows=tuning.rows,
+                                  kc=tuning.chunk, slots=tuning.slots, wgs=tuning.warpgroups)
+    return mgpu_reduce(n_valid, pair)
+
+
+def mgpu_weights(ws, bs, wout):
+    """The Mosaic GPU kernel's weights: w_all (4, H, H) = [W1, W2, W2^T, W1^T] (bfloat16:
+    critic_mgpu.check) and vecs (3, H) f32 = [b1, b2, wout]."""
+    return jnp.stack([ws[0], ws[1], ws[1].T, ws[0].T]), jnp.stack([bs[0], bs[1], wout])
+
+
+def mgpu_reduce(n_valid, pair):
+    """XLA's half of the Mosaic GPU path: from critic_mgpu.pair_grads' outputs (logits (B, JP) and
+    the six (B * JP, H) bf16 pair tensors), the per-row losses (B,) and the gradients of their sum,
+    as _fused_grads returns them."""
+    logits, h0, h1, h2, dz1, dz2, dz0 = pair
+    batch, jp = logits.shape
     o = logits[:, :n_valid]
     losses = jax.nn.logsumexp(o, axis=1) - o[:, 0]
     f32 = jnp.float32
-    g = jnp.pad(jax.nn.softmax(o, axis=1), ((0, 0), (0, logits.shape[1] - n_valid))).at[:, 0].add(-1.0)
+    g = jnp.pad(jax.nn.softmax(o, axis=1), ((0, 0), (0, jp - n_valid))).at[:, 0].add(-1.0)
     dwout = jnp.einsum("bj,bjh->h", g, h2.reshape(*g.shape, -1), preferred_element_type=f32)
-    dz0 = dz0.reshape(hxp.shape[0], hxn.shape[0], -1).astype(f32)
-    first = (jnp.arange(hxn.shape[0]) == 0)[None, :, None]
+    dz0 = dz0.reshape(batch, jp, -1).astype(f32)
+    first = (jnp.arange(jp) == 0)[None, :, None]
     grads = (dz0[:, 0], dz0.sum(1), jnp.where(first, 0.0, dz0).sum(0),
-             (_pair_sum(h0, dz1, ws[0].dtype), _pair_sum(h1, dz2, ws[1].dtype)),
+             (_pair_sum(h0, dz1, h0.dtype), _pair_sum(h1, dz2, h1.dtype)),
              (dz1.astype(f32).sum(0), dz2.astype(f32).sum(0)), dwout)
     return losses, grads
 

@@ -1,0 +1,94 @@
+"""Where the Mosaic GPU critic path's time goes, per cell-step, side by side in one run (GPU only).
+
+    python benchmarks/critic_split.py [--cells 64 256] [--repeats 5] [--tag T]
+
+A cell-step is critic_kernel.py's: the InfoNCE loss and its gradients for the fine-tuning and the
+labelled batch (256 rows each, 50 negatives, the 3 x 256 critic, bf16), with `critic_kernel: mgpu`.
+Three jitted programs over the same vmapped cells, each timed alone (best of `repeats` calls):
+
+- whole: the loss and its gradients with respect to the critic, the actions and the data
+  (critic_kernel.py's mgpu-bf16-wg2, one cell-step per call);
+- kernel: critic_mgpu.pair_grads alone, on both batches' prepared inputs;
+- reductions: critic_kernel.mgpu_reduce alone (XLA's reductions of the kernel's pair tensors),
+  on the kernel's outputs.
+
+whole - kernel - reductions is the rest: the factorised first layer and its backward, the
+weights' stacking. The pair tensors' bytes give the bandwidth each part implies.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks import common  # noqa: E402
+from benchmarks.critic_kernel import BATCH, N_NEG, cell_data, loss_fn  # noqa: E402
+from liftjax.lift import critic_kernel, critic_mgpu, losses  # noqa: E402
+
+TUNING = losses.MGPU_TUNING
+HIDDEN = (256, 256, 256)
+
+
+def prepared(params, a_ft, a_pt, data):
+    """One cell's kernel inputs, per batch: (hxp, ha, hxn, w_all, vecs)."""
+    x_ft, x_pt, xn = data
+    out = []
+    for x, a in ((x_ft, a_ft), (x_pt, a_pt)):
+        hxp, ha, hxn, ws, bs, wout, _ = critic_kernel.prepare(params, HIDDEN, x, a, xn, jnp.bfloat16, "mgpu")
+        out.append((hxp, ha, hxn, *critic_kernel.mgpu_weights(ws, bs, wout)))
+    return out
+
+
+def kernel(inputs):
+    return [critic_mgpu.pair_grads(*i, N_NEG + 1, rows=TUNING.rows, kc=TUNING.chunk, slots=TUNING.slots,
+                                   wgs=TUNING.warpgroups) for i in inputs]
+
+
+def reductions(pairs):
+    return [critic_kernel.mgpu_reduce(N_NEG + 1, p) for p in pairs]
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--cells", nargs="+", type=int, default=[64, 256])
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--tag", default="")
+    args = p.parse_args()
+    critic_mgpu.require_gpu()
+    pair_bytes = 2 * 6 * BATCH * critic_mgpu.JP * critic_mgpu.H * 2  # both batches' six bf16 pair tensors
+    rows = []
+    payload = {"batch": BATCH, "n_negatives": N_NEG, "hidden": list(HIDDEN), "tuning": dataclasses.asdict(TUNING),
+               "pair_tensor_mb_per_cell_step": pair_bytes / 1e6, "results": rows}
+    whole_fn = jax.jit(jax.vmap(loss_fn("fused", "bfloat16", TUNING)))
+    prep_fn, kernel_fn, reduce_fn = (jax.jit(jax.vmap(f)) for f in (prepared, kernel, reductions))
+    for n in args.cells:
+        data = jax.vmap(cell_data)(jax.random.split(jax.random.PRNGKey(1), n))
+        row = {"cells": n}
+        inputs = jax.block_until_ready(prep_fn(*data))
+        for name, fn, fargs in (("whole", whole_fn, data), ("kernel", kernel_fn, (inputs,))):
+            first, best = common.timed(fn, *fargs, repeats=args.repeats)
+            row[f"{name}_ms_per_cell_step"] = best / n * 1e3
+            row[f"{name}_compile_and_first_s"] = first
+        pairs = kernel_fn(inputs)
+        first, best = common.timed(reduce_fn, pairs, repeats=args.repeats)
+        row["reductions_ms_per_cell_step"] = best / n * 1e3
+        row["reductions_compile_and_first_s"] = first
+        del pairs
+        w, k, r = (row[f"{x}_ms_per_cell_step"] for x in ("whole", "kernel", "reductions"))
+        row.update(rest_ms_per_cell_step=w - k - r, kernel_fraction=k / w, reductions_fraction=r / w,
+                   kernel_pair_write_gb_s=pair_bytes / (k * 1e-3) / 1e9,
+                   reductions_pair_read_once_gb_s=pair_bytes / (r * 1e-3) / 1e9)
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+        common.write("critic_split", payload, args.tag)
+
+
+if __name__ == "__main__":
+    main()
