@@ -11,7 +11,7 @@ have read it). Each warpgroup has one SMEM buffer, its wgmma operand and its TMA
 The row's softmax goes through SMEM into a layout whose reductions stay within a warp, so the
 kernel has no cross-warp reductions (their shared scratch would race between warpgroups). To HBM
 go the logits and, in bfloat16, h0, h1, h2, dz1, dz2 and dz0 (B * JP, H); XLA reduces them
-(critic_kernel._mgpu_grads). silu'(z1) waits for the backward in dz1's rows in HBM (a TMA store,
+(critic_kernel.mgpu_reduce). silu'(z1) waits for the backward in dz1's rows in HBM (a TMA store,
 then a TMA load once dh1 is done), not in 64 registers a thread.
 
 Measured on one H100 (benchmarks/critic_kernel.py, one run, critic_kernel_v4-gpu.json), per
@@ -25,26 +25,40 @@ rows are 32 programs: a quarter of the SMs). Gradients within 0.72% of XLA float
 0.314 (the kernel alone 0.258 ms, at commit b0d123d). The probes' timings and ptxas lines are in
 benchmarks/results/critic_mgpu_probes-gpu.json.
 
-What bounds it, from the kernel alone with parts knocked out (probe/ablate.py on branch
-mgpu-ablate, 400 cells, wgs=2), measured before silu'(z1) left the registers. On an H100 (commit
-81f5d37): 0.209 ms; without carrying silu'(z1) (64 registers a thread) from the forward to the
-backward 0.086 ms; without the pair tensors' TMA stores 0.163 ms; the old exp sigmoid 0.263 ms.
-On an H200 (commit d433a3b, exp sigmoid): 0.234 ms; without the elementwise maths 0.125; without
-the wgmma 0.057; without maths, stores and the carried silu'(z1) 0.044. ptxas gave every tuning
-of the exp-sigmoid revision 255 registers a thread and ~2.4 KB of spills, so an SM holds one
-program of at most two warpgroups. Parking silu'(z1) in HBM took the whole path from 0.262 to
-0.195 ms, less than the knock-out's 0.12 ms: the store and reload cost some of it back (not
-profiled; this revision's kernel was not timed alone). The bound is register pressure and the
-per-element maths, not the tensor cores (17.2 GFLOP in-kernel per cell-step, 108 TFLOP/s on the
-whole path) or HBM (~0.03 ms for its ~100 MB of pair tensors). Sharing each streamed chunk
-between two rows (wgs=2) cut the kernel from 0.378 to 0.258 ms; the chunk shape at equal ring
-bytes does not matter (kc=32, slots=4: 0.262 ms), and SMEM is full (ring, two buffers, the
-float32 negatives), so the ring cannot deepen. Nor do the wgmma waits bound it: keeping one chunk's
-wgmma in flight while the next is issued (its slot released a chunk later; branch mgpu-v5, not
-merged) took 0.200 ms against 0.192 at 400 cells in one run, and 0.234 with kc=32, slots=4
-(critic_kernel_v5-gpu.json). This design's floor is the pair tensors' round
-trip through HBM, ~0.06 ms per cell-step: below it the weight gradients must be summed in the
-kernel, and their 512 KiB of float32 accumulators do not fit one SM.
+Where this revision's time goes, on one H200 at 256 cells (one run each; benchmarks/critic_split.py,
+critic_split-gpu.json): the whole path 0.169 ms per cell-step, the kernel alone 0.126 ms (75%),
+XLA's reductions of the pair tensors 0.044 ms (26%: their ~100 MB per cell-step at 2.3 TB/s if each
+were read once; the code asks for dz0, dz1 and dz2 twice each, a sum beside the matmul or a
+second sum, and whether XLA fuses those reads was not checked). Knock-outs of the kernel alone (branch mgpu-ablate2, the same
+kernel with switches; critic_mgpu_probes-gpu.json): 0.129 ms; without the pair tensors' TMA stores
+0.075; without silu'(z1)'s round trip through HBM 0.080; without both 0.054; without the
+elementwise maths 0.088; without the wgmma 0.049; the maths alone (no wgmma, stores or round trip)
+0.024; the wgmma and the weight ring alone 0.049. ptxas: 255 registers a thread, 1,232 bytes of
+spill stores. So what bounds it is the stores and the round trip (0.075 ms of 0.129), and by the
+waits on them more than by bandwidth (the kernel writes its ~100 MB per cell-step at ~0.8 TB/s), not
+the tensor cores or the maths, which overlap to 0.054 ms without them.
+
+Earlier revisions' knock-outs, measured before silu'(z1) left the registers (probe/ablate.py on
+branch mgpu-ablate, 400 cells, wgs=2). On an H100 (commit 81f5d37): 0.209 ms; without carrying
+silu'(z1) (64 registers a thread) from the forward to the backward 0.086 ms; without the pair
+tensors' TMA stores 0.163 ms; the old exp sigmoid 0.263 ms. On an H200 (commit d433a3b, exp
+sigmoid): 0.234 ms; without the elementwise maths 0.125; without the wgmma 0.057; without maths,
+stores and the carried silu'(z1) 0.044. ptxas gave every tuning of the exp-sigmoid revision 255
+registers a thread and ~2.4 KB of spills, so an SM holds one program of at most two warpgroups.
+Sharing each streamed chunk between two rows (wgs=2) cut the kernel from 0.378 to 0.258 ms; the
+chunk shape at equal ring bytes does not matter (kc=32, slots=4: 0.262 ms), and SMEM is full (ring,
+two buffers, the float32 negatives), so the ring cannot deepen. Nor do the wgmma waits bound it:
+keeping one chunk's wgmma in flight while the next is issued (its slot released a chunk later;
+branch mgpu-v5, not merged) took 0.200 ms against 0.192 at 400 cells in one run, and 0.234 with
+kc=32, slots=4 (critic_kernel_v5-gpu.json).
+
+What the knock-outs point to, estimated from them and not measured. silu'(z1) could wait in SMEM
+rather than HBM (a (JP, H) bf16 buffer per warpgroup, 64 KiB, paid for by loading the negatives'
+first layer in bf16 into that buffer each row instead of keeping it in float32): that is the
+round trip's knock-out, up to ~0.05 ms of the kernel. Below that, the pair tensors must not leave
+the chip: the weight gradients summed in the kernel, whose 512 KiB of float32 accumulators do not
+fit one SM (an SM cluster would each own part of dW's columns), which would also remove XLA's
+0.044 ms of reductions, at the cost of two more matmuls in the kernel.
 """
 
 from __future__ import annotations
