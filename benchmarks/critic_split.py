@@ -8,7 +8,7 @@ Three jitted programs over the same vmapped cells, each timed alone (best of `re
 
 - whole: the loss and its gradients with respect to the critic, the actions and the data
   (critic_kernel.py's mgpu-bf16-wg2, one cell-step per call);
-- kernel: critic_mgpu.pair_grads alone, on both batches' prepared inputs;
+- kernel: critic_mgpu.pair_grads alone (critic_kernel.mgpu_pairs), on both batches' prepared inputs;
 - reductions: critic_kernel.mgpu_reduce alone (XLA's reductions of the kernel's pair tensors),
   on the kernel's outputs.
 
@@ -47,8 +47,7 @@ def prepared(params, a_ft, a_pt, data):
 
 
 def kernel(inputs):
-    return [critic_mgpu.pair_grads(*i, N_NEG + 1, rows=TUNING.rows, kc=TUNING.chunk, slots=TUNING.slots,
-                                   wgs=TUNING.warpgroups) for i in inputs]
+    return [critic_kernel.mgpu_pairs(N_NEG + 1, TUNING, *i) for i in inputs]
 
 
 def reductions(pairs):

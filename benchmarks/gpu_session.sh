@@ -59,7 +59,7 @@ jax.block_until_ready(jax.grad(f)(p))"
         data=.gpu/mad_features.npz matmul_dtype=bfloat16 critic_kernel=$kernel --serial-cells "${SERIAL_CELLS:-2}" \
         --tag "$kernel${TAG:+_$TAG}" --out "runs/${file}_$kernel${TAG:+_$TAG}" 2>&1 | grep -v "it/s\|cell/s" | tail -6
       tar czf "$OUT/${file}_$kernel${TAG:+_$TAG}.tgz" --exclude=chunks "runs/${file}_$kernel${TAG:+_$TAG}" ;;
-    ua-serial)  # the serial baseline against a vectorised run carried in .gpu/runs/user_adaptation_KERNEL
+    ua-serial)  # the serial baseline against a vectorised run carried in .gpu/runs/user_adaptation_KERNEL (an untagged ua run's)
       kernel=${KERNEL:-xla}
       timeout "${SWEEP_LIMIT:-300}" python3 benchmarks/sweep_throughput.py sweeps/user_adaptation.yaml \
         data=.gpu/mad_features.npz matmul_dtype=bfloat16 critic_kernel=$kernel --serial-cells 2 \

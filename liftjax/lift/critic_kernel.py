@@ -260,9 +260,13 @@ def _pair_sum(h, dz, dtype):
 
 def _mgpu_grads(n_valid, tuning, hxp, ha, hxn, ws, bs, wout):
     """_fused_grads from the Mosaic GPU kernel and XLA's reductions of its bf16 pair tensors."""
-    pair = critic_mgpu.pair_grads(hxp, ha, hxn, *mgpu_weights(ws, bs, wout), n_valid, rows=tuning.rows,
-                                  kc=tuning.chunk, slots=tuning.slots, wgs=tuning.warpgroups)
-    return mgpu_reduce(n_valid, pair)
+    return mgpu_reduce(n_valid, mgpu_pairs(n_valid, tuning, hxp, ha, hxn, *mgpu_weights(ws, bs, wout)))
+
+
+def mgpu_pairs(n_valid, tuning: Tuning, hxp, ha, hxn, w_all, vecs):
+    """critic_mgpu.pair_grads with the tuning's rows, chunk, slots and warpgroups."""
+    return critic_mgpu.pair_grads(hxp, ha, hxn, w_all, vecs, n_valid, rows=tuning.rows, kc=tuning.chunk,
+                                  slots=tuning.slots, wgs=tuning.warpgroups)
 
 
 def mgpu_weights(ws, bs, wout):

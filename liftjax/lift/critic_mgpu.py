@@ -28,15 +28,15 @@ benchmarks/results/critic_mgpu_probes-gpu.json.
 Where this revision's time goes, on one H200 at 256 cells (one run each; benchmarks/critic_split.py,
 critic_split-gpu.json): the whole path 0.169 ms per cell-step, the kernel alone 0.126 ms (75%),
 XLA's reductions of the pair tensors 0.044 ms (26%: their ~100 MB per cell-step at 2.3 TB/s if each
-were read once; the code asks for dz0, dz1 and dz2 twice each, a sum beside the matmul or a
-second sum, and whether XLA fuses those reads was not checked). Knock-outs of the kernel alone (branch mgpu-ablate2, the same
-kernel with switches; critic_mgpu_probes-gpu.json): 0.129 ms; without the pair tensors' TMA stores
-0.075; without silu'(z1)'s round trip through HBM 0.080; without both 0.054; without the
-elementwise maths 0.088; without the wgmma 0.049; the maths alone (no wgmma, stores or round trip)
-0.024; the wgmma and the weight ring alone 0.049. ptxas: 255 registers a thread, 1,232 bytes of
-spill stores. So what bounds it is the stores and the round trip (0.075 ms of 0.129), and by the
-waits on them more than by bandwidth (the kernel writes its ~100 MB per cell-step at ~0.8 TB/s), not
-the tensor cores or the maths, which overlap to 0.054 ms without them.
+were read once; the code asks for dz0, dz1 and dz2 twice each, a sum beside the matmul or a second
+sum, and whether XLA fuses those reads was not checked). Knock-outs of the kernel alone (branch
+mgpu-ablate2, the same kernel with switches; critic_mgpu_probes-gpu.json): 0.129 ms; without the
+pair tensors' TMA stores 0.075; without silu'(z1)'s round trip through HBM 0.080; without both
+0.054; without the elementwise maths 0.088; without the wgmma 0.049; the maths alone (no wgmma,
+stores or round trip) 0.024; the wgmma and the weight ring alone 0.049. ptxas: 255 registers a
+thread, 1,232 bytes of spill stores. So what bounds it is the stores and the round trip (0.075 ms
+of 0.129), and by the waits on them more than by bandwidth (the kernel writes its ~100 MB per
+cell-step at ~0.8 TB/s), not the tensor cores or the maths, which overlap to 0.054 ms without them.
 
 Earlier revisions' knock-outs, measured before silu'(z1) left the registers (probe/ablate.py on
 branch mgpu-ablate, 400 cells, wgs=2). On an H100 (commit 81f5d37): 0.209 ms; without carrying
