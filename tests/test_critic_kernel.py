@@ -163,7 +163,7 @@ def test_mgpu_kernel_lowers_for_the_gpu(tuning):
     GPU check), lowers for CUDA on this CPU: its layouts, transfers and shared-memory budget (an
     over-budget kernel is refused here as on the device)."""
     f32 = jnp.float32
-    shapes = (((3, 1, 256, 256), f32), ((3, 1, 256, 256), f32), ((1, 64, 256), f32),
+    shapes = (((3, 1, 256, 256), f32), ((3, 1, 256, 256), f32), ((1, 64, 256), jnp.bfloat16),
               ((3, 1, 4, 256, 256), jnp.bfloat16), ((3, 1, 3, 256), f32))
     fn = jax.vmap(critic_mgpu._cells(51, *tuning), in_axes=(0, 0, None, 0, 0))
     jax.jit(fn).trace(*(jax.ShapeDtypeStruct(s, d) for s, d in shapes)).lower(lowering_platforms=("cuda",))

@@ -7,12 +7,17 @@ One program takes `rows` batch rows on `wgs` warpgroups (one row at a time each)
 one tile of JP = 64 candidates x H = 256. Per row, four wgmma passes over the weights
 [W1, W2, W2^T, W1^T] give z1, z2, dh1 and dh0; the weights stream through an SMEM ring of `slots`
 (kc, H) K-chunks by TMA, shared by the program's warpgroups (warpgroup 0 refills a slot once all
-have read it). Each warpgroup has one SMEM buffer, its wgmma operand and its TMA stores' source.
+have read it). Each warpgroup has one SMEM buffer, its wgmma operand and its TMA stores' source,
+and a side buffer that holds the negatives' first layer hxn (bfloat16, loaded by TMA once per row,
+under dh0's matmul) except between the first matmul and dh1's, when it holds silu'(z1).
 The row's softmax goes through SMEM into a layout whose reductions stay within a warp, so the
 kernel has no cross-warp reductions (their shared scratch would race between warpgroups). To HBM
 go the logits and, in bfloat16, h0, h1, h2, dz1, dz2 and dz0 (B * JP, H); XLA reduces them
-(critic_kernel.mgpu_reduce). silu'(z1) waits for the backward in dz1's rows in HBM (a TMA store,
-then a TMA load once dh1 is done), not in 64 registers a thread.
+(critic_kernel.mgpu_reduce). silu'(z1) waits for the backward in the side buffer, not in 64
+registers a thread nor in HBM; hxn in bfloat16 rounds the first layer's negatives term once more.
+
+This revision (branch mgpu-v6) is not yet measured on the GPU: the timings below are of main's, which
+kept hxn in float32 SMEM and parked silu'(z1) in dz1's rows in HBM (a TMA store, then a TMA load).
 
 Measured on one H100 (benchmarks/critic_kernel.py, one run, critic_kernel_v4-gpu.json), per
 cell-step with wgs=2: 0.195 ms at 400 cells against XLA bf16's 0.266 ms (1.37x) and XLA f32's
@@ -86,7 +91,7 @@ def _slope(z, s):
 
 def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
             logits_ref, h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref,  # outputs (GMEM)
-            ring, bufs, hxn_s, rows_s, vec_s, rows_o, ring_bar, free_bar, init_bar, back_bar,
+            ring, bufs, sides, rows_s, vec_s, rows_o, ring_bar, free_bar, init_bar, side_bar,
             *, rows, n_valid, kc, slots, wgs):
     n_chunk = H // kc
     steps = 4 * n_chunk  # chunk loads per row; slots divides it, so a step's slot is the same every row
@@ -95,7 +100,7 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
     logits_ref, h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref = (
         r.at[c] for r in (logits_ref, h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref))
     w = lax.axis_index("wg") if wgs > 1 else 0  # this warpgroup takes rows w, w + wgs, ...
-    buf, row_s = bufs.at[w], rows_o.at[w]
+    buf, side, row_s = bufs.at[w], sides.at[w], rows_o.at[w]
     row0 = lax.axis_index("programs") * rows
     wg = plgpu.Layout.WGMMA
 
@@ -105,16 +110,17 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
         plgpu.copy_gmem_to_smem(w_ref.at[m, pl.ds(k * kc, kc)], ring.at[slot], ring_bar.at[slot])
 
     @pl.when(w == 0)
-    def _():  # one-off loads: the negatives' first layer, the program's row vectors, b1, b2, wout; the ring
-        plgpu.copy_gmem_to_smem(hxn_ref, hxn_s, init_bar.at[0])
-        plgpu.copy_gmem_to_smem(hxp_ref.at[pl.ds(row0, rows)], rows_s.at[0], init_bar.at[1])
-        plgpu.copy_gmem_to_smem(ha_ref.at[pl.ds(row0, rows)], rows_s.at[1], init_bar.at[2])
-        plgpu.copy_gmem_to_smem(vec_ref, vec_s, init_bar.at[3])
+    def _():  # one-off loads: the program's row vectors, b1, b2, wout; the ring
+        plgpu.copy_gmem_to_smem(hxp_ref.at[pl.ds(row0, rows)], rows_s.at[0], init_bar.at[0])
+        plgpu.copy_gmem_to_smem(ha_ref.at[pl.ds(row0, rows)], rows_s.at[1], init_bar.at[1])
+        plgpu.copy_gmem_to_smem(vec_ref, vec_s, init_bar.at[2])
         for step in range(slots):
             load(step)
 
-    for i in range(4):
+    plgpu.copy_gmem_to_smem(hxn_ref, side, side_bar.at[w])  # the negatives' first layer, for the first row
+    for i in range(3):
         plgpu.barrier_wait(init_bar.at[i])
+    plgpu.barrier_wait(side_bar.at[w])
 
     def cand(layout):  # (JP,) candidate index
         return plgpu.broadcasted_iota(jnp.int32, (JP,), 0, layout=layout)
@@ -122,9 +128,10 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
     def vec(ref, idx):  # an (H,) vector of SMEM, broadcast over the candidates
         return lax.broadcast_in_dim(plgpu.load(ref, idx, layout=wg.reduce(0)), (JP, H), [1])
 
-    def z0(r):  # first-layer pre-activation: candidate 0 is the row's positive (hxn's row 0 is zero)
+    def z0(r):  # first-layer pre-activation, with hxn in `side`: candidate 0 is the row's positive (hxn's row 0 is zero)
         first = lax.broadcast_in_dim(cand(wg.reduce(1)), (JP, H), [0]) == 0
-        return plgpu.load(hxn_s, (), layout=wg) + jnp.where(first, vec(rows_s, (0, r)), 0.0) + vec(rows_s, (1, r))
+        hxn = plgpu.load(side, (), layout=wg).astype(jnp.float32)
+        return hxn + jnp.where(first, vec(rows_s, (0, r)), 0.0) + vec(rows_s, (1, r))
 
     def matmul(pass_idx, more_rows):
         """acc (JP, H) f32 = buf @ matrix pass_idx. Each slot is refilled `slots` steps ahead once every
@@ -161,7 +168,7 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
         stage(zin * _sig(zin), h0_ref, row)
         z1 = matmul(0, more) + vec(vec_s, 0)
         s = _sig(z1)
-        stage(_slope(z1, s), dz1_ref, row)  # silu'(z1) waits in dz1's rows for the backward, out of the registers
+        side[...] = _slope(z1, s).astype(jnp.bfloat16)  # silu'(z1) waits in `side` for the backward, out of the registers
         stage(z1 * s, h1_ref, row)
         z2 = matmul(1, more) + vec(vec_s, 1)
         h2 = z2 * _sig(z2)
@@ -178,12 +185,12 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
         s = _sig(z2)
         stage(lax.broadcast_in_dim(g, (JP, H), [0]) * vec(vec_s, 2) * _slope(z2, s), dz2_ref, row)
         dh1 = matmul(2, more)
-        plgpu.wait_smem_to_gmem(0)  # every store of the warpgroup done, silu'(z1)'s among them
-        plgpu.copy_gmem_to_smem(dz1_ref.at[pl.ds(row * JP, JP)], buf, back_bar.at[w])
-        plgpu.barrier_wait(back_bar.at[w])
-        slope1 = plgpu.load(buf, (), layout=wg)  # each thread reads the elements its store below overwrites
+        slope1 = plgpu.load(side, (), layout=wg)  # each thread reads the elements it wrote
+        plgpu.commit_smem()  # every thread has read silu'(z1) before the copy below overwrites it
+        plgpu.copy_gmem_to_smem(hxn_ref, side, side_bar.at[w])  # hxn again, for dz0 and the next row; under dh0's matmul
         stage(dh1 * slope1.astype(jnp.float32), dz1_ref, row)
         dh0 = matmul(3, more)
+        plgpu.barrier_wait(side_bar.at[w])
         zin = z0(r)
         s = _sig(zin)
         stage(dh0 * _slope(zin, s), dz0_ref, row)
@@ -206,14 +213,14 @@ def require_gpu() -> None:
 
 def pair_grads(hxp, ha, hxn, w_all, vecs, n_valid: int, rows: int = 8, kc: int = 64, slots: int = 2,
                wgs: int = 1):
-    """hxp, ha (B, H) f32; hxn (JP, H) f32 (row 0 and padding zero); w_all (4, H, H) bf16 =
+    """hxp, ha (B, H) f32; hxn (JP, H) f32 (row 0 and padding zero; the kernel takes it in bfloat16); w_all (4, H, H) bf16 =
     [W1, W2, W2^T, W1^T]; vecs (3, H) f32 = [b1, b2, wout]. Returns the logits (B, JP) without
     the output bias (-inf past n_valid) and h0, h1, h2, dz1, dz2, dz0 as (B * JP, H) bf16, where
     dz_l is the row loss's gradient at layer l's pre-activation. vmap-able: a vmapped call is one
     kernel over all the cells. kc: K-chunk of the streamed weights; slots: ring slots; wgs:
     warpgroups per program sharing the ring, one row each."""
     require_gpu()
-    args = (hxp, ha, hxn, w_all, vecs)
+    args = (hxp, ha, hxn.astype(jnp.bfloat16), w_all, vecs)
     return jax.tree_util.tree_map(lambda o: o[0], _cells(n_valid, rows, kc, slots, wgs)(*(a[None] for a in args)))
 
 
@@ -237,7 +244,6 @@ def _cells(n_valid: int, rows: int, kc: int, slots: int, wgs: int):
 
 def _call(hxp, ha, hxn, w_all, vecs, *, n_valid, rows, kc, slots, wgs):
     cells, batch = hxp.shape[:2]
-    swizzle = plgpu.SwizzleTransform(128)
     a_transforms = (plgpu.TilingTransform((8, kc)), plgpu.SwizzleTransform(2 * kc))  # A's K-slices are whole tiles
     bf = jnp.bfloat16
     pair = jax.ShapeDtypeStruct((cells, batch * JP, H), bf)
@@ -245,14 +251,14 @@ def _call(hxp, ha, hxn, w_all, vecs, *, n_valid, rows, kc, slots, wgs):
     scratch = [
         plgpu.SMEM((slots, kc, H), bf, transforms=a_transforms),  # weight ring (swizzle as A)
         plgpu.SMEM((wgs, JP, H), bf, transforms=a_transforms),  # per warpgroup: the A operand / store staging
-        plgpu.SMEM((JP, H), jnp.float32, transforms=(plgpu.TilingTransform((8, 32)), swizzle)),  # hxn
+        plgpu.SMEM((wgs, JP, H), bf, transforms=a_transforms),  # per warpgroup: hxn, then silu'(z1), then hxn
         plgpu.SMEM((2, rows, H), jnp.float32),  # hxp, ha rows
         plgpu.SMEM((3, H), jnp.float32),  # b1, b2, wout
         plgpu.SMEM((wgs, JP), jnp.float32),  # per warpgroup: logits staging
         plgpu.Barrier(num_barriers=slots),  # ring slot filled
         plgpu.Barrier(num_arrivals=wgs, num_barriers=slots),  # ring slot read by every warpgroup
-        plgpu.Barrier(num_barriers=4),  # one-off loads
-        plgpu.Barrier(num_barriers=wgs),  # per warpgroup: silu'(z1) back in its buffer
+        plgpu.Barrier(num_barriers=3),  # one-off loads
+        plgpu.Barrier(num_barriers=wgs),  # per warpgroup: hxn in its side buffer
     ]
     body = functools.partial(_kernel, rows=rows, n_valid=n_valid, kc=kc, slots=slots, wgs=wgs)
     threads = dict(num_threads=wgs, thread_name="wg") if wgs > 1 else {}
@@ -266,7 +272,7 @@ def reference(hxp, ha, hxn, w_all, vecs, n_valid: int):
     f32, bf = jnp.float32, jnp.bfloat16
     batch = hxp.shape[0]
     first = (jnp.arange(JP) == 0)[None, :, None]
-    z0 = jnp.where(first, hxp[:, None], hxn[None]) + ha[:, None]
+    z0 = jnp.where(first, hxp[:, None], hxn.astype(bf).astype(f32)[None]) + ha[:, None]
     h0 = (z0 * _sig(z0)).astype(bf)
     mm = lambda a, w: jnp.einsum("bjk,kn->bjn", a, w, preferred_element_type=f32)  # noqa: E731
     z1 = mm(h0, w_all[0]) + vecs[0]
