@@ -162,8 +162,36 @@ def test_mgpu_kernel_lowers_for_the_gpu(tuning):
     """The Mosaic GPU kernel, vmapped over cells (critic_mgpu._cells: pair_grads without its
     GPU check), lowers for CUDA on this CPU: its layouts, transfers and shared-memory budget (an
     over-budget kernel is refused here as on the device)."""
+    _lower_mgpu(tuning)
+
+
+def _lower_mgpu(tuning):
     f32 = jnp.float32
     shapes = (((3, 1, 256, 256), f32), ((3, 1, 256, 256), f32), ((1, 64, 256), jnp.bfloat16),
               ((3, 1, 4, 256, 256), jnp.bfloat16), ((3, 1, 3, 256), f32))
     fn = jax.vmap(critic_mgpu._cells(51, *tuning), in_axes=(0, 0, None, 0, 0))
     jax.jit(fn).trace(*(jax.ShapeDtypeStruct(s, d) for s, d in shapes)).lower(lowering_platforms=("cuda",))
+
+
+def test_knockouts_patch_the_kernel_and_it_still_lowers(monkeypatch, tmp_path):
+    """benchmarks/critic_knockouts.py: a knock-out's calls are no-ops and every other plgpu name is
+    plgpu's; the kernel traced under them lowers for CUDA on this CPU; a kernel revision loads from
+    a file, and a missing one is named."""
+    from jax.experimental.pallas import mosaic_gpu as plgpu
+
+    from benchmarks import critic_knockouts
+
+    patched = critic_knockouts.knocked_out("nostore+nomma")
+    assert patched.copy_smem_to_gmem(None, None) is None and patched.wgmma(None, None, None) is None
+    assert patched.copy_gmem_to_smem is plgpu.copy_gmem_to_smem
+    assert critic_knockouts.knocked_out("none").wgmma is plgpu.wgmma
+    monkeypatch.setattr(critic_mgpu, "plgpu", patched)
+    critic_mgpu._cells.cache_clear()
+    try:
+        _lower_mgpu((8, 64, 2, 2))
+    finally:
+        critic_mgpu._cells.cache_clear()
+    revision = critic_knockouts.kernel_module(critic_mgpu.__file__)
+    assert revision is not critic_mgpu and revision.JP == critic_mgpu.JP
+    with pytest.raises(SystemExit, match="no kernel file"):
+        critic_knockouts.kernel_module(str(tmp_path / "absent.py"))

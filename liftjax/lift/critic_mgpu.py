@@ -16,54 +16,44 @@ go the logits and, in bfloat16, h0, h1, h2, dz1, dz2 and dz0 (B * JP, H); XLA re
 (critic_kernel.mgpu_reduce). silu'(z1) waits for the backward in the side buffer, not in 64
 registers a thread nor in HBM; hxn in bfloat16 rounds the first layer's negatives term once more.
 
-This revision (branch mgpu-v6) is not yet measured on the GPU: the timings below are of main's, which
-kept hxn in float32 SMEM and parked silu'(z1) in dz1's rows in HBM (a TMA store, then a TMA load).
+Measured on one H100 at 400 cells (benchmarks/critic_kernel.py, critic_kernel_v6-gpu.json), per
+cell-step with wgs=2: 0.178 ms against XLA bf16's 0.269 ms (1.51x), 0.185 against 0.269 ms at 64
+cells; gradients within 0.72% of XLA float32 (XLA bf16: 1.22%), the loss within 1.2e-5. The
+previous revision (silu'(z1) parked in dz1's rows in HBM, a TMA store and a TMA load; hxn float32
+in SMEM), run after it on the same machine (critic_kernel_v6-main-side-gpu.json): 0.195 ms at 400
+cells (1.37x), 0.199 at 64. The smoke grid over 64 cells: grid mean within 0.0024 +- 0.0015 of XLA
+float32 (smoke_agreement_v6-gpu.json).
 
-Measured on one H100 (benchmarks/critic_kernel.py, one run, critic_kernel_v4-gpu.json), per
-cell-step with wgs=2: 0.195 ms at 400 cells against XLA bf16's 0.266 ms (1.37x) and XLA f32's
-0.297 ms; 0.197 against 0.268 ms at 64 cells; 0.534 against 0.505 ms at one cell (one cell's 256
-rows are 32 programs: a quarter of the SMs). Gradients within 0.72% of XLA float32 (XLA bf16:
-1.22%), the loss within 3.2e-5. Earlier revisions at 400 cells: silu'(z1) kept in registers
-0.262 ms against XLA bf16's 0.267 (critic_kernel_v3-400-gpu.json); that and the exp sigmoid
-1 / (1 + exp(-z)) in place of the tanh form, 0.314 ms with wgs=2 and 0.434 ms with wgs=1
-(critic_kernel_v2-400-gpu.json). XLA's reductions of the pair tensors took ~0.056 ms of the
-0.314 (the kernel alone 0.258 ms, at commit b0d123d). The probes' timings and ptxas lines are in
-benchmarks/results/critic_mgpu_probes-gpu.json.
+Where the time goes, same H100, 400 cells. The path (benchmarks/critic_split.py,
+critic_split_v6-gpu.json): 0.185 ms, of which the kernel 0.127 and XLA's reductions of the pair
+tensors 0.056. The kernel alone with parts knocked out (benchmarks/critic_knockouts.py; first by
+its probe, critic_mgpu_probes-gpu.json): 0.128 ms; without the TMA stores 0.068; without the wgmma
+0.048; without both 0.026 (the maths, the weight ring's loads and hxn's reloads). The previous
+revision: 0.141 ms, 0.072 without the stores. Storing h2 and dz0 (not matmul operands) straight from
+the registers instead of through the SMEM buffer and TMA: 0.128 ms, no change. So the stores cost
+~0.06 ms when the wgmma runs and ~0.02 ms when it does not: they are not bound by their own waits
+(the register stores have none) but slow the matmuls, whose weights stream through the same SM's
+memory path. The wgmma is slow on its own too (~0.05 ms against the ~0.02 ms of 21 GFLOP at the
+dense peak). Inferred, not measured: the two warpgroups share each ring slot, so they run in
+lockstep, their maths at the same time and then their matmuls; and the ring (2 slots of 32 KiB, SMEM
+being full) gives a chunk's load one chunk of matmul, ~0.56 us at the peak, to arrive, about an L2
+load's latency.
 
-Where this revision's time goes, on one H200 at 256 cells (one run each; benchmarks/critic_split.py,
-critic_split-gpu.json): the whole path 0.169 ms per cell-step, the kernel alone 0.126 ms (75%),
-XLA's reductions of the pair tensors 0.044 ms (26%: their ~100 MB per cell-step at 2.3 TB/s if each
-were read once; the code asks for dz0, dz1 and dz2 twice each, a sum beside the matmul or a second
-sum, and whether XLA fuses those reads was not checked). Knock-outs of the kernel alone (branch
-mgpu-ablate2, the same kernel with switches; critic_mgpu_probes-gpu.json): 0.129 ms; without the
-pair tensors' TMA stores 0.075; without silu'(z1)'s round trip through HBM 0.080; without both
-0.054; without the elementwise maths 0.088; without the wgmma 0.049; the maths alone (no wgmma,
-stores or round trip) 0.024; the wgmma and the weight ring alone 0.049. ptxas: 255 registers a
-thread, 1,232 bytes of spill stores. So what bounds it is the stores and the round trip (0.075 ms
-of 0.129), and by the waits on them more than by bandwidth (the kernel writes its ~100 MB per
-cell-step at ~0.8 TB/s), not the tensor cores or the maths, which overlap to 0.054 ms without them.
+Earlier revisions' knock-outs (branches mgpu-ablate, mgpu-ablate2; critic_mgpu_probes-gpu.json).
+With silu'(z1) carried in 64 registers a thread from the forward to the backward (H100, 81f5d37):
+0.209 ms, 0.086 without carrying it; the exp sigmoid 1 / (1 + exp(-z)) in place of the tanh form,
+0.263 ms. With silu'(z1) in HBM (H200, 256 cells): 0.129 ms; without the stores 0.075; without the
+round trip 0.080; without both 0.054. ptxas gives every tuning 255 registers a thread and 1-2.4 KB
+of spills, so an SM holds one program of at most two warpgroups. Sharing each streamed chunk between
+two rows (wgs=2) cut an earlier kernel from 0.378 to 0.258 ms; the chunk shape at equal ring bytes
+does not matter (kc=32, slots=4: 0.262 ms); keeping one chunk's wgmma in flight while the next is
+issued (branch mgpu-v5, not merged) was slower, 0.200 ms against 0.192 (critic_kernel_v5-gpu.json).
 
-Earlier revisions' knock-outs, measured before silu'(z1) left the registers (probe/ablate.py on
-branch mgpu-ablate, 400 cells, wgs=2). On an H100 (commit 81f5d37): 0.209 ms; without carrying
-silu'(z1) (64 registers a thread) from the forward to the backward 0.086 ms; without the pair
-tensors' TMA stores 0.163 ms; the old exp sigmoid 0.263 ms. On an H200 (commit d433a3b, exp
-sigmoid): 0.234 ms; without the elementwise maths 0.125; without the wgmma 0.057; without maths,
-stores and the carried silu'(z1) 0.044. ptxas gave every tuning of the exp-sigmoid revision 255
-registers a thread and ~2.4 KB of spills, so an SM holds one program of at most two warpgroups.
-Sharing each streamed chunk between two rows (wgs=2) cut the kernel from 0.378 to 0.258 ms; the
-chunk shape at equal ring bytes does not matter (kc=32, slots=4: 0.262 ms), and SMEM is full (ring,
-two buffers, the float32 negatives), so the ring cannot deepen. Nor do the wgmma waits bound it:
-keeping one chunk's wgmma in flight while the next is issued (its slot released a chunk later;
-branch mgpu-v5, not merged) took 0.200 ms against 0.192 at 400 cells in one run, and 0.234 with
-kc=32, slots=4 (critic_kernel_v5-gpu.json).
-
-What the knock-outs point to, estimated from them and not measured. silu'(z1) could wait in SMEM
-rather than HBM (a (JP, H) bf16 buffer per warpgroup, 64 KiB, paid for by loading the negatives'
-first layer in bf16 into that buffer each row instead of keeping it in float32): that is the
-round trip's knock-out, up to ~0.05 ms of the kernel. Below that, the pair tensors must not leave
-the chip: the weight gradients summed in the kernel, whose 512 KiB of float32 accumulators do not
-fit one SM (an SM cluster would each own part of dW's columns), which would also remove XLA's
-0.044 ms of reductions, at the cost of two more matmuls in the kernel.
+What is left, estimated and not measured. The target (0.06 ms) needs the pair tensors kept on chip
+and the matmuls fed. The first: the weight gradients summed in the kernel, whose 512 KiB of float32
+accumulators do not fit one SM (an SM cluster would each own part of dW's columns), which would also
+remove XLA's 0.056 ms of reductions. The second: warpgroups out of phase (one's matmul under the
+other's maths, as FlashAttention-3 schedules them), which the shared ring forbids today.
 """
 
 from __future__ import annotations

@@ -1,0 +1,114 @@
+"""The Mosaic GPU critic kernel alone, whole and with parts knocked out, side by side in one run (GPU only).
+
+    python benchmarks/critic_knockouts.py [--cells 400] [--knockouts none nostore nomma nostore+nomma]
+        [--kernels installed FILE...] [--repeats 5] [--tag T]
+
+The kernel is critic_split.py's "kernel" (critic_mgpu.pair_grads on both batches of a cell-step,
+the default tuning). A knock-out patches calls of the kernel module's `plgpu` while it traces, so
+any revision of the kernel can be taken apart with no switches in it:
+
+- nostore: no TMA stores (copy_smem_to_gmem): the pair tensors and the logits stay on chip;
+- nomma: no wgmma and no waits on it: the weight ring still streams, the accumulators stay zero.
+
+A knocked-out kernel's outputs are wrong; each row gives its error against critic_mgpu.reference
+(the whole kernel's error says it is right). --kernels times other revisions of
+liftjax/lift/critic_mgpu.py beside the installed one ("installed"), each a copy outside the package,
+e.g. `git show REV:liftjax/lift/critic_mgpu.py > /tmp/rev.py`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib.util
+import json
+import sys
+import types
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+from jax.experimental.pallas import mosaic_gpu as plgpu
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks import common, critic_split  # noqa: E402
+from benchmarks.critic_kernel import N_NEG, cell_data  # noqa: E402
+from liftjax.lift import critic_kernel, critic_mgpu  # noqa: E402
+
+KNOCKOUTS = {"nostore": ("copy_smem_to_gmem",), "nomma": ("wgmma", "wgmma_wait")}
+
+
+def knocked_out(spec: str) -> types.SimpleNamespace:
+    """plgpu with the calls of each knock-out in spec ("none" or "a+b") replaced by no-ops."""
+    names = {n: getattr(plgpu, n) for n in dir(plgpu) if not n.startswith("__")}
+    for knock in () if spec == "none" else spec.split("+"):
+        for name in KNOCKOUTS[knock]:
+            names[name] = lambda *args, **kwargs: None
+    return types.SimpleNamespace(**names)
+
+
+def kernel_module(source: str):
+    """The installed critic_mgpu, or a revision of it loaded from a file."""
+    if source == "installed":
+        return critic_mgpu
+    path = Path(source)
+    if not path.is_file():
+        raise SystemExit(f"critic_knockouts: no kernel file {source}")
+    spec = importlib.util.spec_from_file_location(f"critic_mgpu_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def max_rel_error(module, inputs, pairs) -> float:
+    """Over both batches and the seven outputs: max |got - want| / max |want| (-inf logits as 0)."""
+    finite = lambda t: jnp.where(jnp.isfinite(t), t.astype(jnp.float32), 0.0)  # noqa: E731
+    errors = []
+    for batch_inputs, got in zip(inputs, pairs):
+        want = jax.vmap(lambda *a: module.reference(*a, N_NEG + 1))(*batch_inputs)
+        errors += [jnp.max(jnp.abs(finite(g) - finite(w))) / jnp.max(jnp.abs(finite(w))) for g, w in zip(got, want)]
+    return float(max(errors))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--cells", type=int, default=400)
+    p.add_argument("--knockouts", nargs="+", default=["none", "nostore", "nomma", "nostore+nomma"])
+    p.add_argument("--kernels", nargs="+", default=["installed"], help='"installed" or critic_mgpu.py revisions')
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--tag", default="")
+    args = p.parse_args()
+    for spec in args.knockouts:
+        if spec != "none" and not set(spec.split("+")) <= set(KNOCKOUTS):
+            p.error(f"--knockouts: {spec!r} is not none or a +-joined subset of {sorted(KNOCKOUTS)}")
+    critic_mgpu.require_gpu()
+    modules = {source: kernel_module(source) for source in args.kernels}
+    data = jax.vmap(cell_data)(jax.random.split(jax.random.PRNGKey(1), args.cells))
+    inputs = jax.block_until_ready(jax.jit(jax.vmap(critic_split.prepared))(*data))
+    first_two = lambda tree: jax.tree_util.tree_map(lambda t: t[:2], tree)  # noqa: E731  (checked cells)
+    rows = []
+    payload = {"tuning": dataclasses.asdict(critic_split.TUNING), "cells": args.cells,
+               "knockouts": {k: list(v) for k, v in KNOCKOUTS.items()}, "results": rows}
+    try:
+        for source, module in modules.items():
+            critic_kernel.critic_mgpu = module  # critic_kernel.mgpu_pairs calls module.pair_grads
+            for spec in args.knockouts:
+                module.plgpu = knocked_out(spec)
+                module._cells.cache_clear()  # the kernel traces again under the patched calls
+                fn = jax.jit(jax.vmap(critic_split.kernel))
+                first, best = common.timed(fn, inputs, repeats=args.repeats)
+                row = {"kernel": source, "knockout": spec, "kernel_ms_per_cell_step": best / args.cells * 1e3,
+                       "compile_and_first_s": first,
+                       "max_rel_error_vs_reference": max_rel_error(module, first_two(inputs), first_two(fn(inputs)))}
+                rows.append(row)
+                print(json.dumps(row), flush=True)
+                common.write("critic_knockouts", payload, args.tag)
+    finally:
+        critic_kernel.critic_mgpu = critic_mgpu
+        for module in modules.values():
+            module.plgpu = plgpu
+            module._cells.cache_clear()
+
+
+if __name__ == "__main__":
+    main()
