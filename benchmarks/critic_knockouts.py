@@ -1,10 +1,10 @@
 """The Mosaic GPU critic kernel alone, whole and with parts knocked out, side by side in one run (GPU only).
 
     python benchmarks/critic_knockouts.py [--cells 400] [--knockouts none nostore nomma nostore+nomma]
-        [--kernels installed FILE...] [--repeats 5] [--tag T]
+        [--kernels installed FILE...] [--tunings ROWS,KC,SLOTS,WGS...] [--repeats 5] [--tag T]
 
-The kernel is critic_split.py's "kernel" (critic_mgpu.pair_grads on both batches of a cell-step,
-the default tuning). A knock-out patches calls of the kernel module's `plgpu` while it traces, so
+The kernel is critic_kernel.mgpu_pairs (critic_mgpu.pair_grads) on both batches of a cell-step,
+as critic_split.py prepares them, in each tuning (default: losses.MGPU_TUNING's). A knock-out patches calls of the kernel module's `plgpu` while it traces, so
 any revision of the kernel can be taken apart with no switches in it:
 
 - nostore: no TMA stores (copy_smem_to_gmem): the pair tensors and the logits stay on chip;
@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib.util
+import itertools
 import json
 import sys
 import types
@@ -70,34 +71,47 @@ def max_rel_error(module, inputs, pairs) -> float:
     return float(max(errors))
 
 
+def tuning(spec: str) -> critic_kernel.Tuning:
+    """ROWS,KC,SLOTS,WGS as the Mosaic GPU kernel's tuning."""
+    rows, chunk, slots, warpgroups = (int(v) for v in spec.split(","))
+    return dataclasses.replace(critic_split.TUNING, rows=rows, chunk=chunk, slots=slots, warpgroups=warpgroups)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--cells", type=int, default=400)
     p.add_argument("--knockouts", nargs="+", default=["none", "nostore", "nomma", "nostore+nomma"])
     p.add_argument("--kernels", nargs="+", default=["installed"], help='"installed" or critic_mgpu.py revisions')
+    default = critic_split.TUNING
+    p.add_argument("--tunings", nargs="+", type=tuning,
+                   default=[tuning(f"{default.rows},{default.chunk},{default.slots},{default.warpgroups}")])
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--tag", default="")
     args = p.parse_args()
     for spec in args.knockouts:
         if spec != "none" and not set(spec.split("+")) <= set(KNOCKOUTS):
             p.error(f"--knockouts: {spec!r} is not none or a +-joined subset of {sorted(KNOCKOUTS)}")
-    critic_mgpu.require_gpu()
+    try:
+        critic_mgpu.require_gpu()
+    except ValueError as e:
+        raise SystemExit(f"critic_knockouts: {e}") from None
     modules = {source: kernel_module(source) for source in args.kernels}
     data = jax.vmap(cell_data)(jax.random.split(jax.random.PRNGKey(1), args.cells))
     inputs = jax.block_until_ready(jax.jit(jax.vmap(critic_split.prepared))(*data))
     first_two = lambda tree: jax.tree_util.tree_map(lambda t: t[:2], tree)  # noqa: E731  (checked cells)
     rows = []
-    payload = {"tuning": dataclasses.asdict(critic_split.TUNING), "cells": args.cells,
+    payload = {"cells": args.cells,
                "knockouts": {k: list(v) for k, v in KNOCKOUTS.items()}, "results": rows}
     try:
         for source, module in modules.items():
             critic_kernel.critic_mgpu = module  # critic_kernel.mgpu_pairs calls module.pair_grads
-            for spec in args.knockouts:
+            for tune, spec in itertools.product(args.tunings, args.knockouts):
                 module.plgpu = knocked_out(spec)
                 module._cells.cache_clear()  # the kernel traces again under the patched calls
-                fn = jax.jit(jax.vmap(critic_split.kernel))
+                fn = jax.jit(jax.vmap(lambda batches: [critic_kernel.mgpu_pairs(N_NEG + 1, tune, *b) for b in batches]))
                 first, best = common.timed(fn, inputs, repeats=args.repeats)
-                row = {"kernel": source, "knockout": spec, "kernel_ms_per_cell_step": best / args.cells * 1e3,
+                row = {"kernel": source, "tuning": dataclasses.asdict(tune), "knockout": spec,
+                       "kernel_ms_per_cell_step": best / args.cells * 1e3,
                        "compile_and_first_s": first,
                        "max_rel_error_vs_reference": max_rel_error(module, first_two(inputs), first_two(fn(inputs)))}
                 rows.append(row)
