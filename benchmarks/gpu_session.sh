@@ -3,7 +3,7 @@
 # and sweeps in order of importance, each under its own time limit, copying results to $OUT.
 #   run: bash benchmarks/gpu_session.sh STAGE...   (carry .whl and .gpu; SMOKE_FILE, SMOKE_ARGS: the sweep file, overrides and --variants for smoke;
 # SMOKE_XLA_FLAGS: XLA_FLAGS for smoke alone, e.g. --xla_gpu_deterministic_ops=true)
-# Stages: teacher emg env lift kernel split kernel-ptx smoke cache ti ua ua-serial (split: SPLIT_ARGS). cache takes CACHE_KERNELS. ti/ua take KERNEL=xla|fused|mgpu (critic path)
+# Stages: teacher emg env lift kernel split knockouts kernel-ptx smoke cache ti ua ua-serial (split: SPLIT_ARGS; knockouts: KNOCKOUT_ARGS). cache takes CACHE_KERNELS. ti/ua take KERNEL=xla|fused|mgpu (critic path)
 # and TAG, a suffix of their result files' names (keeps the results run's JSON); ti/ua take SERIAL_CELLS (default 2,
 # 0 for no serial baseline: a pair of paths, XLA against a kernel, needs only the vectorised runs).
 set -u
@@ -28,6 +28,7 @@ for stage in "$@"; do
         --steps 10 --kernels ${LIFT_KERNELS:-xla fused} 2>&1 | tail -17 ;;
     kernel) timeout "${KERNEL_LIMIT:-240}" python3 benchmarks/critic_kernel.py ${KERNEL_ARGS:-} 2>&1 | cut -c1-600 | tail -24 ;;
     split) timeout "${SPLIT_LIMIT:-240}" python3 benchmarks/critic_split.py ${SPLIT_ARGS:-} 2>&1 | cut -c1-600 | tail -4 ;;
+    knockouts) timeout "${KNOCKOUT_LIMIT:-240}" python3 benchmarks/critic_knockouts.py ${KNOCKOUT_ARGS:-} 2>&1 | cut -c1-600 | tail -6 ;;
     kernel-ptx)  # registers and spills of the fused kernels: ptxas -v on the PTX that XLA dumps (not yet run)
       rm -rf /tmp/xla_dump
       XLA_FLAGS=--xla_dump_to=/tmp/xla_dump timeout 300 python3 -c "

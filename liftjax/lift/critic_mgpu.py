@@ -18,26 +18,29 @@ registers a thread nor in HBM; hxn in bfloat16 rounds the first layer's negative
 
 Measured on one H100 at 400 cells (benchmarks/critic_kernel.py, critic_kernel_v6-gpu.json), per
 cell-step with wgs=2: 0.178 ms against XLA bf16's 0.269 ms (1.51x), 0.185 against 0.269 ms at 64
-cells; gradients within 0.72% of XLA float32 (XLA bf16: 1.22%), the loss within 1.2e-5. The
-previous revision (silu'(z1) parked in dz1's rows in HBM, a TMA store and a TMA load; hxn float32
-in SMEM), run after it on the same machine (critic_kernel_v6-main-side-gpu.json): 0.195 ms at 400
-cells (1.37x), 0.199 at 64. The smoke grid over 64 cells: grid mean within 0.0024 +- 0.0015 of XLA
-float32 (smoke_agreement_v6-gpu.json).
+cells; 0.535 against 0.461 ms at one cell, whose 256 rows are 32 programs, a quarter of the SMs
+(critic_kernel_v6-one-cell-gpu.json); gradients within 0.72% of XLA float32 (XLA bf16: 1.22%), the
+loss within 1.2e-5. The previous revision (silu'(z1) parked in dz1's rows in HBM, a TMA store and a
+TMA load; hxn float32 in SMEM), run after it on the same machine
+(critic_kernel_v6-main-side-gpu.json): 0.195 ms at 400 cells (1.37x), 0.199 at 64. The smoke grid
+over 64 cells: grid mean within 0.0024 +- 0.0015 of XLA float32 (smoke_agreement_v6-gpu.json).
 
 Where the time goes, same H100, 400 cells. The path (benchmarks/critic_split.py,
 critic_split_v6-gpu.json): 0.185 ms, of which the kernel 0.127 and XLA's reductions of the pair
-tensors 0.056. The kernel alone with parts knocked out (benchmarks/critic_knockouts.py; first by
-its probe, critic_mgpu_probes-gpu.json): 0.128 ms; without the TMA stores 0.068; without the wgmma
-0.048; without both 0.026 (the maths, the weight ring's loads and hxn's reloads). The previous
-revision: 0.141 ms, 0.072 without the stores. Storing h2 and dz0 (not matmul operands) straight from
+tensors 0.056. The kernel alone with parts knocked out (benchmarks/critic_knockouts.py,
+critic_knockouts_v6-gpu.json): 0.128 ms; without the TMA stores 0.068; without the wgmma 0.047;
+without both 0.023 (the maths, the weight ring's loads and hxn's reloads). Its probe, in an earlier
+call (critic_mgpu_probes-gpu.json), gave 0.128, 0.068, 0.048 and 0.026, and the previous revision
+0.141 ms, 0.072 without the stores. Storing h2 and dz0 (not matmul operands) straight from
 the registers instead of through the SMEM buffer and TMA: 0.128 ms, no change. So the stores cost
 ~0.06 ms when the wgmma runs and ~0.02 ms when it does not: they are not bound by their own waits
 (the register stores have none) but slow the matmuls, whose weights stream through the same SM's
 memory path. The wgmma is slow on its own too (~0.05 ms against the ~0.02 ms of 21 GFLOP at the
-dense peak). Inferred, not measured: the two warpgroups share each ring slot, so they run in
-lockstep, their maths at the same time and then their matmuls; and the ring (2 slots of 32 KiB, SMEM
-being full) gives a chunk's load one chunk of matmul, ~0.56 us at the peak, to arrive, about an L2
-load's latency.
+dense peak), and by its chunks' count, not the ring's depth (critic_knockouts_v6-ring-gpu.json):
+kc=32 with 4 slots (the same 64 KiB ring, twice the chunks) 0.167 ms, 0.104 without the stores;
+kc=32 with 2 slots (half the ring) 0.171 and 0.100. Each chunk's wgmma is waited for before the
+next is issued and its slot handed back through a barrier both warpgroups arrive at, so the two
+run in lockstep, their maths at the same time and then their matmuls (inferred, not measured).
 
 Earlier revisions' knock-outs (branches mgpu-ablate, mgpu-ablate2; critic_mgpu_probes-gpu.json).
 With silu'(z1) carried in 64 registers a thread from the forward to the backward (H100, 81f5d37):
@@ -45,14 +48,16 @@ With silu'(z1) carried in 64 registers a thread from the forward to the backward
 0.263 ms. With silu'(z1) in HBM (H200, 256 cells): 0.129 ms; without the stores 0.075; without the
 round trip 0.080; without both 0.054. ptxas gives every tuning 255 registers a thread and 1-2.4 KB
 of spills, so an SM holds one program of at most two warpgroups. Sharing each streamed chunk between
-two rows (wgs=2) cut an earlier kernel from 0.378 to 0.258 ms; the chunk shape at equal ring bytes
-does not matter (kc=32, slots=4: 0.262 ms); keeping one chunk's wgmma in flight while the next is
-issued (branch mgpu-v5, not merged) was slower, 0.200 ms against 0.192 (critic_kernel_v5-gpu.json).
+two rows (wgs=2) cut an earlier kernel from 0.378 to 0.258 ms; there the chunk shape at equal ring
+bytes did not matter (kc=32, slots=4: 0.262 ms); keeping one chunk's wgmma in flight while the next
+is issued (branch mgpu-v5, not merged) was slower, 0.200 ms against 0.192
+(critic_kernel_v5-gpu.json).
 
 What is left, estimated and not measured. The target (0.06 ms) needs the pair tensors kept on chip
 and the matmuls fed. The first: the weight gradients summed in the kernel, whose 512 KiB of float32
 accumulators do not fit one SM (an SM cluster would each own part of dW's columns), which would also
-remove XLA's 0.056 ms of reductions. The second: warpgroups out of phase (one's matmul under the
+remove XLA's 0.056 ms of reductions. The second: fewer waits between the matmuls' chunks, with
+larger chunks (SMEM cannot hold them today) or warpgroups out of phase (one's matmul under the
 other's maths, as FlashAttention-3 schedules them), which the shared ring forbids today.
 """
 
