@@ -82,9 +82,7 @@ def main() -> None:
     p.add_argument("--cells", type=int, default=400)
     p.add_argument("--knockouts", nargs="+", default=["none", "nostore", "nomma", "nostore+nomma"])
     p.add_argument("--kernels", nargs="+", default=["installed"], help='"installed" or critic_mgpu.py revisions')
-    default = critic_split.TUNING
-    p.add_argument("--tunings", nargs="+", type=tuning,
-                   default=[tuning(f"{default.rows},{default.chunk},{default.slots},{default.warpgroups}")])
+    p.add_argument("--tunings", nargs="+", type=tuning, default=[critic_split.TUNING])
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--tag", default="")
     args = p.parse_args()
