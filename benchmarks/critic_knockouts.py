@@ -3,9 +3,10 @@
     python benchmarks/critic_knockouts.py [--cells 400] [--knockouts none nostore nomma nostore+nomma]
         [--kernels installed FILE...] [--tunings ROWS,KC,SLOTS,WGS...] [--repeats 5] [--tag T]
 
-The kernel is critic_kernel.mgpu_pairs (critic_mgpu.pair_grads) on both batches of a cell-step,
-as critic_split.py prepares them, in each tuning (default: losses.MGPU_TUNING's). A knock-out patches calls of the kernel module's `plgpu` while it traces, so
-any revision of the kernel can be taken apart with no switches in it:
+The kernel is critic_split.py's: critic_kernel.mgpu_pairs (critic_mgpu.pair_grads) on both batches
+of a cell-step, in each tuning (default: losses.MGPU_TUNING). A knock-out patches calls of the
+kernel module's `plgpu` while it traces, so any revision of the kernel can be taken apart with no
+switches in it:
 
 - nostore: no TMA stores (copy_smem_to_gmem): the pair tensors and the logits stay on chip;
 - nomma: no wgmma and no waits on it: the weight ring still streams, the accumulators stay zero.
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import importlib.util
 import itertools
 import json
@@ -33,7 +35,7 @@ from jax.experimental.pallas import mosaic_gpu as plgpu
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common, critic_split  # noqa: E402
-from benchmarks.critic_kernel import N_NEG, cell_data  # noqa: E402
+from benchmarks.critic_kernel import N_NEG, cell_data, max_rel_error  # noqa: E402
 from liftjax.lift import critic_kernel, critic_mgpu  # noqa: E402
 
 KNOCKOUTS = {"nostore": ("copy_smem_to_gmem",), "nomma": ("wgmma", "wgmma_wait")}
@@ -61,14 +63,12 @@ def kernel_module(source: str):
     return module
 
 
-def max_rel_error(module, inputs, pairs) -> float:
-    """Over both batches and the seven outputs: max |got - want| / max |want| (-inf logits as 0)."""
+def reference_error(module, inputs, pairs) -> float:
+    """critic_kernel.py's max_rel_error of the kernel's outputs against module.reference's, over both
+    batches and the seven outputs (the logits' -inf past the negatives as 0)."""
+    want = [jax.vmap(lambda *a: module.reference(*a, N_NEG + 1))(*batch) for batch in inputs]
     finite = lambda t: jnp.where(jnp.isfinite(t), t.astype(jnp.float32), 0.0)  # noqa: E731
-    errors = []
-    for batch_inputs, got in zip(inputs, pairs):
-        want = jax.vmap(lambda *a: module.reference(*a, N_NEG + 1))(*batch_inputs)
-        errors += [jnp.max(jnp.abs(finite(g) - finite(w))) / jnp.max(jnp.abs(finite(w))) for g, w in zip(got, want)]
-    return float(max(errors))
+    return max_rel_error(jax.tree_util.tree_map(finite, pairs), jax.tree_util.tree_map(finite, want))
 
 
 def tuning(spec: str) -> critic_kernel.Tuning:
@@ -106,12 +106,12 @@ def main() -> None:
             for tune, spec in itertools.product(args.tunings, args.knockouts):
                 module.plgpu = knocked_out(spec)
                 module._cells.cache_clear()  # the kernel traces again under the patched calls
-                fn = jax.jit(jax.vmap(lambda batches: [critic_kernel.mgpu_pairs(N_NEG + 1, tune, *b) for b in batches]))
+                fn = jax.jit(jax.vmap(functools.partial(critic_split.kernel, tuning=tune)))
                 first, best = common.timed(fn, inputs, repeats=args.repeats)
                 row = {"kernel": source, "tuning": dataclasses.asdict(tune), "knockout": spec,
                        "kernel_ms_per_cell_step": best / args.cells * 1e3,
                        "compile_and_first_s": first,
-                       "max_rel_error_vs_reference": max_rel_error(module, first_two(inputs), first_two(fn(inputs)))}
+                       "max_rel_error_vs_reference": reference_error(module, first_two(inputs), first_two(fn(inputs)))}
                 rows.append(row)
                 print(json.dumps(row), flush=True)
                 common.write("critic_knockouts", payload, args.tag)

@@ -46,8 +46,8 @@ def prepared(params, a_ft, a_pt, data):
     return out
 
 
-def kernel(inputs):
-    return [critic_kernel.mgpu_pairs(N_NEG + 1, TUNING, *i) for i in inputs]
+def kernel(inputs, tuning=TUNING):
+    return [critic_kernel.mgpu_pairs(N_NEG + 1, tuning, *i) for i in inputs]
 
 
 def reductions(pairs):
