@@ -53,12 +53,18 @@ bytes did not matter (kc=32, slots=4: 0.262 ms); keeping one chunk's wgmma in fl
 is issued (branch mgpu-v5, not merged) was slower, 0.200 ms against 0.192
 (critic_kernel_v5-gpu.json).
 
-What is left, estimated and not measured. The target (0.06 ms) needs the pair tensors kept on chip
-and the matmuls fed. The first: the weight gradients summed in the kernel, whose 512 KiB of float32
-accumulators do not fit one SM (an SM cluster would each own part of dW's columns), which would also
-remove XLA's 0.056 ms of reductions. The second: fewer waits between the matmuls' chunks, with
-larger chunks (SMEM cannot hold them today) or warpgroups out of phase (one's matmul under the
-other's maths, as FlashAttention-3 schedules them), which the shared ring forbids today.
+What is left. The target (0.06 ms) needs the pair tensors kept on chip and the matmuls fed. The
+first: the weight gradients summed in the kernel, whose 512 KiB of float32 accumulators do not fit
+one SM. Its first build is branch mgpu-cluster (lift/critic_cluster.py there, not merged): four CTAs
+of a cluster split the hidden width, hold their slices of W1 and W2 in SMEM for 64 rows, exchange
+partial sums through each other's SMEM four times a row, and keep dW1 and dW2 in two warpgroups'
+registers. On an H100 it matches its jnp contract (within 5.1e-3 of each output's largest value)
+and is 3.8x slower: the kernel alone 0.474 ms per cell-step at 400 cells against this kernel's
+0.126 ms in the same call (critic_cluster_probe-gpu.json). Why is not measured (candidates: the
+row's four cluster-wide waits, warpgroup 0 computing h0 over the whole width alone, 1176 bytes of
+spills at 168 registers a thread). The second: fewer waits between the matmuls' chunks, with larger
+chunks (SMEM cannot hold them today) or warpgroups out of phase (one's matmul under the other's
+maths, as FlashAttention-3 schedules them), which the shared ring forbids today; estimated, not built.
 """
 
 from __future__ import annotations
