@@ -16,6 +16,11 @@ go the logits and, in bfloat16, h0, h1, h2, dz1, dz2 and dz0 (B * JP, H); XLA re
 (critic_kernel.mgpu_reduce). silu'(z1) waits for the backward in the side buffer, not in 64
 registers a thread nor in HBM; hxn in bfloat16 rounds the first layer's negatives term once more.
 
+Off the GPU, `pair_grads(..., interpret=True)` runs the same kernel in Mosaic GPU's interpret mode
+(simulated SMEM, TMA, barriers and warpgroups, ~0.2 s a row, with its shared-memory race detector
+on): tests/test_critic_kernel.py checks it there against `reference`, and the whole mgpu path
+against XLA. The production path refuses to run it off the GPU (`require_gpu`).
+
 Measured on one H100 at 400 cells (benchmarks/critic_kernel.py, critic_kernel_v6-gpu.json), per
 cell-step with wgs=2: 0.178 ms against XLA bf16's 0.269 ms (1.51x), 0.185 against 0.269 ms at 64
 cells; 0.535 against 0.461 ms at one cell, whose 256 rows are 32 programs, a quarter of the SMs
@@ -90,10 +95,21 @@ def _slope(z, s):
     return s * (1.0 + z * (1.0 - s))
 
 
+def _layout_ops(interpret: bool):
+    """(load(ref, idx, layout), iota(shape, dim, layout)): plgpu's loads from SMEM and int32 iotas
+    in a register layout. GPU interpret mode holds refs as plain arrays and registers without
+    layouts, so there they are indexing and lax.broadcasted_iota."""
+    if interpret:
+        return (lambda ref, idx, layout: ref[idx]), (lambda shape, dim, layout: lax.broadcasted_iota(jnp.int32, shape, dim))
+    return (lambda ref, idx, layout: plgpu.load(ref, idx, layout=layout),
+            lambda shape, dim, layout: plgpu.broadcasted_iota(jnp.int32, shape, dim, layout=layout))
+
+
 def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
             logits_ref, h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref,  # outputs (GMEM)
             ring, bufs, sides, rows_s, vec_s, rows_o, ring_bar, free_bar, init_bar, side_bar,
-            *, rows, n_valid, kc, slots, wgs):
+            *, rows, n_valid, kc, slots, wgs, interpret):
+    load_smem, iota = _layout_ops(interpret)
     n_chunk = H // kc
     steps = 4 * n_chunk  # chunk loads per row; slots divides it, so a step's slot is the same every row
     c = lax.axis_index("cells")
@@ -124,14 +140,14 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
     plgpu.barrier_wait(side_bar.at[w])
 
     def cand(layout):  # (JP,) candidate index
-        return plgpu.broadcasted_iota(jnp.int32, (JP,), 0, layout=layout)
+        return iota((JP,), 0, layout)
 
     def vec(ref, idx):  # an (H,) vector of SMEM, broadcast over the candidates
-        return lax.broadcast_in_dim(plgpu.load(ref, idx, layout=wg.reduce(0)), (JP, H), [1])
+        return lax.broadcast_in_dim(load_smem(ref, idx, wg.reduce(0)), (JP, H), [1])
 
     def z0(r):  # first-layer pre-activation, with hxn in `side`: candidate 0 is the row's positive (hxn's row 0 is zero)
         first = lax.broadcast_in_dim(cand(wg.reduce(1)), (JP, H), [0]) == 0
-        hxn = plgpu.load(side, (), layout=wg).astype(jnp.float32)
+        hxn = load_smem(side, (), wg).astype(jnp.float32)
         return hxn + jnp.where(first, vec(rows_s, (0, r)), 0.0) + vec(rows_s, (1, r))
 
     def matmul(pass_idx, more_rows):
@@ -178,7 +194,7 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
         # the softmax over the row's candidates: through SMEM into a layout that spans them within each warp
         row_s[...] = o
         plgpu.commit_smem()  # the warpgroup's writes are visible to its threads and to the TMA store
-        oc = plgpu.load(row_s, (), layout=wg.reduce(0))
+        oc = load_smem(row_s, (), wg.reduce(0))
         m = jnp.max(oc)
         total = jnp.sum(jnp.exp(oc - m))
         plgpu.copy_smem_to_gmem(row_s, logits_ref.at[row])
@@ -186,7 +202,7 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
         s = _sig(z2)
         stage(lax.broadcast_in_dim(g, (JP, H), [0]) * vec(vec_s, 2) * _slope(z2, s), dz2_ref, row)
         dh1 = matmul(2, more)
-        slope1 = plgpu.load(side, (), layout=wg)  # each thread reads the elements it wrote
+        slope1 = load_smem(side, (), wg)  # each thread reads the elements it wrote
         plgpu.commit_smem()  # every thread has read silu'(z1) before the copy below overwrites it
         plgpu.copy_gmem_to_smem(hxn_ref, side, side_bar.at[w])  # hxn again, for dz0 and the next row; under dh0's matmul
         stage(dh1 * slope1.astype(jnp.float32), dz1_ref, row)
@@ -196,6 +212,11 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
         s = _sig(zin)
         stage(dh0 * _slope(zin, s), dz0_ref, row)
 
+    if wgs > 1:
+        @pl.when(w == 0)
+        def _():  # each slot's last phase, which no refill waited for: every phase of free_bar is observed
+            for slot in range(slots):
+                plgpu.barrier_wait(free_bar.at[slot])
     plgpu.wait_smem_to_gmem(0)
 
 
@@ -208,30 +229,35 @@ def check(hidden, n_negatives: int, dtype) -> None:
 
 def require_gpu() -> None:
     if jax.default_backend() != "gpu":
-        raise ValueError("the Mosaic GPU critic kernel (critic_kernel: mgpu) runs on a GPU only, with no interpret "
-                         "mode: off the GPU use critic_kernel: fused (Triton, interpret mode) or xla")
+        raise ValueError("the Mosaic GPU critic kernel (critic_kernel: mgpu) runs on a GPU only (its interpret mode, "
+                         "for tests, takes ~0.2 s a batch row): off the GPU use critic_kernel: fused (Triton, "
+                         "interpret mode) or xla")
 
 
 def pair_grads(hxp, ha, hxn, w_all, vecs, n_valid: int, rows: int = 8, kc: int = 64, slots: int = 2,
-               wgs: int = 1):
+               wgs: int = 1, interpret: bool = False):
     """hxp, ha (B, H) f32; hxn (JP, H) f32 (row 0 and padding zero; the kernel takes it in bfloat16); w_all (4, H, H) bf16 =
     [W1, W2, W2^T, W1^T]; vecs (3, H) f32 = [b1, b2, wout]. Returns the logits (B, JP) without
     the output bias (-inf past n_valid) and h0, h1, h2, dz1, dz2, dz0 as (B * JP, H) bf16, where
     dz_l is the row loss's gradient at layer l's pre-activation. vmap-able: a vmapped call is one
     kernel over all the cells. kc: K-chunk of the streamed weights; slots: ring slots; wgs:
-    warpgroups per program sharing the ring, one row each."""
-    require_gpu()
+    warpgroups per program sharing the ring, one row each. interpret: run it in Mosaic GPU's
+    interpret mode on the CPU (simulated SMEM, TMA, barriers and warpgroups, with its race
+    detector: tests; ~0.2 s a row)."""
+    if not interpret:
+        require_gpu()
     args = (hxp, ha, hxn.astype(jnp.bfloat16), w_all, vecs)
-    return jax.tree_util.tree_map(lambda o: o[0], _cells(n_valid, rows, kc, slots, wgs)(*(a[None] for a in args)))
+    run = _cells(n_valid, rows, kc, slots, wgs, interpret)
+    return jax.tree_util.tree_map(lambda o: o[0], run(*(a[None] for a in args)))
 
 
 @functools.lru_cache(maxsize=None)
-def _cells(n_valid: int, rows: int, kc: int, slots: int, wgs: int):
+def _cells(n_valid: int, rows: int, kc: int, slots: int, wgs: int, interpret: bool = False):
     """pair_grads over a leading cells axis; under vmap the vmapped axis folds into it."""
 
     @jax.custom_batching.custom_vmap
     def run(*args):
-        return _call(*args, n_valid=n_valid, rows=rows, kc=kc, slots=slots, wgs=wgs)
+        return _call(*args, n_valid=n_valid, rows=rows, kc=kc, slots=slots, wgs=wgs, interpret=interpret)
 
     @run.def_vmap
     def _rule(axis_size, in_batched, *args):
@@ -243,7 +269,7 @@ def _cells(n_valid: int, rows: int, kc: int, slots: int, wgs: int):
     return run
 
 
-def _call(hxp, ha, hxn, w_all, vecs, *, n_valid, rows, kc, slots, wgs):
+def _call(hxp, ha, hxn, w_all, vecs, *, n_valid, rows, kc, slots, wgs, interpret):
     cells, batch = hxp.shape[:2]
     a_transforms = (plgpu.TilingTransform((8, kc)), plgpu.SwizzleTransform(2 * kc))  # A's K-slices are whole tiles
     bf = jnp.bfloat16
@@ -261,11 +287,25 @@ def _call(hxp, ha, hxn, w_all, vecs, *, n_valid, rows, kc, slots, wgs):
         plgpu.Barrier(num_barriers=3),  # one-off loads
         plgpu.Barrier(num_barriers=wgs),  # per warpgroup: hxn in its side buffer
     ]
-    body = functools.partial(_kernel, rows=rows, n_valid=n_valid, kc=kc, slots=slots, wgs=wgs)
+    body = functools.partial(_kernel, rows=rows, n_valid=n_valid, kc=kc, slots=slots, wgs=wgs, interpret=interpret)
     threads = dict(num_threads=wgs, thread_name="wg") if wgs > 1 else {}
     return plgpu.kernel(body, out_type=out_shape, scratch_types=scratch, grid=(cells, batch // rows),
                         grid_names=("cells", "programs"), compiler_params=plgpu.CompilerParams(approx_math=True),
-                        **threads)(hxp, ha, hxn, w_all, vecs)
+                        interpret=interpret_params() if interpret else None, **threads)(hxp, ha, hxn, w_all, vecs)
+
+
+def interpret_params():
+    """Mosaic GPU's interpret mode with its race detector on (jax keeps its parameters private)."""
+    from jax._src.pallas.mosaic_gpu.interpret.params import InterpretGPUParams
+
+    return InterpretGPUParams(detect_races=True)
+
+
+def races_found() -> bool:
+    """Whether the last interpreted kernel raced on shared memory (interpret mode's race detector)."""
+    from jax._src.pallas.mosaic_gpu.interpret import gpu_callbacks
+
+    return gpu_callbacks._races is not None and gpu_callbacks._races.races_found
 
 
 def reference(hxp, ha, hxn, w_all, vecs, n_valid: int):
