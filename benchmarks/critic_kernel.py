@@ -45,6 +45,7 @@ VARIANTS = {
     "fused-bf16-b128": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=128, warps=8)),
     "mgpu-bf16": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, backend="mgpu")),  # lift/critic_mgpu.py
     "mgpu-bf16-wg2": ("fused", "bfloat16", losses.MGPU_TUNING),  # critic_kernel: mgpu
+    "mgpu-bf16-wg2-h0xla": ("fused", "bfloat16", dataclasses.replace(losses.MGPU_TUNING, store_h0=False)),
 }
 
 # the four; the tuning variants are asked for by name (each fused one compiles for ~25 s or more)

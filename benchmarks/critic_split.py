@@ -1,6 +1,6 @@
 """Where the Mosaic GPU critic path's time goes, per cell-step, side by side in one run (GPU only).
 
-    python benchmarks/critic_split.py [--cells 64 256] [--repeats 5] [--tag T]
+    python benchmarks/critic_split.py [--cells 64 256] [--repeats 5] [--recompute-h0] [--tag T]
 
 A cell-step is critic_kernel.py's: the InfoNCE loss and its gradients for the fine-tuning and the
 labelled batch (256 rows each, 50 negatives, the 3 x 256 critic, bf16), with `critic_kernel: mgpu`.
@@ -10,7 +10,8 @@ Three jitted programs over the same vmapped cells, each timed alone (best of `re
   (critic_kernel.py's mgpu-bf16-wg2, one cell-step per call);
 - kernel: critic_mgpu.pair_grads alone (critic_kernel.mgpu_pairs), on both batches' prepared inputs;
 - reductions: critic_kernel.mgpu_reduce alone (XLA's reductions of the kernel's pair tensors),
-  on the kernel's outputs.
+  on the kernel's outputs (with --recompute-h0, the kernel does not store h0 and the reductions
+  recompute it: Tuning.store_h0=False).
 
 whole - kernel - reductions is the rest: the factorised first layer and its backward, the
 weights' stacking. The pair tensors' bytes give the bandwidth each part implies.
@@ -50,23 +51,31 @@ def kernel(inputs, tuning=TUNING):
     return [critic_kernel.mgpu_pairs(N_NEG + 1, tuning, *i) for i in inputs]
 
 
-def reductions(pairs):
-    return [critic_kernel.mgpu_reduce(N_NEG + 1, p) for p in pairs]
+def pair_tensor_bytes(tuning) -> int:
+    """Both batches' bf16 pair tensors that the kernel writes and XLA reads, per cell-step."""
+    return 2 * (6 if tuning.store_h0 else 5) * BATCH * critic_mgpu.JP * critic_mgpu.H * 2
+
+
+def reductions(pairs, inputs):
+    return [critic_kernel.mgpu_reduce(N_NEG + 1, p, i[:3]) for p, i in zip(pairs, inputs)]
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--cells", nargs="+", type=int, default=[64, 256])
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--recompute-h0", action="store_true", help="Tuning.store_h0=False: XLA recomputes h0")
     p.add_argument("--tag", default="")
     args = p.parse_args()
     critic_mgpu.require_gpu()
-    pair_bytes = 2 * 6 * BATCH * critic_mgpu.JP * critic_mgpu.H * 2  # both batches' six bf16 pair tensors
+    tuning = dataclasses.replace(TUNING, store_h0=not args.recompute_h0)
+    pair_bytes = pair_tensor_bytes(tuning)
     rows = []
-    payload = {"batch": BATCH, "n_negatives": N_NEG, "hidden": list(HIDDEN), "tuning": dataclasses.asdict(TUNING),
+    payload = {"batch": BATCH, "n_negatives": N_NEG, "hidden": list(HIDDEN), "tuning": dataclasses.asdict(tuning),
                "pair_tensor_mb_per_cell_step": pair_bytes / 1e6, "results": rows}
-    whole_fn = jax.jit(jax.vmap(loss_fn("fused", "bfloat16", TUNING)))
-    prep_fn, kernel_fn, reduce_fn = (jax.jit(jax.vmap(f)) for f in (prepared, kernel, reductions))
+    whole_fn = jax.jit(jax.vmap(loss_fn("fused", "bfloat16", tuning)))
+    prep_fn, reduce_fn = jax.jit(jax.vmap(prepared)), jax.jit(jax.vmap(reductions))
+    kernel_fn = jax.jit(jax.vmap(lambda inputs: kernel(inputs, tuning)))
     for n in args.cells:
         data = jax.vmap(cell_data)(jax.random.split(jax.random.PRNGKey(1), n))
         row = {"cells": n}
@@ -76,7 +85,7 @@ def main() -> None:
             row[f"{name}_ms_per_cell_step"] = best / n * 1e3
             row[f"{name}_compile_and_first_s"] = first
         pairs = kernel_fn(inputs)
-        first, best = common.timed(reduce_fn, pairs, repeats=args.repeats)
+        first, best = common.timed(reduce_fn, pairs, inputs, repeats=args.repeats)
         row["reductions_ms_per_cell_step"] = best / n * 1e3
         row["reductions_compile_and_first_s"] = first
         del pairs

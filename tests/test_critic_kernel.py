@@ -130,36 +130,41 @@ def test_mgpu_pretrains_with_xla():
     assert programs.pretrain_hash(cells["fused"]) != programs.pretrain_hash(cells["xla"])
 
 
-@pytest.mark.parametrize("n_valid,wgs", [(51, 2), (21, 1)])  # 21: the smoke grid's 20 negatives
-def test_mgpu_kernel_matches_its_contract_in_interpret_mode(n_valid, wgs):
+@pytest.mark.parametrize("n_valid,wgs,store_h0", [(51, 2, True), (21, 1, False)])  # 21: the smoke grid's 20 negatives
+def test_mgpu_kernel_matches_its_contract_in_interpret_mode(n_valid, wgs, store_h0):
     """The Mosaic GPU kernel itself, in Mosaic GPU's interpret mode on the CPU (simulated SMEM,
     TMA, barriers and warpgroups; two programs of 8 rows), against critic_mgpu.reference: every
     output within two bfloat16 steps of its largest value, the -inf padding where it belongs, and
-    no shared-memory race between the warpgroups."""
+    no shared-memory race between the warpgroups. Without store_h0, h0 is None and first_layer
+    gives it."""
     rng = np.random.default_rng(n_valid)
     h, jp = critic_mgpu.H, critic_mgpu.JP
     normal = lambda *shape, scale=0.5: jnp.asarray(rng.normal(size=shape) * scale, jnp.float32)  # noqa: E731
     hxn = normal(jp, h).at[0].set(0.0).at[n_valid:].set(0.0)
     w1, w2 = (normal(h, h, scale=1 / 16).astype(jnp.bfloat16) for _ in range(2))
     args = (normal(16, h), normal(16, h), hxn, jnp.stack([w1, w2, w2.T, w1.T]), normal(3, h, scale=0.1))
-    got = critic_mgpu.pair_grads(*args, n_valid, wgs=wgs, interpret=True)
+    got = critic_mgpu.pair_grads(*args, n_valid, wgs=wgs, interpret=True, store_h0=store_h0)
     assert not critic_mgpu.races_found()
     want = critic_mgpu.reference(*args, n_valid)
+    if not store_h0:
+        assert got[1] is None
+        got = (got[0], critic_mgpu.first_layer(*args[:3]), *got[2:])
     assert bool(jnp.all(jnp.isfinite(got[0]) == jnp.isfinite(want[0])))
     mask = lambda o: jnp.where(jnp.isfinite(want[0]), o, 0.0)  # noqa: E731
     _close([mask(got[0]), *got[1:]], [mask(want[0]), *want[1:]], "pair_grads", rtol=2 ** -7)
 
 
-@pytest.mark.parametrize("n_neg", [50, 20])  # 20: fewer candidates than the kernel's tile (the smoke grid's)
-def test_mgpu_path_matches_xla_in_interpret_mode(monkeypatch, n_neg):
+@pytest.mark.parametrize("n_neg,tuning", [  # 20: fewer candidates than the kernel's tile (the smoke grid's)
+    (50, losses.MGPU_TUNING), (20, dataclasses.replace(losses.MGPU_TUNING, store_h0=False))])
+def test_mgpu_path_matches_xla_in_interpret_mode(monkeypatch, n_neg, tuning):
     """critic_kernel: mgpu end to end (the kernel in interpret mode at the sweeps' tuning, and
-    XLA's reductions of its pair tensors): loss and gradients as XLA's float32 ones, to bf16 rounding."""
+    XLA's reductions of its pair tensors; h0 also recomputed by XLA): loss and gradients as XLA's
+    float32 ones, to bf16 rounding."""
     monkeypatch.setattr(critic_mgpu, "pair_grads", functools.partial(critic_mgpu.pair_grads, interpret=True))
     hidden = (256, 256, 256)
     params = init_params(jax.random.PRNGKey(7), LossConfig(hidden=hidden, n_negatives=n_neg))["critic"]
     x, a, xn = _inputs(8, 16, n_neg)
-    got = jax.value_and_grad(lambda p: critic_kernel.infonce(p, hidden, x, a, xn, jnp.bfloat16,
-                                                             losses.MGPU_TUNING))(params)
+    got = jax.value_and_grad(lambda p: critic_kernel.infonce(p, hidden, x, a, xn, jnp.bfloat16, tuning))(params)
     want = jax.value_and_grad(lambda p: -jnp.mean(jax.nn.log_softmax(
         critic_pair_logits(p, hidden, x, a, xn), -1)[:, 0]))(params)
     _close(got[0], want[0], "loss")
@@ -178,7 +183,8 @@ def test_mgpu_refuses_what_it_does_not_handle():
                                jnp.zeros((4, 256, 256), jnp.bfloat16), jnp.zeros((3, 256)), n_valid=8)
 
 
-@pytest.mark.parametrize("tuning", [(8, 64, 2, 1), (8, 64, 2, 2), (8, 32, 4, 2)])  # rows, kc, slots, wgs
+@pytest.mark.parametrize("tuning", [(8, 64, 2, 1), (8, 64, 2, 2), (8, 32, 4, 2),  # rows, kc, slots, wgs
+                                    (8, 64, 2, 2, False, False)])  # ..., interpret, store_h0
 def test_mgpu_kernel_lowers_for_the_gpu(tuning):
     """The Mosaic GPU kernel, vmapped over cells (critic_mgpu._cells: pair_grads without its
     GPU check), lowers for CUDA on this CPU: its layouts, transfers and shared-memory budget (an

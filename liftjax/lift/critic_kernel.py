@@ -53,7 +53,10 @@ class Tuning:
     most 63 negatives, an H100-class GPU only). rows: batch rows per program (looped on chip).
     Triton only: block, the column block of the hidden layers (the unit of every on-chip matmul);
     warps per program. Mosaic GPU only: chunk, the K-chunk of the streamed weights; slots of the
-    weight ring; warpgroups per program sharing the ring (2 is the faster on an H100: critic_mgpu)."""
+    weight ring; warpgroups per program sharing the ring (2 is the faster on an H100: critic_mgpu);
+    store_h0=False: XLA recomputes h0 = silu(z0) from the first layer's vectors for dW1 instead of the
+    kernel storing it (one pair tensor fewer through HBM if XLA fuses it into the reduction; not
+    measured yet)."""
 
     rows: int = 8
     block: int = 64
@@ -62,6 +65,7 @@ class Tuning:
     chunk: int = 64
     slots: int = 2
     warpgroups: int = 1
+    store_h0: bool = True
 
 
 def padded_candidates(n_negatives: int, backend: str = "triton") -> int:
@@ -260,13 +264,14 @@ def _pair_sum(h, dz, dtype):
 
 def _mgpu_grads(n_valid, tuning, hxp, ha, hxn, ws, bs, wout):
     """_fused_grads from the Mosaic GPU kernel and XLA's reductions of its bf16 pair tensors."""
-    return mgpu_reduce(n_valid, mgpu_pairs(n_valid, tuning, hxp, ha, hxn, *mgpu_weights(ws, bs, wout)))
+    pair = mgpu_pairs(n_valid, tuning, hxp, ha, hxn, *mgpu_weights(ws, bs, wout))
+    return mgpu_reduce(n_valid, pair, (hxp, ha, hxn))
 
 
 def mgpu_pairs(n_valid, tuning: Tuning, hxp, ha, hxn, w_all, vecs):
-    """critic_mgpu.pair_grads with the tuning's rows, chunk, slots and warpgroups."""
+    """critic_mgpu.pair_grads with the tuning's rows, chunk, slots, warpgroups and store_h0."""
     return critic_mgpu.pair_grads(hxp, ha, hxn, w_all, vecs, n_valid, rows=tuning.rows, kc=tuning.chunk,
-                                  slots=tuning.slots, wgs=tuning.warpgroups)
+                                  slots=tuning.slots, wgs=tuning.warpgroups, store_h0=tuning.store_h0)
 
 
 def mgpu_weights(ws, bs, wout):
@@ -275,11 +280,14 @@ def mgpu_weights(ws, bs, wout):
     return jnp.stack([ws[0], ws[1], ws[1].T, ws[0].T]), jnp.stack([bs[0], bs[1], wout])
 
 
-def mgpu_reduce(n_valid, pair):
+def mgpu_reduce(n_valid, pair, first=None):
     """XLA's half of the Mosaic GPU path: from critic_mgpu.pair_grads' outputs (logits (B, JP) and
-    the six (B * JP, H) bf16 pair tensors), the per-row losses (B,) and the gradients of their sum,
-    as _fused_grads returns them."""
+    the six (B * JP, H) bf16 pair tensors, h0 None if the kernel did not store it: then recomputed
+    from `first` = the kernel's (hxp, ha, hxn)), the per-row losses (B,) and the gradients of their
+    sum, as _fused_grads returns them."""
     logits, h0, h1, h2, dz1, dz2, dz0 = pair
+    if h0 is None:
+        h0 = critic_mgpu.first_layer(*first)
     batch, jp = logits.shape
     o = logits[:, :n_valid]
     losses = jax.nn.logsumexp(o, axis=1) - o[:, 0]

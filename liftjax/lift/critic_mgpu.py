@@ -105,17 +105,21 @@ def _layout_ops(interpret: bool):
             lambda shape, dim, layout: plgpu.broadcasted_iota(jnp.int32, shape, dim, layout=layout))
 
 
-def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
-            logits_ref, h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref,  # outputs (GMEM)
-            ring, bufs, sides, rows_s, vec_s, rows_o, ring_bar, free_bar, init_bar, side_bar,
-            *, rows, n_valid, kc, slots, wgs, interpret):
+def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
+    """refs: the inputs hxp, ha, hxn, w_all, vecs and the outputs logits, [h0,] h1, h2, dz1, dz2, dz0
+    (GMEM), then the scratch."""
+    n_out = 7 if store_h0 else 6
+    hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref = refs[:5]
+    logits_ref, *pair_refs = refs[5:5 + n_out]
+    h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref = pair_refs if store_h0 else [None, *pair_refs]
+    ring, bufs, sides, rows_s, vec_s, rows_o, ring_bar, free_bar, init_bar, side_bar = refs[5 + n_out:]
     load_smem, iota = _layout_ops(interpret)
     n_chunk = H // kc
     steps = 4 * n_chunk  # chunk loads per row; slots divides it, so a step's slot is the same every row
     c = lax.axis_index("cells")
     hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref = (r.at[c] for r in (hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref))
     logits_ref, h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref = (
-        r.at[c] for r in (logits_ref, h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref))
+        None if r is None else r.at[c] for r in (logits_ref, h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref))
     w = lax.axis_index("wg") if wgs > 1 else 0  # this warpgroup takes rows w, w + wgs, ...
     buf, side, row_s = bufs.at[w], sides.at[w], rows_o.at[w]
     row0 = lax.axis_index("programs") * rows
@@ -175,7 +179,8 @@ def _kernel(hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref,  # inputs (GMEM)
         plgpu.wait_smem_to_gmem(0, wait_read_only=True)  # its last store has read it
         buf[...] = value.astype(jnp.bfloat16)
         plgpu.commit_smem()
-        plgpu.copy_smem_to_gmem(buf, out_ref.at[pl.ds(row * JP, JP)])
+        if out_ref is not None:  # h0 is not stored when XLA recomputes it
+            plgpu.copy_smem_to_gmem(buf, out_ref.at[pl.ds(row * JP, JP)])
 
     @pl.loop(0, rows // wgs)
     def _row(i):
@@ -235,7 +240,7 @@ def require_gpu() -> None:
 
 
 def pair_grads(hxp, ha, hxn, w_all, vecs, n_valid: int, rows: int = 8, kc: int = 64, slots: int = 2,
-               wgs: int = 1, interpret: bool = False):
+               wgs: int = 1, interpret: bool = False, store_h0: bool = True):
     """hxp, ha (B, H) f32; hxn (JP, H) f32 (row 0 and padding zero; the kernel takes it in bfloat16); w_all (4, H, H) bf16 =
     [W1, W2, W2^T, W1^T]; vecs (3, H) f32 = [b1, b2, wout]. Returns the logits (B, JP) without
     the output bias (-inf past n_valid) and h0, h1, h2, dz1, dz2, dz0 as (B * JP, H) bf16, where
@@ -243,21 +248,25 @@ def pair_grads(hxp, ha, hxn, w_all, vecs, n_valid: int, rows: int = 8, kc: int =
     kernel over all the cells. kc: K-chunk of the streamed weights; slots: ring slots; wgs:
     warpgroups per program sharing the ring, one row each. interpret: run it in Mosaic GPU's
     interpret mode on the CPU (simulated SMEM, TMA, barriers and warpgroups, with its race
-    detector: tests; ~0.2 s a row)."""
+    detector: tests; ~0.2 s a row). store_h0=False: the kernel does not store h0 (one TMA store
+    fewer a row) and returns None in its place; `first_layer` recomputes it."""
     if not interpret:
         require_gpu()
     args = (hxp, ha, hxn.astype(jnp.bfloat16), w_all, vecs)
-    run = _cells(n_valid, rows, kc, slots, wgs, interpret)
-    return jax.tree_util.tree_map(lambda o: o[0], run(*(a[None] for a in args)))
+    run = _cells(n_valid, rows, kc, slots, wgs, interpret, store_h0)
+    out = [o[0] for o in run(*(a[None] for a in args))]
+    return tuple(out if store_h0 else [out[0], None, *out[1:]])
 
 
 @functools.lru_cache(maxsize=None)
-def _cells(n_valid: int, rows: int, kc: int, slots: int, wgs: int, interpret: bool = False):
-    """pair_grads over a leading cells axis; under vmap the vmapped axis folds into it."""
+def _cells(n_valid: int, rows: int, kc: int, slots: int, wgs: int, interpret: bool = False, store_h0: bool = True):
+    """pair_grads over a leading cells axis (its outputs without a None h0); under vmap the vmapped
+    axis folds into it."""
 
     @jax.custom_batching.custom_vmap
     def run(*args):
-        return _call(*args, n_valid=n_valid, rows=rows, kc=kc, slots=slots, wgs=wgs, interpret=interpret)
+        return _call(*args, n_valid=n_valid, rows=rows, kc=kc, slots=slots, wgs=wgs, interpret=interpret,
+                     store_h0=store_h0)
 
     @run.def_vmap
     def _rule(axis_size, in_batched, *args):
@@ -269,12 +278,12 @@ def _cells(n_valid: int, rows: int, kc: int, slots: int, wgs: int, interpret: bo
     return run
 
 
-def _call(hxp, ha, hxn, w_all, vecs, *, n_valid, rows, kc, slots, wgs, interpret):
+def _call(hxp, ha, hxn, w_all, vecs, *, n_valid, rows, kc, slots, wgs, interpret, store_h0):
     cells, batch = hxp.shape[:2]
     a_transforms = (plgpu.TilingTransform((8, kc)), plgpu.SwizzleTransform(2 * kc))  # A's K-slices are whole tiles
     bf = jnp.bfloat16
     pair = jax.ShapeDtypeStruct((cells, batch * JP, H), bf)
-    out_shape = [jax.ShapeDtypeStruct((cells, batch, JP), jnp.float32)] + [pair] * 6
+    out_shape = [jax.ShapeDtypeStruct((cells, batch, JP), jnp.float32)] + [pair] * (6 if store_h0 else 5)
     scratch = [
         plgpu.SMEM((slots, kc, H), bf, transforms=a_transforms),  # weight ring (swizzle as A)
         plgpu.SMEM((wgs, JP, H), bf, transforms=a_transforms),  # per warpgroup: the A operand / store staging
@@ -287,7 +296,8 @@ def _call(hxp, ha, hxn, w_all, vecs, *, n_valid, rows, kc, slots, wgs, interpret
         plgpu.Barrier(num_barriers=3),  # one-off loads
         plgpu.Barrier(num_barriers=wgs),  # per warpgroup: hxn in its side buffer
     ]
-    body = functools.partial(_kernel, rows=rows, n_valid=n_valid, kc=kc, slots=slots, wgs=wgs, interpret=interpret)
+    body = functools.partial(_kernel, rows=rows, n_valid=n_valid, kc=kc, slots=slots, wgs=wgs, interpret=interpret,
+                             store_h0=store_h0)
     threads = dict(num_threads=wgs, thread_name="wg") if wgs > 1 else {}
     return plgpu.kernel(body, out_type=out_shape, scratch_types=scratch, grid=(cells, batch // rows),
                         grid_names=("cells", "programs"), compiler_params=plgpu.CompilerParams(approx_math=True),
@@ -308,13 +318,24 @@ def races_found() -> bool:
     return gpu_callbacks._races is not None and gpu_callbacks._races.races_found
 
 
+def _z0(hxp, ha, hxn):
+    """(B, JP, H) f32: the first layer's pre-activation as the kernel forms it (hxn rounded to bfloat16)."""
+    first = (jnp.arange(JP) == 0)[None, :, None]
+    return jnp.where(first, hxp[:, None], hxn.astype(jnp.bfloat16).astype(jnp.float32)[None]) + ha[:, None]
+
+
+def first_layer(hxp, ha, hxn):
+    """h0 = silu(z0) as (B * JP, H) bf16, pair_grads' h0, from its inputs hxp, ha (B, H) and hxn (JP, H)."""
+    z0 = _z0(hxp, ha, hxn)
+    return (z0 * _sig(z0)).astype(jnp.bfloat16).reshape(-1, H)
+
+
 def reference(hxp, ha, hxn, w_all, vecs, n_valid: int):
     """pair_grads in plain jnp (the kernel's contract), same dtypes."""
     f32, bf = jnp.float32, jnp.bfloat16
     batch = hxp.shape[0]
-    first = (jnp.arange(JP) == 0)[None, :, None]
-    z0 = jnp.where(first, hxp[:, None], hxn.astype(bf).astype(f32)[None]) + ha[:, None]
-    h0 = (z0 * _sig(z0)).astype(bf)
+    z0 = _z0(hxp, ha, hxn)
+    h0 = first_layer(hxp, ha, hxn).reshape(batch, JP, H)
     mm = lambda a, w: jnp.einsum("bjk,kn->bjn", a, w, preferred_element_type=f32)  # noqa: E731
     z1 = mm(h0, w_all[0]) + vecs[0]
     s1 = _sig(z1)
