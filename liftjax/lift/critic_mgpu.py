@@ -67,7 +67,10 @@ registers. On an H100 it matches its jnp contract (within 5.1e-3 of each output'
 and is 3.8x slower: the kernel alone 0.474 ms per cell-step at 400 cells against this kernel's
 0.126 ms in the same call (critic_cluster_probe-gpu.json). Why is not measured (candidates: the
 row's four cluster-wide waits, warpgroup 0 computing h0 over the whole width alone, 1176 bytes of
-spills at 168 registers a thread). The second: fewer waits between the matmuls' chunks, with larger
+spills at 168 registers a thread). Not measured either: Tuning.store_h0=False, where the kernel keeps
+h0 on chip and XLA recomputes it from hxp, ha and hxn for dW1 (one TMA store fewer a row; 16 MB
+fewer a batch through HBM if XLA fuses the recompute into the reduction); it passes the CPU checks
+(interpret mode, CUDA lowering). The second: fewer waits between the matmuls' chunks, with larger
 chunks (SMEM cannot hold them today) or warpgroups out of phase (one's matmul under the other's
 maths, as FlashAttention-3 schedules them), which the shared ring forbids today; estimated, not built.
 """
