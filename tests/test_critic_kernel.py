@@ -154,6 +154,40 @@ def test_mgpu_kernel_matches_its_contract_in_interpret_mode(n_valid, wgs, store_
     _close([mask(got[0]), *got[1:]], [mask(want[0]), *want[1:]], "pair_grads", rtol=2 ** -7)
 
 
+@pytest.mark.parametrize("synchronised", [False, True])
+def test_interpret_mode_race_detector_sees_an_unsynchronised_write(synchronised):
+    """What `not critic_mgpu.races_found()` above is worth: in critic_mgpu's interpret mode, one
+    warpgroup writing shared memory that the other reads is a race without a barrier between
+    them, and none with one."""
+    from jax import lax
+    from jax.experimental import pallas as pl
+    from jax.experimental.pallas import mosaic_gpu as plgpu
+
+    def body(x_ref, o_ref, smem, bar):
+        w = lax.axis_index("wg")
+
+        @pl.when(w == 0)
+        def _():
+            smem[...] = x_ref[...] * 2.0
+            plgpu.commit_smem()
+            if synchronised:
+                plgpu.barrier_arrive(bar.at[0])
+
+        @pl.when(w == 1)
+        def _():
+            if synchronised:
+                plgpu.barrier_wait(bar.at[0])
+            o_ref[...] = smem[...] + 1.0
+
+    kernel = plgpu.kernel(body, out_type=jax.ShapeDtypeStruct((128,), jnp.float32),
+                          scratch_types=[plgpu.SMEM((128,), jnp.float32), plgpu.Barrier(num_barriers=1)],
+                          num_threads=2, thread_name="wg", interpret=critic_mgpu.interpret_params())
+    out = kernel(jnp.arange(128.0))
+    assert critic_mgpu.races_found() != synchronised
+    if synchronised:
+        np.testing.assert_array_equal(out, 2.0 * np.arange(128.0) + 1.0)
+
+
 @pytest.mark.parametrize("n_neg,tuning", [  # 20: fewer candidates than the kernel's tile (the smoke grid's)
     (50, losses.MGPU_TUNING), (20, dataclasses.replace(losses.MGPU_TUNING, store_h0=False))])
 def test_mgpu_path_matches_xla_in_interpret_mode(monkeypatch, n_neg, tuning):
