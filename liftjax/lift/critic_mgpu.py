@@ -103,7 +103,8 @@ def _layout_ops(interpret: bool):
     in a register layout. GPU interpret mode holds refs as plain arrays and registers without
     layouts, so there they are indexing and lax.broadcasted_iota."""
     if interpret:
-        return (lambda ref, idx, layout: ref[idx]), (lambda shape, dim, layout: lax.broadcasted_iota(jnp.int32, shape, dim))
+        return (lambda ref, idx, layout: ref[idx],
+                lambda shape, dim, layout: lax.broadcasted_iota(jnp.int32, shape, dim))
     return (lambda ref, idx, layout: plgpu.load(ref, idx, layout=layout),
             lambda shape, dim, layout: plgpu.broadcasted_iota(jnp.int32, shape, dim, layout=layout))
 
