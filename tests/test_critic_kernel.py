@@ -188,16 +188,23 @@ def test_interpret_mode_race_detector_sees_an_unsynchronised_write(synchronised)
         np.testing.assert_array_equal(out, 2.0 * np.arange(128.0) + 1.0)
 
 
-@pytest.mark.parametrize("n_neg,tuning", [  # 20: fewer candidates than the kernel's tile (the smoke grid's)
-    (50, losses.MGPU_TUNING), (20, dataclasses.replace(losses.MGPU_TUNING, store_h0=False))])
-def test_mgpu_path_matches_xla_in_interpret_mode(monkeypatch, n_neg, tuning):
+@pytest.mark.parametrize("n_neg,tuning,batch", [  # 20: fewer candidates than the kernel's tile (the smoke grid's)
+    (50, losses.MGPU_TUNING, "random"), (20, dataclasses.replace(losses.MGPU_TUNING, store_h0=False), "random"),
+    (50, losses.MGPU_TUNING, "real")])
+def test_mgpu_path_matches_xla_in_interpret_mode(monkeypatch, n_neg, tuning, batch):
     """critic_kernel: mgpu end to end (the kernel in interpret mode at the sweeps' tuning, and
-    XLA's reductions of its pair tensors; h0 also recomputed by XLA): loss and gradients as XLA's
-    float32 ones, to bf16 rounding."""
+    XLA's reductions of its pair tensors; h0 also recomputed by XLA), on random inputs and on 16
+    labelled rows of the pre-training set (the Myo Armband Dataset where it is beside the project,
+    else the synthetic stand-in): loss and gradients as XLA's float32 ones, to bf16 rounding."""
     monkeypatch.setattr(critic_mgpu, "pair_grads", functools.partial(critic_mgpu.pair_grads, interpret=True))
     hidden = (256, 256, 256)
     params = init_params(jax.random.PRNGKey(7), LossConfig(hidden=hidden, n_negatives=n_neg))["critic"]
-    x, a, xn = _inputs(8, 16, n_neg)
+    if batch == "real":
+        data = emg.load(MAD if MAD.is_dir() else None)
+        ps = pretraining_set.build(jax.random.PRNGKey(0), data, pretraining_set.default_split(data), n_augment=0)
+        x, a, xn = ps.normalizer(ps.train_x[:16]), ps.train_y[:16], ps.normalizer(ps.train_x[100:100 + n_neg])
+    else:
+        x, a, xn = _inputs(8, 16, n_neg)
     got = jax.value_and_grad(lambda p: critic_kernel.infonce(p, hidden, x, a, xn, jnp.bfloat16, tuning))(params)
     want = jax.value_and_grad(lambda p: -jnp.mean(jax.nn.log_softmax(
         critic_pair_logits(p, hidden, x, a, xn), -1)[:, 0]))(params)
