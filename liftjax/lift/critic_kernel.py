@@ -282,14 +282,14 @@ def mgpu_weights(ws, bs, wout):
     return jnp.stack([ws[0], ws[1], ws[1].T, ws[0].T]), jnp.stack([bs[0], bs[1], wout])
 
 
-def mgpu_reduce(n_valid, pair, first=None):
+def mgpu_reduce(n_valid, pair, inputs=None):
     """XLA's half of the Mosaic GPU path: from critic_mgpu.pair_grads' outputs (logits (B, JP) and
     the six (B * JP, H) bf16 pair tensors, h0 None if the kernel did not store it: then recomputed
-    from `first` = the kernel's (hxp, ha, hxn)), the per-row losses (B,) and the gradients of their
+    from `inputs` = the kernel's (hxp, ha, hxn)), the per-row losses (B,) and the gradients of their
     sum, as _fused_grads returns them."""
     logits, h0, h1, h2, dz1, dz2, dz0 = pair
     if h0 is None:
-        h0 = critic_mgpu.first_layer(*first)
+        h0 = critic_mgpu.first_layer(*inputs)
     batch, jp = logits.shape
     o = logits[:, :n_valid]
     losses = jax.nn.logsumexp(o, axis=1) - o[:, 0]
@@ -297,8 +297,8 @@ def mgpu_reduce(n_valid, pair, first=None):
     g = jnp.pad(jax.nn.softmax(o, axis=1), ((0, 0), (0, jp - n_valid))).at[:, 0].add(-1.0)
     dwout = jnp.einsum("bj,bjh->h", g, h2.reshape(*g.shape, -1), preferred_element_type=f32)
     dz0 = dz0.reshape(batch, jp, -1).astype(f32)
-    first = (jnp.arange(jp) == 0)[None, :, None]
-    grads = (dz0[:, 0], dz0.sum(1), jnp.where(first, 0.0, dz0).sum(0),
+    positive = (jnp.arange(jp) == 0)[None, :, None]
+    grads = (dz0[:, 0], dz0.sum(1), jnp.where(positive, 0.0, dz0).sum(0),
              (_pair_sum(h0, dz1, h0.dtype), _pair_sum(h1, dz2, h1.dtype)),
              (dz1.astype(f32).sum(0), dz2.astype(f32).sum(0)), dwout)
     return losses, grads
