@@ -6,6 +6,9 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+from jax import lax
+from jax.experimental import pallas as pl
+from jax.experimental.pallas import mosaic_gpu as plgpu
 import numpy as np
 import pytest
 
@@ -28,6 +31,14 @@ def _close(got, want, what, rtol=RTOL):
         scale = max(float(jnp.max(jnp.abs(w))), 1e-6)
         err = float(jnp.max(jnp.abs(jnp.asarray(g, jnp.float32) - jnp.asarray(w, jnp.float32)))) / scale
         assert err <= rtol, f"{what}{jax.tree_util.keystr(path)}: relative error {err:.2e}"
+
+
+@functools.lru_cache(maxsize=None)
+def _pretraining_set():
+    """The pre-training set without augmentation (the Myo Armband Dataset where it is beside the
+    project, else the synthetic stand-in), built once for the tests that take real batches."""
+    data = emg.load(MAD if MAD.is_dir() else None)
+    return pretraining_set.build(jax.random.PRNGKey(0), data, pretraining_set.default_split(data), n_augment=0)
 
 
 def _inputs(seed, b, n):
@@ -76,8 +87,7 @@ def test_vmap_over_cells_equals_separate_calls():
 def test_real_batch_pretraining_gradients_match_xla():
     """A labelled batch of the pre-training set (the Myo Armband Dataset where it is beside the
     project, else the synthetic stand-in) through the whole pre-training loss."""
-    data = emg.load(MAD if MAD.is_dir() else None)
-    ps = pretraining_set.build(jax.random.PRNGKey(0), data, pretraining_set.default_split(data), n_augment=0)
+    ps = _pretraining_set()
     x, y = ps.normalizer(ps.train_x[:64]), ps.train_y[:64]
     xn = ps.normalizer(ps.train_x[100:150])
     cfg = LossConfig(hidden=(32, 32, 32), n_negatives=50)
@@ -159,10 +169,6 @@ def test_interpret_mode_race_detector_sees_an_unsynchronised_write(synchronised)
     """What `not critic_mgpu.races_found()` above is worth: in critic_mgpu's interpret mode, one
     warpgroup writing shared memory that the other reads is a race without a barrier between
     them, and none with one."""
-    from jax import lax
-    from jax.experimental import pallas as pl
-    from jax.experimental.pallas import mosaic_gpu as plgpu
-
     def body(x_ref, o_ref, smem, bar):
         w = lax.axis_index("wg")
 
@@ -200,8 +206,7 @@ def test_mgpu_path_matches_xla_in_interpret_mode(monkeypatch, n_neg, tuning, bat
     hidden = (256, 256, 256)
     params = init_params(jax.random.PRNGKey(7), LossConfig(hidden=hidden, n_negatives=n_neg))["critic"]
     if batch == "real":
-        data = emg.load(MAD if MAD.is_dir() else None)
-        ps = pretraining_set.build(jax.random.PRNGKey(0), data, pretraining_set.default_split(data), n_augment=0)
+        ps = _pretraining_set()
         x, a, xn = ps.normalizer(ps.train_x[:16]), ps.train_y[:16], ps.normalizer(ps.train_x[100:100 + n_neg])
     else:
         x, a, xn = _inputs(8, 16, n_neg)
@@ -245,8 +250,6 @@ def test_knockouts_patch_the_kernel_and_it_still_lowers(monkeypatch, tmp_path):
     """benchmarks/critic_knockouts.py: a knock-out's calls are no-ops and every other plgpu name is
     plgpu's; the kernel traced under them lowers for CUDA on this CPU; a kernel revision loads from
     a file, and a missing one is named."""
-    from jax.experimental.pallas import mosaic_gpu as plgpu
-
     from benchmarks import critic_knockouts
 
     patched = critic_knockouts.knocked_out("nostore+nomma")
