@@ -55,8 +55,8 @@ class Tuning:
     warps per program. Mosaic GPU only: chunk, the K-chunk of the streamed weights; slots of the
     weight ring; warpgroups per program sharing the ring (2 is the faster on an H100: critic_mgpu);
     store_h0=False: XLA recomputes h0 = silu(z0) from the first layer's vectors for dW1 instead of the
-    kernel storing it (one pair tensor fewer through HBM if XLA fuses it into the reduction; not
-    measured yet)."""
+    kernel storing it (one TMA store fewer a row; on an H200 at 400 cells 0.165 ms per cell-step
+    against 0.156 with the store: critic_kernel_v7-h0xla-gpu.json)."""
 
     rows: int = 8
     block: int = 64

@@ -67,12 +67,18 @@ registers. On an H100 it matches its jnp contract (within 5.1e-3 of each output'
 and is 3.8x slower: the kernel alone 0.474 ms per cell-step at 400 cells against this kernel's
 0.126 ms in the same call (critic_cluster_probe-gpu.json). Why is not measured (candidates: the
 row's four cluster-wide waits, warpgroup 0 computing h0 over the whole width alone, 1176 bytes of
-spills at 168 registers a thread). Not measured either: Tuning.store_h0=False, where the kernel keeps
-h0 on chip and XLA recomputes it from hxp, ha and hxn for dW1 (one TMA store fewer a row; 16 MB
-fewer a batch through HBM if XLA fuses the recompute into the reduction); it passes the CPU checks
-(interpret mode, CUDA lowering). The second: fewer waits between the matmuls' chunks, with larger
-chunks (SMEM cannot hold them today) or warpgroups out of phase (one's matmul under the other's
-maths, as FlashAttention-3 schedules them), which the shared ring forbids today; estimated, not built.
+spills at 168 registers a thread). Two smaller cuts of the pair tensors' traffic are slower too,
+on an H200 at 400 cells, each beside this kernel in the same call, with the gradients' agreement
+unchanged (0.72% of XLA f32). Tuning.store_h0=False (the kernel keeps h0 on chip; XLA recomputes it
+from hxp, ha and hxn for dW1): 0.165 ms per cell-step against 0.156 (critic_kernel_v7-h0xla-gpu.json;
+how it splits between kernel and XLA is not measured). Branch mgpu-v7-sums (not merged): per row,
+wgmmas of the staged tile's transpose with a ones column sum g * h2, dz2 and dz1 over the
+candidates, so h2 is not stored and XLA reads three pair tensors fewer: 0.198 ms against 0.159
+(0.208 with store_h0=False too; critic_kernel_v7-gpu.json); its 12 extra m64n64k64 wgmmas a row,
+each waited for, cost more than the traffic saved (inferred, not knocked out). The second way
+to the target: fewer waits between the matmuls' chunks, with larger chunks (SMEM cannot hold them
+today) or warpgroups out of phase (one's matmul under the other's maths, as FlashAttention-3
+schedules them), which the shared ring forbids today; estimated, not built.
 """
 
 from __future__ import annotations
