@@ -23,6 +23,7 @@ import argparse
 import dataclasses
 import functools
 import importlib.util
+import inspect
 import itertools
 import json
 import sys
@@ -51,7 +52,8 @@ def knocked_out(spec: str) -> types.SimpleNamespace:
 
 
 def kernel_module(source: str):
-    """The installed critic_mgpu, or a revision of it loaded from a file."""
+    """The installed critic_mgpu, or a revision of it loaded from a file (one older than
+    Tuning.store_h0, whose kernel always stores h0, takes store_h0=True as well)."""
     if source == "installed":
         return critic_mgpu
     path = Path(source)
@@ -60,6 +62,14 @@ def kernel_module(source: str):
     spec = importlib.util.spec_from_file_location(f"critic_mgpu_{path.stem}", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
+    if "store_h0" not in inspect.signature(module.pair_grads).parameters:
+        stores_h0 = module.pair_grads
+
+        def pair_grads(*args, store_h0=True, **kwargs):
+            if not store_h0:
+                raise SystemExit(f"critic_knockouts: kernel file {source} predates store_h0=False")
+            return stores_h0(*args, **kwargs)
+        module.pair_grads = pair_grads
     return module
 
 

@@ -249,7 +249,7 @@ def _lower_mgpu(tuning):
 def test_knockouts_patch_the_kernel_and_it_still_lowers(monkeypatch, tmp_path):
     """benchmarks/critic_knockouts.py: a knock-out's calls are no-ops and every other plgpu name is
     plgpu's; the kernel traced under them lowers for CUDA on this CPU; a kernel revision loads from
-    a file, and a missing one is named."""
+    a file (one older than store_h0 takes store_h0=True), and a missing one is named."""
     from benchmarks import critic_knockouts
 
     patched = critic_knockouts.knocked_out("nostore+nomma")
@@ -266,3 +266,9 @@ def test_knockouts_patch_the_kernel_and_it_still_lowers(monkeypatch, tmp_path):
     assert revision is not critic_mgpu and revision.JP == critic_mgpu.JP
     with pytest.raises(SystemExit, match="no kernel file"):
         critic_knockouts.kernel_module(str(tmp_path / "absent.py"))
+    older = tmp_path / "older.py"  # a revision whose pair_grads predates store_h0
+    older.write_text("def pair_grads(x, n_valid, rows=8):\n    return x, n_valid, rows\n")
+    revision = critic_knockouts.kernel_module(str(older))
+    assert revision.pair_grads(1, 2, rows=4, store_h0=True) == (1, 2, 4)
+    with pytest.raises(SystemExit, match="predates store_h0"):
+        revision.pair_grads(1, 2, store_h0=False)

@@ -269,11 +269,9 @@ def _mgpu_grads(n_valid, tuning, hxp, ha, hxn, ws, bs, wout):
 
 
 def mgpu_pairs(n_valid, tuning: Tuning, hxp, ha, hxn, w_all, vecs):
-    """critic_mgpu.pair_grads with the tuning's rows, chunk, slots, warpgroups and store_h0 (passed
-    only when False: kernel revisions older than it, which critic_knockouts --kernels loads, lack it)."""
-    h0 = {} if tuning.store_h0 else {"store_h0": False}
+    """critic_mgpu.pair_grads with the tuning's rows, chunk, slots, warpgroups and store_h0."""
     return critic_mgpu.pair_grads(hxp, ha, hxn, w_all, vecs, n_valid, rows=tuning.rows, kc=tuning.chunk,
-                                  slots=tuning.slots, wgs=tuning.warpgroups, **h0)
+                                  slots=tuning.slots, wgs=tuning.warpgroups, store_h0=tuning.store_h0)
 
 
 def mgpu_weights(ws, bs, wout):
