@@ -109,6 +109,18 @@ def test_feature_export_is_a_valid_data_path(tmp_path):
     programs.validate(config.resolve({"data": str(path)}))  # no error: the sweep would run on it
 
 
+def test_data_export_makes_its_folder_and_names_an_unwritable_path(tmp_path, capsys):
+    from liftjax import emg
+
+    src = emg.dataset.export(emg.load(None), tmp_path / "src.npz")
+    out = tmp_path / "new" / "dir" / "features.npz"
+    assert main(["data", "export", "--data", str(src), "--out", str(out)]) == 0 and out.is_file()
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    assert main(["data", "export", "--data", str(src), "--out", str(blocker / "x.npz")]) != 0
+    assert str(blocker / "x.npz") in capsys.readouterr().err and blocker.read_text() == "not a folder"
+
+
 def test_dry_run_json_splits_programs(tiny, capsys):
     assert main(["sweep", str(tiny), "--dry-run", "--json"]) == 0
     plan = json.loads(capsys.readouterr().out)

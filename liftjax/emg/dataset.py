@@ -159,14 +159,20 @@ def load(root: str | Path, people: list[str] | None = None) -> EMGData:
 
 
 def export(data: EMGData, path: str | Path) -> Path:
-    """Saves the MAV features and labels of every person to one .npz (about 1 MB for the MAD)."""
-    path = Path(path)
+    """Saves the MAV features and labels of every person to one .npz (about 1 MB for the MAD).
+
+    Creates path's folder if missing; fails (UserError naming the path) if it cannot be written."""
+    path = Path(path).expanduser()
     names = list(data.people)
-    np.savez_compressed(
-        path, names=np.array(names), source=np.array(data.source), synthetic=np.array(data.synthetic),
-        lengths=np.array([len(data.people[n].labels) for n in names]),
-        features=np.concatenate([data.people[n].features for n in names]),
-        labels=np.concatenate([data.people[n].labels for n in names]))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(
+            path, names=np.array(names), source=np.array(data.source), synthetic=np.array(data.synthetic),
+            lengths=np.array([len(data.people[n].labels) for n in names]),
+            features=np.concatenate([data.people[n].features for n in names]),
+            labels=np.concatenate([data.people[n].labels for n in names]))
+    except OSError as e:
+        raise UserError(f"cannot write the EMG feature export {path}: {e.strerror or e}") from e
     return path
 
 
