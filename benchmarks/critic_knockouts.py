@@ -9,7 +9,9 @@ kernel module's `plgpu` while it traces, so any revision of the kernel can be ta
 switches in it:
 
 - nostore: no TMA stores (copy_smem_to_gmem): the pair tensors and the logits stay on chip;
-- nomma: no wgmma and no waits on it: the weight ring still streams, the accumulators stay zero.
+- nomma: no wgmma and no waits on it: the weight ring still streams, the accumulators stay zero;
+- nosig: the kernel module's sigmoid `_sig` is the constant 1/2 (no tanh; the SiLUs' other
+  multiply-adds stay), so nostore+nosig leaves mostly the matmuls.
 
 A knocked-out kernel's outputs are wrong; each row gives its error against critic_mgpu.reference
 (the whole kernel's error says it is right). --kernels times other revisions of
@@ -39,7 +41,12 @@ from benchmarks import common, critic_split  # noqa: E402
 from benchmarks.critic_kernel import N_NEG, cell_data, max_rel_error  # noqa: E402
 from liftjax.lift import critic_kernel, critic_mgpu  # noqa: E402
 
-KNOCKOUTS = {"nostore": ("copy_smem_to_gmem",), "nomma": ("wgmma", "wgmma_wait")}
+KNOCKOUTS = {"nostore": ("copy_smem_to_gmem",), "nomma": ("wgmma", "wgmma_wait"), "nosig": ()}  # plgpu names
+
+
+def sigmoid(spec: str, original):
+    """The kernel module's `_sig` under a knock-out spec: the constant 1/2 with nosig, else original."""
+    return (lambda z: jnp.full_like(z, 0.5)) if "nosig" in spec.split("+") else original
 
 
 def knocked_out(spec: str) -> types.SimpleNamespace:
@@ -104,6 +111,7 @@ def main() -> None:
     except ValueError as e:
         raise SystemExit(f"critic_knockouts: {e}") from None
     modules = {source: kernel_module(source) for source in args.kernels}
+    sigmoids = {source: module._sig for source, module in modules.items()}
     data = jax.vmap(cell_data)(jax.random.split(jax.random.PRNGKey(1), args.cells))
     inputs = jax.block_until_ready(jax.jit(jax.vmap(critic_split.prepared))(*data))
     first_two = lambda tree: jax.tree_util.tree_map(lambda t: t[:2], tree)  # noqa: E731  (checked cells)
@@ -114,7 +122,7 @@ def main() -> None:
         for source, module in modules.items():
             critic_kernel.critic_mgpu = module  # critic_kernel.mgpu_pairs calls module.pair_grads
             for tune, spec in itertools.product(args.tunings, args.knockouts):
-                module.plgpu = knocked_out(spec)
+                module.plgpu, module._sig = knocked_out(spec), sigmoid(spec, sigmoids[source])
                 module._cells.cache_clear()  # the kernel traces again under the patched calls
                 fn = jax.jit(jax.vmap(functools.partial(critic_split.kernel, tuning=tune)))
                 first, best = common.timed(fn, inputs, repeats=args.repeats)
@@ -127,8 +135,8 @@ def main() -> None:
                 common.write("critic_knockouts", payload, args.tag)
     finally:
         critic_kernel.critic_mgpu = critic_mgpu
-        for module in modules.values():
-            module.plgpu = plgpu
+        for source, module in modules.items():
+            module.plgpu, module._sig = plgpu, sigmoids[source]
             module._cells.cache_clear()
 
 

@@ -248,7 +248,7 @@ def _lower_mgpu(tuning):
 
 def test_knockouts_patch_the_kernel_and_it_still_lowers(monkeypatch, tmp_path):
     """benchmarks/critic_knockouts.py: a knock-out's calls are no-ops and every other plgpu name is
-    plgpu's; the kernel traced under them lowers for CUDA on this CPU; a kernel revision loads from
+    plgpu's, and nosig makes the sigmoid 1/2; the kernel traced under them lowers for CUDA on this CPU; a kernel revision loads from
     a file (one older than store_h0 takes store_h0=True), and a missing one is named."""
     from benchmarks import critic_knockouts
 
@@ -256,7 +256,11 @@ def test_knockouts_patch_the_kernel_and_it_still_lowers(monkeypatch, tmp_path):
     assert patched.copy_smem_to_gmem(None, None) is None and patched.wgmma(None, None, None) is None
     assert patched.copy_gmem_to_smem is plgpu.copy_gmem_to_smem
     assert critic_knockouts.knocked_out("none").wgmma is plgpu.wgmma
+    assert critic_knockouts.sigmoid("nostore", critic_mgpu._sig) is critic_mgpu._sig
+    half = critic_knockouts.sigmoid("nostore+nosig", critic_mgpu._sig)
+    np.testing.assert_array_equal(half(jnp.arange(3.0)), 0.5)
     monkeypatch.setattr(critic_mgpu, "plgpu", patched)
+    monkeypatch.setattr(critic_mgpu, "_sig", half)
     critic_mgpu._cells.cache_clear()
     try:
         _lower_mgpu((8, 64, 2, 2))
