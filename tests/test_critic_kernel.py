@@ -248,8 +248,9 @@ def _lower_mgpu(tuning):
 
 def test_knockouts_patch_the_kernel_and_it_still_lowers(monkeypatch, tmp_path):
     """benchmarks/critic_knockouts.py: a knock-out's calls are no-ops and every other plgpu name is
-    plgpu's, and nosig makes the sigmoid 1/2; the kernel traced under them lowers for CUDA on this CPU; a kernel revision loads from
-    a file (one older than store_h0 takes store_h0=True), and a missing one is named."""
+    plgpu's, and nosig makes the sigmoid 1/2; the kernel traced under them lowers for CUDA on this
+    CPU; a kernel revision loads from a file (one older than store_h0 takes store_h0=True), and a
+    missing one is named."""
     from benchmarks import critic_knockouts
 
     patched = critic_knockouts.knocked_out("nostore+nomma")
