@@ -88,7 +88,10 @@ benchmarks/revisions/v8-schedules.patch; docs/results.md has the tables):
   (critic_kernel_v8-producer-gpu.json).
 Knocked out (critic_knockouts_v8-gpu.json, H100), the matmuls add 0.055 ms to the pipelined
 kernel without stores and 0.042 ms to this one; how much either overlaps maths and matmuls, and
-what holds them apart, is not measured.
+what holds them apart, is not measured. The sigmoid as the constant 1/2 (critic_knockouts_v8-nosig-gpu.json,
+H200): 0.060 ms against 0.115, 0.042 against 0.064 without stores, while without the matmuls it
+costs 0.003 ms. So the SiLUs' maths cost where the 128-register accumulator is live (spills,
+inferred), and that register budget is the next lever.
 """
 
 from __future__ import annotations
