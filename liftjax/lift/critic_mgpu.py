@@ -105,6 +105,7 @@ from jax.experimental import pallas as pl
 from jax.experimental.pallas import mosaic_gpu as plgpu
 
 JP, H = 64, 256  # candidates per row, width
+PIECE = 64  # columns of a row's tile that the kernel's maths take at a time
 
 
 def _sig(z):
@@ -169,13 +170,16 @@ def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
     def cand(layout):  # (JP,) candidate index
         return iota((JP,), 0, layout)
 
-    def vec(ref, idx):  # an (H,) vector of SMEM, broadcast over the candidates
-        return lax.broadcast_in_dim(load_smem(ref, idx, wg.reduce(0)), (JP, H), [1])
+    def piece(n):  # columns n of a row's tile, the maths' unit
+        return pl.ds(n * PIECE, PIECE)
 
-    def z0(r):  # first-layer pre-activation, with hxn in `side`: candidate 0 is the row's positive (hxn's row 0 is zero)
-        first = lax.broadcast_in_dim(cand(wg.reduce(1)), (JP, H), [0]) == 0
-        hxn = load_smem(side, (), wg).astype(jnp.float32)
-        return hxn + jnp.where(first, vec(rows_s, (0, r)), 0.0) + vec(rows_s, (1, r))
+    def vec(ref, idx, n):  # columns n of an (H,) vector of SMEM, broadcast over the candidates
+        return lax.broadcast_in_dim(load_smem(ref, (*idx, piece(n)), wg.reduce(0)), (JP, PIECE), [1])
+
+    def z0(r, n):  # columns n of the first-layer pre-activation, with hxn in `side`: candidate 0 is the row's positive
+        first = lax.broadcast_in_dim(cand(wg.reduce(1)), (JP, PIECE), [0]) == 0  # (hxn's row 0 is zero)
+        hxn = load_smem(side, (slice(None), piece(n)), wg).astype(jnp.float32)
+        return hxn + jnp.where(first, vec(rows_s, (0, r), n), 0.0) + vec(rows_s, (1, r), n)
 
     def matmul(pass_idx, more_rows):
         """acc (JP, H) f32 = buf @ matrix pass_idx. Each slot is refilled `slots` steps ahead once every
@@ -198,27 +202,47 @@ def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
             return acc_ref[...]
         return pl.run_scoped(body, plgpu.ACC((JP, H), jnp.float32))
 
-    def stage(value, out_ref, row):  # the warpgroup's SMEM buffer: the wgmma A operand and a TMA store's source
+    def stage(part, out_ref, row):
+        """The warpgroup's SMEM buffer (the wgmma A operand and a TMA store's source) = [part(n) for each
+        column piece n]: the maths go a (JP, PIECE) piece at a time, so few of their values are live
+        beside the (JP, H) accumulator."""
         plgpu.wait_smem_to_gmem(0, wait_read_only=True)  # its last store has read it
-        buf[...] = value.astype(jnp.bfloat16)
+        for n in range(H // PIECE):
+            buf[:, piece(n)] = part(n).astype(jnp.bfloat16)
         plgpu.commit_smem()
         if out_ref is not None:  # h0 is not stored when XLA recomputes it
             plgpu.copy_smem_to_gmem(buf, out_ref.at[pl.ds(row * JP, JP)])
+
+    def cols(value, n):  # columns n of a (JP, H) value
+        return value[:, n * PIECE:(n + 1) * PIECE]
 
     @pl.loop(0, rows // wgs)
     def _row(i):
         r = i * wgs + w
         row, more = row0 + r, i + 1 < rows // wgs
-        zin = z0(r)
-        stage(zin * _sig(zin), h0_ref, row)
-        z1 = matmul(0, more) + vec(vec_s, 0)
-        s = _sig(z1)
-        side[...] = _slope(z1, s).astype(jnp.bfloat16)  # silu'(z1) waits in `side` for the backward, out of the registers
-        stage(z1 * s, h1_ref, row)
-        z2 = matmul(1, more) + vec(vec_s, 1)
-        h2 = z2 * _sig(z2)
-        stage(h2, h2_ref, row)
-        o = jnp.where(cand(wg.reduce(1)) < n_valid, jnp.sum(h2 * vec(vec_s, 2), axis=1), -jnp.inf)
+
+        def silu0(n):
+            zin = z0(r, n)
+            return zin * _sig(zin)
+        stage(silu0, h0_ref, row)
+        z1 = matmul(0, more)
+
+        def layer1(n):
+            z = cols(z1, n) + vec(vec_s, (0,), n)
+            s = _sig(z)
+            side[:, piece(n)] = _slope(z, s).astype(jnp.bfloat16)  # silu'(z1) waits in `side` for the backward
+            return z * s
+        stage(layer1, h1_ref, row)
+        z2 = matmul(1, more)
+        o_parts = []
+
+        def layer2(n):
+            z = cols(z2, n) + vec(vec_s, (1,), n)
+            h2 = z * _sig(z)
+            o_parts.append(jnp.sum(h2 * vec(vec_s, (2,), n), axis=1))
+            return h2
+        stage(layer2, h2_ref, row)
+        o = jnp.where(cand(wg.reduce(1)) < n_valid, functools.reduce(jnp.add, o_parts), -jnp.inf)
         # the softmax over the row's candidates: through SMEM into a layout that spans them within each warp
         row_s[...] = o
         plgpu.commit_smem()  # the warpgroup's writes are visible to its threads and to the TMA store
@@ -226,19 +250,25 @@ def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
         m = jnp.max(oc)
         total = jnp.sum(jnp.exp(oc - m))
         plgpu.copy_smem_to_gmem(row_s, logits_ref.at[row])
-        g = jnp.exp(o - m) / total - jnp.where(cand(wg.reduce(1)) == 0, 1.0, 0.0)
-        s = _sig(z2)
-        stage(lax.broadcast_in_dim(g, (JP, H), [0]) * vec(vec_s, 2) * _slope(z2, s), dz2_ref, row)
+        g = lax.broadcast_in_dim(jnp.exp(o - m) / total - jnp.where(cand(wg.reduce(1)) == 0, 1.0, 0.0),
+                                 (JP, PIECE), [0])
+
+        def grad2(n):
+            z = cols(z2, n) + vec(vec_s, (1,), n)
+            return g * vec(vec_s, (2,), n) * _slope(z, _sig(z))
+        stage(grad2, dz2_ref, row)
         dh1 = matmul(2, more)
         slope1 = load_smem(side, (), wg)  # each thread reads the elements it wrote
         plgpu.commit_smem()  # every thread has read silu'(z1) before the copy below overwrites it
         plgpu.copy_gmem_to_smem(hxn_ref, side, side_bar.at[w])  # hxn again, for dz0 and the next row; under dh0's matmul
-        stage(dh1 * slope1.astype(jnp.float32), dz1_ref, row)
+        stage(lambda n: cols(dh1, n) * cols(slope1, n).astype(jnp.float32), dz1_ref, row)
         dh0 = matmul(3, more)
         plgpu.barrier_wait(side_bar.at[w])
-        zin = z0(r)
-        s = _sig(zin)
-        stage(dh0 * _slope(zin, s), dz0_ref, row)
+
+        def grad0(n):
+            zin = z0(r, n)
+            return cols(dh0, n) * _slope(zin, _sig(zin))
+        stage(grad0, dz0_ref, row)
 
     if wgs > 1:
         @pl.when(w == 0)
