@@ -258,10 +258,10 @@ def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
             return g * vec(vec_s, (2,), n) * _slope(z, _sig(z))
         stage(grad2, dz2_ref, row)
         dh1 = matmul(2, more)
-        # each thread reads the silu'(z1) elements it wrote, a piece at a time
-        stage(lambda n: cols(dh1, n) * load_smem(side, (slice(None), piece(n)), wg).astype(jnp.float32), dz1_ref, row)
+        slope1 = load_smem(side, (), wg)  # each thread reads the elements it wrote
         plgpu.commit_smem()  # every thread has read silu'(z1) before the copy below overwrites it
         plgpu.copy_gmem_to_smem(hxn_ref, side, side_bar.at[w])  # hxn again, for dz0 and the next row; under dh0's matmul
+        stage(lambda n: cols(dh1, n) * cols(slope1, n).astype(jnp.float32), dz1_ref, row)
         dh0 = matmul(3, more)
         plgpu.barrier_wait(side_bar.at[w])
 
