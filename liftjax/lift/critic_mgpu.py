@@ -21,9 +21,16 @@ Off the GPU, `pair_grads(..., interpret=True)` runs the same kernel in Mosaic GP
 on): tests/test_critic_kernel.py checks it there against `reference`, and the whole mgpu path
 against XLA. The production path refuses to run it off the GPU (`require_gpu`).
 
-Measured on one H100 at 400 cells (benchmarks/critic_kernel.py, critic_kernel_v6-gpu.json), per
-cell-step with wgs=2: 0.178 ms against XLA bf16's 0.269 ms (1.51x), 0.185 against 0.269 ms at 64
-cells; 0.535 against 0.461 ms at one cell, whose 256 rows are 32 programs, a quarter of the SMs
+The row's maths go through its (JP, H) tile a (JP, PIECE) piece at a time, so few of their values
+are live beside the 128-register accumulator (ptxas: 164 bytes of spill stores, from 1176 when the
+maths took the whole tile). Measured on one H100 (critic_kernel_v9-gpu.json), per cell-step with
+wgs=2: 0.163 ms against XLA bf16's 0.266 ms (1.63x) at 400 cells, 0.162 against 0.268 at 64. The
+revision before the pieces ran on the same machine right after (critic_kernel_v9-main-side-gpu.json):
+0.180 and 0.184 ms. The kernel alone, both in one process (critic_knockouts_v9-gpu.json): 0.107 ms
+against 0.126. The figures below are for revisions before the pieces.
+
+That revision on one H100 at 400 cells (critic_kernel_v6-gpu.json): 0.178 ms against XLA bf16's
+0.269 ms (1.51x), 0.185 against 0.269 ms at 64 cells; 0.535 against 0.461 ms at one cell, whose 256 rows are 32 programs, a quarter of the SMs
 (critic_kernel_v6-one-cell-gpu.json); gradients within 0.72% of XLA float32 (XLA bf16: 1.22%), the
 loss within 1.2e-5. The previous revision (silu'(z1) parked in dz1's rows in HBM, a TMA store and a
 TMA load; hxn float32 in SMEM), run after it on the same machine
@@ -89,9 +96,11 @@ benchmarks/revisions/v8-schedules.patch; docs/results.md has the tables):
 Knocked out (critic_knockouts_v8-gpu.json, H100), the matmuls add 0.055 ms to the pipelined
 kernel without stores and 0.042 ms to this one; how much either overlaps maths and matmuls, and
 what holds them apart, is not measured. The sigmoid as the constant 1/2 (critic_knockouts_v8-nosig-gpu.json,
-H200): 0.060 ms against 0.115, 0.042 against 0.064 without stores, while without the matmuls it
-costs 0.003 ms. So the SiLUs' maths cost where the 128-register accumulator is live (spills,
-inferred), and that register budget is the next lever.
+H200, before the pieces): 0.060 ms against 0.115, 0.042 against 0.064 without stores, while
+without the matmuls it costs 0.003 ms. So the SiLUs' maths cost most where the 128-register
+accumulator is live. The pieces took back 0.019 ms of that on an H100 (critic_knockouts_v9-gpu.json:
+0.107 ms; 0.064 with the constant sigmoid). The register budget beside the accumulator is still the
+lever in sight: a smaller accumulator, or fewer live values.
 """
 
 from __future__ import annotations
