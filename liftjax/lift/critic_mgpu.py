@@ -30,12 +30,13 @@ revision before the pieces ran on the same machine right after (critic_kernel_v9
 against 0.126. The figures below are for revisions before the pieces.
 
 That revision on one H100 at 400 cells (critic_kernel_v6-gpu.json): 0.178 ms against XLA bf16's
-0.269 ms (1.51x), 0.185 against 0.269 ms at 64 cells; 0.535 against 0.461 ms at one cell, whose
-256 rows are 32 programs, a quarter of the SMs (critic_kernel_v6-one-cell-gpu.json); gradients
-within 0.72% of XLA float32 (XLA bf16: 1.22%), the loss within 1.2e-5. The previous revision (silu'(z1) parked in dz1's rows in HBM, a TMA store and a
-TMA load; hxn float32 in SMEM), run after it on the same machine
-(critic_kernel_v6-main-side-gpu.json): 0.195 ms at 400 cells (1.37x), 0.199 at 64. The smoke grid
-over 64 cells: grid mean within 0.0024 +- 0.0015 of XLA float32 (smoke_agreement_v6-gpu.json).
+0.269 ms (1.51x), 0.185 against 0.269 ms at 64 cells; 0.535 against 0.461 ms at one cell, whose 256
+rows are 32 programs, a quarter of the SMs (critic_kernel_v6-one-cell-gpu.json); gradients within
+0.72% of XLA float32 (XLA bf16: 1.22%), the loss within 1.2e-5. The previous revision (silu'(z1)
+parked in dz1's rows in HBM, a TMA store and a TMA load; hxn float32 in SMEM), run after it on the
+same machine (critic_kernel_v6-main-side-gpu.json): 0.195 ms at 400 cells (1.37x), 0.199 at 64. The
+smoke grid over 64 cells: grid mean within 0.0024 +- 0.0015 of XLA float32
+(smoke_agreement_v6-gpu.json).
 
 Where the time goes, same H100, 400 cells. The path (benchmarks/critic_split.py,
 critic_split_v6-gpu.json): 0.185 ms, of which the kernel 0.127 and XLA's reductions of the pair
