@@ -118,7 +118,9 @@ def test_data_export_makes_its_folder_and_names_an_unwritable_path(tmp_path, cap
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
     assert main(["data", "export", "--data", str(src), "--out", str(blocker / "x.npz")]) != 0
-    assert str(blocker / "x.npz") in capsys.readouterr().err and blocker.read_text() == "not a folder"
+    err = capsys.readouterr().err
+    assert str(blocker / "x.npz") in err and f"{blocker} is not a folder" in err
+    assert blocker.read_text() == "not a folder"
 
 
 def test_dry_run_json_splits_programs(tiny, capsys):

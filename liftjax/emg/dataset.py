@@ -172,7 +172,9 @@ def export(data: EMGData, path: str | Path) -> Path:
             features=np.concatenate([data.people[n].features for n in names]),
             labels=np.concatenate([data.people[n].labels for n in names]))
     except OSError as e:
-        raise UserError(f"cannot write the EMG feature export {path}: {e.strerror or e}") from e
+        blocker = next((p for p in path.parents if p.exists()), None)
+        reason = f"{blocker} is not a folder" if blocker is not None and not blocker.is_dir() else e.strerror or e
+        raise UserError(f"cannot write the EMG feature export {path}: {reason}") from e
     return path
 
 
