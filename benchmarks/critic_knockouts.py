@@ -45,8 +45,18 @@ KNOCKOUTS = {"nostore": ("copy_smem_to_gmem",), "nomma": ("wgmma", "wgmma_wait")
 
 
 def sigmoid(spec: str, original):
-    """The kernel module's `_sig` under a knock-out spec: the constant 1/2 with nosig, else original."""
+    """The kernel module's `_sig` under a knock-out spec: the constant 1/2 with nosig, else original
+    (None for a revision without `_sig`, which takes no nosig: `sigmoids`)."""
     return (lambda z: jnp.full_like(z, 0.5)) if "nosig" in spec.split("+") else original
+
+
+def sigmoids(modules: dict, knockouts: list[str]) -> dict:
+    """Each kernel module's own `_sig` (None where a revision has none), refusing nosig for those."""
+    sigs = {source: getattr(module, "_sig", None) for source, module in modules.items()}
+    lacking = [source for source, sig in sigs.items() if sig is None]
+    if lacking and any("nosig" in spec.split("+") for spec in knockouts):
+        raise SystemExit(f"critic_knockouts: kernel file {lacking[0]} has no _sig for nosig to knock out")
+    return sigs
 
 
 def knocked_out(spec: str) -> types.SimpleNamespace:
@@ -111,7 +121,7 @@ def main() -> None:
     except ValueError as e:
         raise SystemExit(f"critic_knockouts: {e}") from None
     modules = {source: kernel_module(source) for source in args.kernels}
-    sigmoids = {source: module._sig for source, module in modules.items()}
+    sigs = sigmoids(modules, args.knockouts)
     data = jax.vmap(cell_data)(jax.random.split(jax.random.PRNGKey(1), args.cells))
     inputs = jax.block_until_ready(jax.jit(jax.vmap(critic_split.prepared))(*data))
     first_two = lambda tree: jax.tree_util.tree_map(lambda t: t[:2], tree)  # noqa: E731  (checked cells)
@@ -122,7 +132,9 @@ def main() -> None:
         for source, module in modules.items():
             critic_kernel.critic_mgpu = module  # critic_kernel.mgpu_pairs calls module.pair_grads
             for tune, spec in itertools.product(args.tunings, args.knockouts):
-                module.plgpu, module._sig = knocked_out(spec), sigmoid(spec, sigmoids[source])
+                module.plgpu = knocked_out(spec)
+                if sigs[source] is not None:
+                    module._sig = sigmoid(spec, sigs[source])
                 module._cells.cache_clear()  # the kernel traces again under the patched calls
                 fn = jax.jit(jax.vmap(functools.partial(critic_split.kernel, tuning=tune)))
                 first, best = common.timed(fn, inputs, repeats=args.repeats)
@@ -136,7 +148,9 @@ def main() -> None:
     finally:
         critic_kernel.critic_mgpu = critic_mgpu
         for source, module in modules.items():
-            module.plgpu, module._sig = plgpu, sigmoids[source]
+            module.plgpu = plgpu
+            if sigs[source] is not None:
+                module._sig = sigs[source]
             module._cells.cache_clear()
 
 

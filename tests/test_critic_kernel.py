@@ -249,8 +249,8 @@ def _lower_mgpu(tuning):
 def test_knockouts_patch_the_kernel_and_it_still_lowers(monkeypatch, tmp_path):
     """benchmarks/critic_knockouts.py: a knock-out's calls are no-ops and every other plgpu name is
     plgpu's, and nosig makes the sigmoid 1/2; the kernel traced under them lowers for CUDA on this
-    CPU; a kernel revision loads from a file (one older than store_h0 takes store_h0=True), and a
-    missing one is named."""
+    CPU; a kernel revision loads from a file (one older than store_h0 takes store_h0=True; one
+    without `_sig` refuses nosig), and a missing one is named."""
     from benchmarks import critic_knockouts
 
     patched = critic_knockouts.knocked_out("nostore+nomma")
@@ -277,3 +277,6 @@ def test_knockouts_patch_the_kernel_and_it_still_lowers(monkeypatch, tmp_path):
     assert revision.pair_grads(1, 2, rows=4, store_h0=True) == (1, 2, 4)
     with pytest.raises(SystemExit, match="predates store_h0"):
         revision.pair_grads(1, 2, store_h0=False)
+    assert critic_knockouts.sigmoids({"older": revision}, ["none", "nostore"]) == {"older": None}
+    with pytest.raises(SystemExit, match="older has no _sig"):
+        critic_knockouts.sigmoids({"older": revision}, ["nostore+nosig"])

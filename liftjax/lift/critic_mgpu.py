@@ -86,22 +86,22 @@ candidates, so h2 is not stored and XLA reads three pair tensors fewer: 0.198 ms
 each waited for, cost more than the traffic saved (inferred, not knocked out). The second way
 to the target: fewer waits between the matmuls' chunks, with larger chunks (SMEM cannot hold them
 today) or warpgroups out of phase (one's matmul under the other's maths, as FlashAttention-3
-schedules them), which the shared ring forbids today. Two schedules that let the maths run under
-the matmuls are slower or no faster (branch mgpu-v8-nchunk, not merged; its code is
-benchmarks/revisions/v8-schedules.patch; docs/results.md has the tables):
+schedules them), which the shared ring forbids today. Two schedules that let the maths run under the
+matmuls, each beside the kernel before the pieces, are slower or no faster (branch mgpu-v8-nchunk,
+not merged; its code is benchmarks/revisions/v8-schedules.patch; docs/results.md has the tables):
 - pipelined: each pass's output in 64-column chunks, chunk n + 1's wgmma in flight while chunk n is
   finished, and the A operand in registers. It takes 0.230 ms against 0.180 on an H100
   (critic_kernel_v8-tma-gpu.json).
 - a producer warpgroup that refills the ring: 0.160 ms against 0.159 on an H200
   (critic_kernel_v8-producer-gpu.json).
-Knocked out (critic_knockouts_v8-gpu.json, H100), the matmuls add 0.055 ms to the pipelined
-kernel without stores and 0.042 ms to this one; how much either overlaps maths and matmuls, and
-what holds them apart, is not measured. The sigmoid as the constant 1/2 (critic_knockouts_v8-nosig-gpu.json,
-H200, before the pieces): 0.060 ms against 0.115, 0.042 against 0.064 without stores, while
-without the matmuls it costs 0.003 ms. So the SiLUs' maths cost most where the 128-register
-accumulator is live. The pieces took back 0.019 ms of that on an H100 (critic_knockouts_v9-gpu.json:
-0.107 ms; 0.064 with the constant sigmoid). The register budget beside the accumulator is still the
-lever in sight: a smaller accumulator, or fewer live values.
+Knocked out (critic_knockouts_v8-gpu.json, H100), the matmuls add 0.055 ms to the pipelined kernel
+without stores and 0.042 ms to the one before the pieces; how much either overlaps maths and
+matmuls, and what holds them apart, is not measured. The sigmoid as the constant 1/2
+(critic_knockouts_v8-nosig-gpu.json, H200, before the pieces): 0.060 ms against 0.115, 0.042 against
+0.064 without stores, while without the matmuls it costs 0.003 ms. So the SiLUs' maths cost most
+where the 128-register accumulator is live. The pieces took back 0.019 ms of that on an H100
+(critic_knockouts_v9-gpu.json: 0.107 ms; 0.064 with the constant sigmoid). The register budget
+beside the accumulator is still the lever in sight: a smaller accumulator, or fewer live values.
 """
 
 from __future__ import annotations
