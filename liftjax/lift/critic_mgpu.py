@@ -23,85 +23,14 @@ against XLA. The production path refuses to run it off the GPU (`require_gpu`).
 
 The row's maths go through its (JP, H) tile a (JP, PIECE) piece at a time, so few of their values
 are live beside the 128-register accumulator (ptxas: 164 bytes of spill stores, from 1176 when the
-maths took the whole tile). Measured on one H100 (critic_kernel_v9-gpu.json), per cell-step with
-wgs=2: 0.163 ms against XLA bf16's 0.266 ms (1.63x) at 400 cells, 0.162 against 0.268 at 64. The
-revision before the pieces ran on the same machine right after (critic_kernel_v9-main-side-gpu.json):
-0.180 and 0.184 ms. The kernel alone, both in one process (critic_knockouts_v9-gpu.json): 0.107 ms
-against 0.126. The figures below are for revisions before the pieces.
+maths took the whole tile).
 
-That revision on one H100 at 400 cells (critic_kernel_v6-gpu.json): 0.178 ms against XLA bf16's
-0.269 ms (1.51x), 0.185 against 0.269 ms at 64 cells; 0.535 against 0.461 ms at one cell, whose 256
-rows are 32 programs, a quarter of the SMs (critic_kernel_v6-one-cell-gpu.json); gradients within
-0.72% of XLA float32 (XLA bf16: 1.22%), the loss within 1.2e-5. The previous revision (silu'(z1)
-parked in dz1's rows in HBM, a TMA store and a TMA load; hxn float32 in SMEM), run after it on the
-same machine (critic_kernel_v6-main-side-gpu.json): 0.195 ms at 400 cells (1.37x), 0.199 at 64. The
-smoke grid over 64 cells: grid mean within 0.0024 +- 0.0015 of XLA float32
-(smoke_agreement_v6-gpu.json).
-
-Where the time goes, same H100, 400 cells. The path (benchmarks/critic_split.py,
-critic_split_v6-gpu.json): 0.185 ms, of which the kernel 0.127 and XLA's reductions of the pair
-tensors 0.056. The kernel alone with parts knocked out (benchmarks/critic_knockouts.py,
-critic_knockouts_v6-gpu.json): 0.128 ms; without the TMA stores 0.068; without the wgmma 0.047;
-without both 0.023 (the maths, the weight ring's loads and hxn's reloads). Its probe, in an earlier
-call (critic_mgpu_probes-gpu.json), gave 0.128, 0.068, 0.048 and 0.026, and the previous revision
-0.141 ms, 0.072 without the stores. Storing h2 and dz0 (not matmul operands) straight from
-the registers instead of through the SMEM buffer and TMA: 0.128 ms, no change. So the stores cost
-~0.06 ms when the wgmma runs and ~0.02 ms when it does not: they are not bound by their own waits
-(the register stores have none) but slow the matmuls, whose weights stream through the same SM's
-memory path. The wgmma is slow on its own too (~0.05 ms against the ~0.02 ms of 21 GFLOP at the
-dense peak), and by its chunks' count, not the ring's depth (critic_knockouts_v6-ring-gpu.json):
-kc=32 with 4 slots (the same 64 KiB ring, twice the chunks) 0.167 ms, 0.104 without the stores;
-kc=32 with 2 slots (half the ring) 0.171 and 0.100. Each chunk's wgmma is waited for before the
-next is issued and its slot handed back through a barrier both warpgroups arrive at, so the two
-run in lockstep, their maths at the same time and then their matmuls (inferred, not measured).
-
-Earlier revisions' knock-outs (branches mgpu-ablate, mgpu-ablate2; critic_mgpu_probes-gpu.json).
-With silu'(z1) carried in 64 registers a thread from the forward to the backward (H100, 81f5d37):
-0.209 ms, 0.086 without carrying it; the exp sigmoid 1 / (1 + exp(-z)) in place of the tanh form,
-0.263 ms. With silu'(z1) in HBM (H200, 256 cells): 0.129 ms; without the stores 0.075; without the
-round trip 0.080; without both 0.054. ptxas gives every tuning 255 registers a thread and 1-2.4 KB
-of spills, so an SM holds one program of at most two warpgroups. Sharing each streamed chunk between
-two rows (wgs=2) cut an earlier kernel from 0.378 to 0.258 ms; there the chunk shape at equal ring
-bytes did not matter (kc=32, slots=4: 0.262 ms); keeping one chunk's wgmma in flight while the next
-is issued (branch mgpu-v5, not merged) was slower, 0.200 ms against 0.192
-(critic_kernel_v5-gpu.json).
-
-What is left. The target (0.06 ms) needs the pair tensors kept on chip and the matmuls fed. The
-first: the weight gradients summed in the kernel, whose 512 KiB of float32 accumulators do not fit
-one SM. Its first build is branch mgpu-cluster (lift/critic_cluster.py there, not merged): four CTAs
-of a cluster split the hidden width, hold their slices of W1 and W2 in SMEM for 64 rows, exchange
-partial sums through each other's SMEM four times a row, and keep dW1 and dW2 in two warpgroups'
-registers. On an H100 it matches its jnp contract (within 5.1e-3 of each output's largest value)
-and is 3.8x slower: the kernel alone 0.474 ms per cell-step at 400 cells against this kernel's
-0.126 ms in the same call (critic_cluster_probe-gpu.json). Why is not measured (candidates: the
-row's four cluster-wide waits, warpgroup 0 computing h0 over the whole width alone, 1176 bytes of
-spills at 168 registers a thread). Two smaller cuts of the pair tensors' traffic are slower too,
-on an H200 at 400 cells, each beside this kernel in the same call, with the gradients' agreement
-unchanged (0.72% of XLA f32). Tuning.store_h0=False (the kernel keeps h0 on chip; XLA recomputes it
-from hxp, ha and hxn for dW1): 0.165 ms per cell-step against 0.156 (critic_kernel_v7-h0xla-gpu.json;
-how it splits between kernel and XLA is not measured). Branch mgpu-v7-sums (not merged): per row,
-wgmmas of the staged tile's transpose with a ones column sum g * h2, dz2 and dz1 over the
-candidates, so h2 is not stored and XLA reads three pair tensors fewer: 0.198 ms against 0.159
-(0.208 with store_h0=False too; critic_kernel_v7-gpu.json); its 12 extra m64n64k64 wgmmas a row,
-each waited for, cost more than the traffic saved (inferred, not knocked out). The second way
-to the target: fewer waits between the matmuls' chunks, with larger chunks (SMEM cannot hold them
-today) or warpgroups out of phase (one's matmul under the other's maths, as FlashAttention-3
-schedules them), which the shared ring forbids today. Two schedules that let the maths run under the
-matmuls, each beside the kernel before the pieces, are slower or no faster (branch mgpu-v8-nchunk,
-not merged; its code is benchmarks/revisions/v8-schedules.patch; docs/results.md has the tables):
-- pipelined: each pass's output in 64-column chunks, chunk n + 1's wgmma in flight while chunk n is
-  finished, and the A operand in registers. It takes 0.230 ms against 0.180 on an H100
-  (critic_kernel_v8-tma-gpu.json).
-- a producer warpgroup that refills the ring: 0.160 ms against 0.159 on an H200
-  (critic_kernel_v8-producer-gpu.json).
-Knocked out (critic_knockouts_v8-gpu.json, H100), the matmuls add 0.055 ms to the pipelined kernel
-without stores and 0.042 ms to the one before the pieces; how much either overlaps maths and
-matmuls, and what holds them apart, is not measured. The sigmoid as the constant 1/2
-(critic_knockouts_v8-nosig-gpu.json, H200, before the pieces): 0.060 ms against 0.115, 0.042 against
-0.064 without stores, while without the matmuls it costs 0.003 ms. So the SiLUs' maths cost most
-where the 128-register accumulator is live. The pieces took back 0.019 ms of that on an H100
-(critic_knockouts_v9-gpu.json: 0.107 ms; 0.064 with the constant sigmoid). The register budget
-beside the accumulator is still the lever in sight: a smaller accumulator, or fewer live values.
+Measured on one H100 at 400 cells (critic_kernel_v9-gpu.json), per cell-step with wgs=2: 0.163 ms
+against XLA bf16's 0.266 ms (1.63x); the kernel alone 0.107 ms, 0.050 without its TMA stores
+(critic_knockouts_v9-gpu.json). docs/results.md has every revision's timings, the knock-outs, the
+schedules tried and not merged, and what bounds the kernel: the pair tensors' round trip through
+HBM (the weight gradients' 512 KiB of float32 accumulators do not fit one SM), the SiLUs'
+arithmetic beside the 128-register accumulator, and the waits between the matmuls' chunks.
 """
 
 from __future__ import annotations
