@@ -180,12 +180,14 @@ def test_results_and_run_json(reference):
 def test_compile_cache_reused_and_a_corrupt_entry_recompiled(tiny, reference, tmp_path):
     """A second run with the same cache loads its compiled program (no new entry); with that entry
     corrupt it compiles again, with JAX's warning. The results never change. (The reference run
-    used the session's cache, conftest.py; JAX keys entries by the cache directory too.)"""
+    used the session's cache, conftest.py; JAX keys entries by the cache directory too. The runs
+    reuse its pre-trained decoder, so only the fine-tuning program compiles.)"""
     assert json.loads((reference / "run.json").read_text())["compile_cache"] == os.environ[compile_cache.ENV]
     cache = tmp_path / "xla"
     entries = lambda: {p.name: p.stat().st_size for p in cache.glob("jit_finetune*")}  # noqa: E731
     for run in ("first", "second", "corrupt"):
-        r = run_cli("--compile-cache", str(cache), "sweep", str(tiny), "--out", str(tmp_path / run), "--chunk", "1")
+        r = run_cli("--compile-cache", str(cache), "sweep", str(tiny), "--out", str(tmp_path / run), "--chunk", "1",
+                    "--reuse-pretrained", str(reference))  # the fine-tuning program alone
         assert r.returncode == 0, r.stderr
         pd.testing.assert_frame_equal(pd.read_csv(tmp_path / run / "results.csv"),
                                       pd.read_csv(reference / "results.csv"))
