@@ -20,7 +20,7 @@ case "${1:-}" in
   prepare)
     shift
     [ $# -ge 1 ] || { echo "measure.sh prepare: name the patches, e.g. benchmarks/revisions/v10-stored.patch" >&2; exit 2; }
-    git diff --quiet || { echo "measure.sh prepare: the working tree has changes; commit or stash them first" >&2; exit 2; }
+    git diff HEAD --quiet || { echo "measure.sh prepare: the working tree has changes; commit or stash them first" >&2; exit 2; }
     grep -qxF '/.gpu/' .git/info/exclude 2>/dev/null || echo '/.gpu/' >> .git/info/exclude
     rm -rf .gpu/main .gpu/kernels && mkdir -p .gpu/kernels
     git archive HEAD --prefix=main/ | tar -x -C .gpu
