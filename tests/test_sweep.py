@@ -187,7 +187,7 @@ def test_compile_cache_reused_and_a_corrupt_entry_recompiled(tiny, reference, tm
     entries = lambda: {p.name: p.stat().st_size for p in cache.glob("jit_finetune*")}  # noqa: E731
     for run in ("first", "second", "corrupt"):
         r = run_cli("--compile-cache", str(cache), "sweep", str(tiny), "--out", str(tmp_path / run), "--chunk", "1",
-                    "--reuse-pretrained", str(reference))  # the fine-tuning program alone
+                    "--reuse-pretrained", str(reference))
         assert r.returncode == 0, r.stderr
         pd.testing.assert_frame_equal(pd.read_csv(tmp_path / run / "results.csv"),
                                       pd.read_csv(reference / "results.csv"))
