@@ -26,7 +26,7 @@ are live beside the 128-register accumulator (ptxas: 164 bytes of spill stores, 
 maths took the whole tile).
 
 Measured on one H100 at 400 cells (critic_kernel_v9-gpu.json), per cell-step with wgs=2: 0.163 ms
-against XLA bf16's 0.266 ms (1.63x); the kernel alone 0.107 ms, 0.050 without its TMA stores
+against XLA bf16's 0.265 ms (1.63x); the kernel alone 0.107 ms, 0.050 without its TMA stores
 (critic_knockouts_v9-gpu.json). docs/results.md has every revision's timings, the knock-outs, the
 schedules tried and not merged, and what bounds the kernel: the pair tensors' round trip through
 HBM (the weight gradients' 512 KiB of float32 accumulators do not fit one SM), the SiLUs'
