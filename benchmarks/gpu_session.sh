@@ -3,7 +3,7 @@
 # and sweeps in order of importance, each under its own time limit, copying results to $OUT.
 #   run: bash benchmarks/gpu_session.sh STAGE...   (carry .whl and .gpu; SMOKE_FILE, SMOKE_ARGS: the sweep file, overrides and --variants for smoke;
 # SMOKE_XLA_FLAGS: XLA_FLAGS for smoke alone, e.g. --xla_gpu_deterministic_ops=true)
-# Stages: teacher emg env lift kernel split knockouts kernel-ptx smoke cache ti ua ua-serial (split: SPLIT_ARGS; knockouts: KNOCKOUT_ARGS). cache takes CACHE_KERNELS. ti/ua take KERNEL=xla|fused|mgpu (critic path)
+# Stages: teacher emg env lift kernel split knockouts kernel-ptx smoke cache ti ua ablation ua-serial (split: SPLIT_ARGS; knockouts: KNOCKOUT_ARGS). cache takes CACHE_KERNELS. ti/ua take KERNEL=xla|fused|mgpu (critic path)
 # and TAG, a suffix of their result files' names (keeps the results run's JSON); ti/ua take SERIAL_CELLS (default 2,
 # 0 for no serial baseline: a pair of paths, XLA against a kernel, needs only the vectorised runs).
 set -u
@@ -53,13 +53,14 @@ jax.block_until_ready(jax.grad(f)(p))"
           data=.gpu/mad_features.npz matmul_dtype=bfloat16 critic_kernel=$k --tag "$k" 2>&1 | tail -4
         save
       done ;;
-    ti|ua)
-      file=$([ "$stage" = ti ] && echo teacher_importance || echo user_adaptation)
+    ti|ua|ablation)  # SWEEP_ARGS: more overrides and flags (e.g. "alpha=1.0 --chunk 100"); REUSE: a run dir whose pre-training to reuse
+      file=$(case $stage in ti) echo teacher_importance ;; ua) echo "${UA_FILE:-user_adaptation}" ;; *) echo ablation ;; esac)
       kernel=${KERNEL:-xla}
       timeout "${SWEEP_LIMIT:-300}" python3 benchmarks/sweep_throughput.py "sweeps/$file.yaml" \
-        data=.gpu/mad_features.npz matmul_dtype=bfloat16 critic_kernel=$kernel --serial-cells "${SERIAL_CELLS:-2}" \
-        --tag "$kernel${TAG:+_$TAG}" --out "runs/${file}_$kernel${TAG:+_$TAG}" 2>&1 | grep -v "it/s\|cell/s" | tail -6
-      tar czf "$OUT/${file}_$kernel${TAG:+_$TAG}.tgz" --exclude=chunks "runs/${file}_$kernel${TAG:+_$TAG}" ;;
+        data=.gpu/mad_features.npz matmul_dtype=bfloat16 critic_kernel=$kernel ${SWEEP_ARGS:-} --serial-cells "${SERIAL_CELLS:-2}" \
+        ${REUSE:+--reuse-pretrained "$REUSE"} --tag "$kernel${TAG:+_$TAG}" --out "runs/${file}_$kernel${TAG:+_$TAG}" 2>&1 |
+        grep -v "it/s\|cell/s" | tail -12
+      tar czf "$OUT/${file}_$kernel${TAG:+_$TAG}.tgz" "runs/${file}_$kernel${TAG:+_$TAG}" ;;
     ua-serial)  # the serial baseline against a vectorised run carried in .gpu/runs/user_adaptation_KERNEL (an untagged ua run's)
       kernel=${KERNEL:-xla}
       timeout "${SWEEP_LIMIT:-300}" python3 benchmarks/sweep_throughput.py sweeps/user_adaptation.yaml \

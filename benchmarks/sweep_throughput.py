@@ -27,7 +27,7 @@ from benchmarks import common  # noqa: E402
 from benchmarks.lift_throughput import peak_tflops  # noqa: E402
 from liftjax.lift.losses import critic_flops  # noqa: E402
 from liftjax import config  # noqa: E402
-from liftjax.sweep import engine, sweepfile  # noqa: E402
+from liftjax.sweep import engine, programs, sweepfile  # noqa: E402
 
 
 def _chunk_seconds(timings: dict) -> float:
@@ -57,15 +57,19 @@ def main() -> None:
     p.add_argument("--vectorised-run", default=None, metavar="DIR",
                    help="take the vectorised timings from this completed sweep (same file, same device "
                         "kind) and run only the serial baseline")
+    p.add_argument("--reuse-pretrained", default=None, metavar="DIR",
+                   help="take the pre-trained decoder from this sweep directory's cache where it matches "
+                        "(its pre-training time is then not in wall_s)")
     p.add_argument("--tag", default="", help="suffix of the result file's name (e.g. the critic kernel)")
     args = p.parse_args()
     axes, notes, text = sweepfile.load(args.file, args.overrides)
     cells = sweepfile.cells(axes)
-    sweep = engine.Sweep(cells, axes, notes, text, args.file)
+    sweep = engine.Sweep(cells, sweepfile.labels(axes), notes, text, args.file)
     payload = {"sweep": args.file, "overrides": args.overrides, "cells": len(cells)}
-    steps = sum(sum(config.finetune_config(c).session_steps()) for c in cells)
+    steps_of = lambda c: sum(config.finetune_config(c).session_steps(programs.pretrain_rows(c)))  # noqa: E731
+    steps = sum(steps_of(c) for c in cells)
     flops = sum(critic_flops(config.loss_config(cells[i]), cells[i]["batch_size"], 1 if p.method == "copy_teacher" else 2)
-                * sum(config.finetune_config(cells[i]).session_steps()) for p in sweep.programs() for i in p.cells)
+                * steps_of(cells[i]) for p in sweep.programs() for i in p.cells)
     payload["cell_steps"] = steps
     with tempfile.TemporaryDirectory() as tmp:
         if args.vectorised_run:  # a completed `liftjax sweep` of this file: take its run.json
@@ -75,7 +79,7 @@ def main() -> None:
                 raise SystemExit(f"{vec_out} holds another sweep or ran on another device")
         else:
             vec_out = Path(args.out) if args.out else Path(tmp) / "vec"
-            info = engine.run(sweep, vec_out, chunk=args.chunk)
+            info = engine.run(sweep, vec_out, chunk=args.chunk, reuse_pretrained=args.reuse_pretrained)
         t = info["timings"]
         payload["vectorised"] = {"wall_s": t["total_s"], "programs": t["programs"], "out": str(vec_out),
                                  "from_earlier_run": bool(args.vectorised_run)}

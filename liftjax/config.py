@@ -37,11 +37,16 @@ SCHEMA: dict[str, tuple[Any, Any, str]] = {
     "pretrain_epochs": (50, int, "pre-training epochs"),
     "pretrain_lr": (3e-4, float, "pre-training learning rate"),
     "pretrain_batch_size": (128, int, "pre-training batch size"),
+    "pretrain_mi_weight": (1.0, float, "weight of the InfoNCE term in the pre-training loss (also inside the lambda term)"),
+    "pretrain_kl_weight": (1.0, float, "weight of the label-prior (KL) term in the pre-training loss (also inside the lambda term)"),
+    "pretrain_sl_weight": (1.0, float, "weight of the label-likelihood term in the pre-training loss (also inside the lambda term)"),
     "n_augment": (1000, int, "augmentations per person in the pre-training set"),
     # static: networks and losses
     "hidden": ([256, 256, 256], "ints", "hidden sizes of decoder and critic"),
     "n_negatives": (50, int, "InfoNCE negatives per row"),
     "entropy_weight": (0.01, float, "entropy bonus weight in the teacher term"),
+    "copy_teacher_entropy": ("fixed", str, "copy-the-teacher's entropy weight: fixed (entropy_weight) or over_beta "
+                             "(entropy_weight / beta, the original's; 0 at beta = 0)"),
     "matmul_dtype": ("float32", str, "critic matmul dtype: float32 or bfloat16"),
     "critic_kernel": ("xla", str, "InfoNCE critic: xla, fused (Pallas Triton kernel; interpret mode off the GPU) or mgpu (Pallas Mosaic GPU kernel: GPU only, bfloat16, hidden [256,256,256]; pre-training uses xla)"),
     "kl_approx": ("logp", str, "teacher-term estimator: logp (single-sample -log pi, the paper's)"),
@@ -49,7 +54,10 @@ SCHEMA: dict[str, tuple[Any, Any, str]] = {
     "n_sessions": (5, int, "interactive sessions"),
     "samples_per_session": (2000, int, "env steps collected per session"),
     "episode_length": (100, int, "FetchReach episode length during sessions"),
-    "epochs": (20, int, "passes over the session's training share per session"),
+    "schedule": ("upsampled", str, "gradient steps per session: upsampled (the original's: the samples upsampled "
+                 "to the pre-training set's size, epochs passes over that, capped at max_steps) or epochs "
+                 "(epochs passes over the samples' train_ratio share, capped at max_steps)"),
+    "epochs": (20, int, "passes per session over the training rows (see schedule)"),
     "max_steps": (2000, int, "cap on gradient steps per session"),
     "train_ratio": (0.8, float, "share of the samples trained on"),
     "batch_size": (256, int, "fine-tuning batch size (and the labelled batch beside it)"),
@@ -60,11 +68,30 @@ SCHEMA: dict[str, tuple[Any, Any, str]] = {
     "alpha_drift": ([0.0, 0.0], "pair", "(offset, std) Gaussian drift of alpha between sessions"),
     "noise_range": ([0.0, 1.0], "pair", "bounds b drifts within"),
     "alpha_range": ([1.0, 3.0], "pair", "bounds alpha drifts within"),
-    "d_min": (0.0, float, "distance (m) at which the user's std scale is 1"),
-    "d_max": (0.15, float, "distance (m) from which the user's std scale is alpha"),
+    "alpha_apply_range": ([0.0, 0.15], "pair", "distances to the goal (m, per dimension) over which the user's std "
+                          "scale rises from 1 to alpha"),
+    # one setting for several: the original code's values of the keys above (PRESETS)
+    "preset": ("liftjax", str, "liftjax (the paper text's user model) or original (KilianFt/LIFT's values: "
+               "intents from the mode, 50-step episodes, ...); keys given beside it win"),
 }
 TRACED = ("seed", "noise", "noise_slope", "alpha", "beta", "lam", "copy_teacher", "lr")
-CHOICES = {"robot": ("gripper", "arm"), "matmul_dtype": ("float32", "bfloat16"), "critic_kernel": ("xla", "fused", "mgpu"), "kl_approx": ("logp",)}
+CHOICES = {"schedule": ("upsampled", "epochs"), "copy_teacher_entropy": ("fixed", "over_beta"),
+           "preset": ("liftjax", "original"), "robot": ("gripper", "arm"), "matmul_dtype": ("float32", "bfloat16"), "critic_kernel": ("xla", "fused", "mgpu"), "kl_approx": ("logp",)}
+
+
+# What `preset: original` sets: the original code's (KilianFt/LIFT) values where liftjax's defaults
+# differ (docs/sweeps.md, "The original's experiment").
+PRESETS = {
+    "liftjax": {},
+    "original": {
+        "sample_intent": False,  # rollout(sample_mean=True): the intent is tanh(loc)
+        "episode_length": 50,  # gym's FetchReach time limit
+        "pretrain_kl_weight": 0.1,  # its pretrain.beta_2; beta_1 = beta_3 = 1
+        "copy_teacher_entropy": "over_beta",  # entropy_beta / beta_2 outside the beta-weighted term
+        "alpha_apply_range": [0.0, 3.0],  # its alpha_apply_range
+        "schedule": "upsampled",  # combine_pt_ft_data
+    },
+}
 
 
 def _check(key: str, value: Any) -> Any:
@@ -115,11 +142,14 @@ def unknown_key(key: str, known=None) -> UserError:
 
 
 def resolve(values: dict) -> dict:
-    cell = {k: v[0] for k, v in SCHEMA.items()}
-    for key, value in values.items():
+    """The full cell: SCHEMA's defaults, then the preset's values, then `values`."""
+    for key in values:
         if key not in SCHEMA:
             raise unknown_key(key)
-        cell[key] = _check(key, value)
+    preset = _check("preset", values.get("preset", SCHEMA["preset"][0]))
+    cell = {k: v[0] for k, v in SCHEMA.items()}
+    cell.update({k: _check(k, v) for k, v in PRESETS[preset].items()})
+    cell.update({k: _check(k, v) for k, v in values.items()})
     return cell
 
 
@@ -127,7 +157,9 @@ def loss_config(cell: dict) -> LossConfig:
     try:
         return LossConfig(hidden=tuple(cell["hidden"]), n_negatives=cell["n_negatives"],
                           entropy_weight=cell["entropy_weight"], matmul_dtype=cell["matmul_dtype"],
-                          critic_kernel=cell["critic_kernel"])
+                          critic_kernel=cell["critic_kernel"],
+                          pt_weights=(cell["pretrain_mi_weight"], cell["pretrain_kl_weight"], cell["pretrain_sl_weight"]),
+                          copy_teacher_entropy=cell["copy_teacher_entropy"])
     except ValueError as e:
         raise UserError(str(e)) from e
 
@@ -150,12 +182,13 @@ def finetune_config(cell: dict) -> FinetuneConfig:
     try:
         return FinetuneConfig(
             robot=cell["robot"], n_sessions=cell["n_sessions"], samples_per_session=cell["samples_per_session"],
-            episode_length=cell["episode_length"], epochs=cell["epochs"], max_steps=cell["max_steps"],
+            episode_length=cell["episode_length"], schedule=cell["schedule"], epochs=cell["epochs"],
+            max_steps=cell["max_steps"],
             train_ratio=cell["train_ratio"], batch_size=cell["batch_size"], grad_clip=cell["grad_clip"],
             aggregate=cell["aggregate"], sample_intent=cell["sample_intent"],
             noise_drift=tuple(cell["noise_drift"]), alpha_drift=tuple(cell["alpha_drift"]),
             noise_range=tuple(cell["noise_range"]), alpha_range=tuple(cell["alpha_range"]),
-            d_min=cell["d_min"], d_max=cell["d_max"], loss=loss_config(cell))
+            alpha_apply_range=tuple(cell["alpha_apply_range"]), loss=loss_config(cell))
     except ValueError as e:
         raise UserError(str(e)) from e
 
@@ -167,4 +200,4 @@ def static_key(cell: dict) -> tuple:
 
 PRETRAIN_KEYS = ("data", "target", "validation", "pretrain_seed", "pretrain_epochs", "pretrain_lr",
                  "pretrain_batch_size", "n_augment", "hidden", "n_negatives", "entropy_weight", "matmul_dtype",
-                 "critic_kernel")
+                 "critic_kernel", "pretrain_mi_weight", "pretrain_kl_weight", "pretrain_sl_weight")

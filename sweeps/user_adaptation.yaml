@@ -1,12 +1,17 @@
-# The paper's user-adaptation grid (Fig. 3, 6, 7, 8): believed noise b x slope k in
-# {0, .25, .5, .75, 1}^2, expertise alpha in {1, 3}, 4 seeds, LIFT and copy-the-teacher:
-# 400 cells of 5 sessions x 2,000 samples. The original's file, with its names.
+# The paper's user-adaptation grid (Fig. 3, 6, 7, 8) as the original code ran it: believed noise
+# b x slope k in {0, .25, .5, .75, 1}^2, expertise alpha in {1, 3}, 4 seeds, LIFT and
+# copy-the-teacher: 400 cells of 5 sessions x 2,000 samples, 2,000 Adam steps after each session.
+# `preset: original` takes the original code's values (intents from the policy's mode, so alpha
+# changes nothing; 50-step episodes; pre-training weights (1, 0.1, 1); ...: docs/sweeps.md).
+# sweeps/user_adaptation_sampled.yaml runs the paper text's user model instead.
 program: scripts/train_mi_iter.py
 method: grid
 metric:
   name: encoder_mae
   goal: minimize
 parameters:
+  preset:
+    value: original
   seed:
     values: [1001, 123, 10, 56324]
   noise:

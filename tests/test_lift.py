@@ -111,6 +111,25 @@ def test_copy_teacher_without_infonce_is_the_same_loss(params):
     assert np.isnan(float(p2["mi"])) and np.isfinite(float(p1["mi"]))
 
 
+def test_copy_teacher_entropy_over_beta(params):
+    """`over_beta` (the original's): copy-the-teacher's entropy weight is entropy_weight / beta,
+    so at beta = 0.5 its loss is the fixed rule's less one more 0.01 x H; 0 at beta = 0."""
+    teacher = lambda obs, a: -jnp.sum((a - 0.3) ** 2)  # noqa: E731
+    fixed, over = LOSS, dataclasses.replace(LOSS, copy_teacher_entropy="over_beta")
+    x, obs, y = jnp.ones((8, 8)) * 0.1, jnp.zeros((8, 16)), jnp.zeros((8, 3))
+    decoder, _ = networks(fixed)
+
+    def loss(cfg, beta, copy):
+        return losses.finetune_loss(params, decoder, cfg, teacher, (x, obs), (x, y),
+                             hparams(beta=beta, lam=0.0, copy_teacher=copy), KEY)[0]
+
+    _, log_std = decoder.apply(params["decoder"], x)
+    h = float(jnp.mean(gaussian_entropy(log_std)))
+    np.testing.assert_allclose(float(loss(over, 0.5, 1.0)), float(loss(fixed, 0.5, 1.0)) - 0.01 * h, rtol=1e-5)
+    np.testing.assert_allclose(float(loss(over, 0.0, 1.0)), float(loss(fixed, 0.0, 1.0)) + 0.01 * h, rtol=1e-5)
+    assert float(loss(over, 0.5, 0.0)) == float(loss(fixed, 0.5, 0.0))  # LIFT is unchanged
+
+
 def test_beta_zero_leaves_teacher_out_exactly(params):
     t1 = lambda obs, a: -jnp.sum((a - 0.3) ** 2)  # noqa: E731
     t2 = lambda obs, a: 5.0 * jnp.sum(a * obs[:3])  # noqa: E731
@@ -207,9 +226,30 @@ def test_diverged_cell_is_flagged_and_isolated(setup):
         np.testing.assert_allclose(v[0], good[name][0], rtol=1e-5, atol=1e-6, err_msg=name)
 
 
+def test_values_outside_the_drift_ranges_are_used_as_given_without_drift(setup):
+    """b = 2 and alpha = 5 lie outside noise_range / alpha_range; with zero drift they stay as
+    given in every session (they were clipped to 1 and 3 after session 0)."""
+    _, batched, bank = setup
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(2))
+    out = batched(keys, _users(bank, [2.0, 0.5], alpha=[5.0, 1.0]),
+                  hparams(jnp.full(2, 0.5), jnp.full(2, 0.5), jnp.zeros(2), jnp.full(2, 1e-3)))
+    np.testing.assert_array_equal(out["b"], [[2.0] * 3, [0.5] * 3])
+    np.testing.assert_array_equal(out["alpha"], [[5.0] * 3, [1.0] * 3])
+    # the Adam updates applied: max_steps (60) after each session, none after the validation
+    np.testing.assert_array_equal(out["steps"], [[60, 60, 0]] * 2)
+
+
 def test_session_schedule():
-    cfg = dataclasses.replace(FinetuneConfig())
-    assert cfg.session_steps() == [140, 260, 380, 500, 640]
+    """The original's schedule: each session's samples upsampled to the pre-training set's rows
+    (65,179 with the real data), 20 epochs over them, capped at max_steps: 2000 in every session
+    of the user-adaptation settings, 20 x ceil(65,179 / 256) = 5,100 in teacher_importance's one
+    session (its max_steps of 10,000 does not bind); the schedule without upsampling beside it."""
+    cfg = FinetuneConfig()
+    assert cfg.schedule == "upsampled" and cfg.session_steps(65_179) == [2000] * 5
+    assert dataclasses.replace(cfg, n_sessions=1, samples_per_session=10_000, max_steps=10_000).session_steps(
+        65_179) == [5100]
+    assert dataclasses.replace(cfg, max_steps=10**6).session_steps(100) == [20 * 8, 20 * 16, 20 * 24, 20 * 32, 20 * 40]
+    assert dataclasses.replace(cfg, schedule="epochs").session_steps(65_179) == [140, 260, 380, 500, 640]
     assert dataclasses.replace(cfg, aggregate=False).session_sizes() == [2000] * 5
     with pytest.raises(ValueError, match="multiple of episode_length"):
         FinetuneConfig(samples_per_session=150, episode_length=100)

@@ -81,3 +81,32 @@ def test_report_teacher_importance_partial(tmp_path):
 def test_report_errors(tmp_path, capsys):
     assert main(["report", str(tmp_path / "nothing")]) == 2
     assert "no results.csv" in capsys.readouterr().err
+
+
+def test_report_against_the_papers_cells(tmp_path, capsys):
+    """--paper: per cell ours beside the paper's, row means with intervals over seeds, and the
+    mean absolute differences, all hand-checkable; a bad CSV is refused by name."""
+    cells = grid(noise=[0.0, 1.0], noise_slope=[0.0, 0.5], seed=[0, 1, 2], copy_teacher=[False, True])
+    fake_results(tmp_path / "ua", cells, sessions=1)
+    paper = tmp_path / "paper.csv"
+    pd.DataFrame({"noise_b": [0.0, 0.0, 1.0, 1.0], "slope_k": [0.0, 0.5, 0.0, 0.5], "copy_teacher_mae": [0.1] * 4,
+                  "lift_mae": [0.05] * 4, "improvement": [0.05] * 4}).to_csv(paper, index=False)
+    assert main(["report", str(tmp_path / "ua"), "--paper", str(paper)]) == 0
+    printed = capsys.readouterr().out
+    assert "Against the paper: cells" in printed and "mean absolute differences" in printed
+    from liftjax.report import numbers
+
+    df = pd.read_csv(tmp_path / "ua" / "results.csv")
+    both = numbers.paper_cells(df, numbers.read_paper(paper))
+    val = df[df["session"] == "val"]
+    ours = val[(val["noise"] == 1.0) & (val["noise_slope"] == 0.5)].groupby("method")["mae"].mean()
+    row = both[(both["noise"] == 1.0) & (both["noise_slope"] == 0.5)].iloc[0]
+    assert abs(row["copy_teacher"] - ours["copy_teacher"]) < 1e-12 and abs(row["d_lift"] - (ours["lift"] - 0.05)) < 1e-12
+    summary = numbers.paper_summary(both)
+    assert abs(summary["mad_copy_teacher"][0] - (both["copy_teacher"] - 0.1).abs().mean()) < 1e-12
+    rows = numbers.paper_rows(df, both)
+    assert list(rows["seeds"]) == [3, 3]  # the interval's unit is the seed
+    bad = tmp_path / "bad.csv"
+    bad.write_text("noise_b,slope_k\n0,0\n")
+    assert main(["report", str(tmp_path / "ua"), "--paper", str(bad)]) == 2
+    assert "missing column(s) copy_teacher_mae" in capsys.readouterr().err

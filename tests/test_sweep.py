@@ -99,6 +99,9 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
     assert "EMG feature export not found: missing_export.npz" in capsys.readouterr().err and not out.exists()
     assert main(["sweep", str(good), "critic_kernel=fused", "hidden=[64,32]", "--out", str(out)]) == 2
     assert "power-of-two" in capsys.readouterr().err and not out.exists()
+    # a drifting b that starts outside the range it drifts within would be clipped: refused
+    assert main(["sweep", str(good), "noise=2.0", "noise_drift=[0.0, 0.1]", "--out", str(out)]) == 2
+    assert "noise = 2.0 lies outside noise_range [0.0, 1.0]" in capsys.readouterr().err and not out.exists()
 
 
 def test_feature_export_is_a_valid_data_path(tmp_path):
@@ -146,6 +149,38 @@ def test_dry_run_json_splits_programs(tiny, capsys):
     assert [(p["method"], p["cells"]) for p in plan["programs"]] == [("both", 8)]
 
 
+REAL_DATA = ROOT.parent / "shared" / "data" / "MyoArmbandDataset"
+
+
+def test_original_preset_sets_each_key_and_given_keys_win():
+    from liftjax import config
+
+    cell = config.resolve({"preset": "original"})
+    assert {k: cell[k] for k in config.PRESETS["original"]} == {
+        "sample_intent": False, "episode_length": 50, "pretrain_kl_weight": 0.1, "copy_teacher_entropy": "over_beta",
+        "alpha_apply_range": [0.0, 3.0], "schedule": "upsampled"}
+    default = config.resolve({})
+    assert all(default[k] != v for k, v in config.PRESETS["original"].items() if k != "schedule")
+    assert config.resolve({"preset": "original", "sample_intent": True})["sample_intent"] is True
+    assert config.loss_config(cell).pt_weights == (1.0, 0.1, 1.0)
+    assert config.finetune_config(cell).alpha_apply_range == (0.0, 3.0)
+    with pytest.raises(UserError, match="preset: 'paper' is not one of liftjax, original"):
+        config.resolve({"preset": "paper"})
+    axes, _ = sweepfile.parse("parameters: {pretrain: {parameters: {beta_2: {value: 0.1}}}}")
+    assert axes == {"pretrain_kl_weight": [0.1]}
+
+
+@pytest.mark.skipif(not REAL_DATA.is_dir(), reason="needs ../shared/data/MyoArmbandDataset")
+def test_shipped_paper_sweeps_train_the_originals_steps(capsys):
+    """With the real data, user_adaptation trains 2000 steps after each of its 5 sessions and
+    teacher_importance 20 epochs over the upsampled set in its one session."""
+    for name, steps in (("user_adaptation", [2000] * 5), ("user_adaptation_sampled", [2000] * 5),
+                        ("teacher_importance", [5100])):
+        assert main(["sweep", str(ROOT / "sweeps" / f"{name}.yaml"), f"data={REAL_DATA}", "--dry-run", "--json"]) == 0
+        plan = json.loads(capsys.readouterr().out)
+        assert all(p["steps_per_session"] == steps and p["pretraining_rows"] == 65_179 for p in plan["programs"]), name
+
+
 def test_paper_sized_copy_teacher_cells_get_their_own_program():
     from liftjax import config
     from liftjax.sweep import programs
@@ -169,8 +204,11 @@ def test_results_and_run_json(reference):
     df = pd.read_csv(reference / "results.csv")
     assert len(df) == 4 * 3  # cells x (2 sessions + val)
     assert set(df["session"].astype(str)) == {"0", "1", "val"}
-    for col in ("seed", "noise", "method", "mae", "reward", "teacher_mae", "loss", "mi", "kl", "sl", "diverged"):
+    for col in ("seed", "noise", "method", "mae", "reward", "teacher_mae", "loss", "mi", "kl", "sl", "diverged",
+                "steps"):
         assert col in df.columns, col
+    # the Adam updates each session applied, counted by the optimiser: max_steps (8) binds
+    assert (df["steps"] == df["session"].astype(str).map(lambda s: 0 if s == "val" else 8)).all()
     assert df["mae"].between(0, 2).all() and not df["diverged"].any()
     run = json.loads((reference / "run.json").read_text())
     assert run["cells"] == 4 and "jax" in run["versions"] and run["devices"] and run["timings"]["total_s"] > 0

@@ -14,7 +14,7 @@ from liftjax.errors import UserError
 from liftjax.users import checkpoint, sac
 from liftjax.users.cli import eval_table
 from liftjax.users.evaluate import evaluate
-from liftjax.users.policy import Policy, UserType, make_networks
+from liftjax.users.policy import STD_FLOOR, Policy, UserType, make_networks
 
 KEY = jax.random.PRNGKey(0)
 TEACHER = UserType(jnp.zeros(()), jnp.zeros(()), jnp.ones(()))
@@ -109,6 +109,24 @@ def test_log_prob_and_variance_scaling():
     np.testing.assert_allclose(jnp.arctanh(jnp.clip(draws, -0.9999999, 0.9999999)).std(0), scale * rho, rtol=0.05)
     np.testing.assert_allclose(policy.user_mode(params, o, user), jnp.tanh(loc), rtol=1e-6)
     assert isinstance(policy.distribution(params, obs, jnp.zeros(2)), distrax.Transformed)
+
+
+def test_normaliser_leaves_out_dimensions_training_never_varied(shipped):
+    """The finger entries (3, 4, 8, 9) are always 0 in liftjax's env, so the teacher's normaliser
+    has std 1e-6 there; Gymnasium-Robotics reports ~4e-4. Those values must not move the policy
+    (without the floor they sit 400 std from the mean and saturate every action)."""
+    params, meta, policy = shipped
+    fingers = jnp.array([3, 4, 8, 9])
+    std = np.asarray(params.normalizer.std)[:16]
+    assert np.all(std[np.asarray(fingers)] < STD_FLOOR) and std[std > STD_FLOOR].min() > 10 * STD_FLOOR
+    obs = envs.make("FetchReach").reset(KEY).obs
+    for value in (4e-4, -3e-3, 0.5):
+        odd = obs.at[fingers].set(value)
+        np.testing.assert_array_equal(policy.teacher_mode(params, odd), policy.teacher_mode(params, obs))
+        np.testing.assert_array_equal(policy.teacher_log_prob(params, odd, jnp.full(3, 0.1)),
+                                      policy.teacher_log_prob(params, obs, jnp.full(3, 0.1)))
+    # a varying dimension still moves it
+    assert not np.allclose(policy.teacher_mode(params, obs.at[13].add(0.05)), policy.teacher_mode(params, obs))
 
 
 def test_shipped_teacher_quality(shipped):

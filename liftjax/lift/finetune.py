@@ -15,20 +15,33 @@ pure, jit-able and vmap-able over every argument:
 batch's InfoNCE, which that method weighs by 0, is not computed (its `mi` metric is NaN).
 
 Each of `n_sessions` sessions rolls out the current decoder with the user in FetchReach
-(`samples_per_session` steps as parallel episodes of `episode_length`): the user samples an
-intended action a from pi(.|s, z=(k,b)) with std scaled by rho(s), the simulator turns a into
-EMG features x, and the decoder's mode u drives the env. Samples aggregate over sessions
-(or only the latest are kept); then min(max_steps, epochs x ceil(train_ratio x n / batch))
-Adam steps (the original's Lightning schedule: `epochs` passes over a random train_ratio
-share of the samples, capped at max_steps) continue from the previous session's weights.
+(`samples_per_session` steps as parallel episodes of `episode_length`): the user's intended
+action a is the mode of pi(.|s, z=(k,b)) (`sample_intent=False`, the original's) or a draw from
+it with std scaled by rho(s) (the paper text's; alpha acts only then), the simulator turns a into
+EMG features x, and the decoder's mode u drives the env. Samples aggregate over sessions (or
+only the latest are kept); then the session's Adam steps continue from the previous weights:
+
+- `schedule="upsampled"` (the original's): its `combine_pt_ft_data` upsamples the session's
+  samples, with replacement, to the size of the labelled pre-training set (M rows, the
+  pre-training people's training rows), and Lightning trains `epochs` passes over those rows,
+  capped at `max_steps`: min(max_steps, epochs x ceil(max(M, n) / batch_size)) steps, each
+  fine-tuning batch drawn from all n samples. With the real data (M = 65,179) and the paper's
+  settings that is 2000 steps in every session, as the paper states ("train for a maximum of
+  2000 steps between each data collection session").
+- `schedule="epochs"`: min(max_steps, epochs x ceil(train_ratio x n / batch_size)) steps over a
+  random train_ratio share of the n samples (the schedule without upsampling).
+
+M is static: the leading dimension of `start.pt_x`; `session_steps(M)` gives the schedule.
 All sessions and the final validation rollout run one compiled round (a scan over n_sessions + 1
 rounds; each round's step count is a traced loop bound, 0 for the validation), so the rollout is
 compiled once and compile time does not grow with n_sessions. Between sessions b and alpha may
 drift (Gaussian, with an offset and a std, clipped to their ranges: the original's noise_drift /
-alpha_drift).
+alpha_drift); without drift they stay as given, whatever the ranges.
 
 `metrics` has a leading axis of n_sessions + 1 (the sessions, then the validation): intent MAE
-(decoder mode vs intended action), mean reward, teacher_mae (teacher mode vs intended action),
+(decoder mode vs intended action), mean reward, teacher_mae (teacher mode vs the user's mode, as
+the paper's Fig. 5), `steps` (the Adam updates applied after that rollout: Adam's own count,
+the schedule's steps less any skipped non-finite one; 0 for the validation),
 the mean training losses of the steps that followed that session's rollout (over the finite
 steps; NaN if none was; zero for the validation), and `diverged`: from the first step whose
 loss, gradients or update were not finite (it was skipped) or the first rollout whose metrics
@@ -43,6 +56,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import optax
 from flax import struct
 
 from liftjax import emg, envs
@@ -60,6 +74,7 @@ class FinetuneConfig:
     n_sessions: int = 5
     samples_per_session: int = 2000
     episode_length: int = 100
+    schedule: str = "upsampled"  # or "epochs" (see the module docstring)
     epochs: int = 20
     max_steps: int = 2000
     train_ratio: float = 0.8
@@ -71,8 +86,7 @@ class FinetuneConfig:
     alpha_drift: tuple = (0.0, 0.0)  # (offset, std) added to alpha between sessions
     noise_range: tuple = (0.0, 1.0)
     alpha_range: tuple = (1.0, 3.0)
-    d_min: float = 0.0
-    d_max: float = 0.15
+    alpha_apply_range: tuple = (0.0, 0.15)  # (d_min, d_max) m: rho rises from 1 to alpha between them
     finetune_infonce: bool = True  # False: copy-the-teacher only, the fine-tuning InfoNCE left out
     loss: LossConfig = LossConfig()
 
@@ -86,9 +100,16 @@ class FinetuneConfig:
         n = self.samples_per_session
         return [n * (s + 1) if self.aggregate else n for s in range(self.n_sessions)]
 
-    def session_steps(self) -> list[int]:
-        return [min(self.max_steps, self.epochs * math.ceil(self.train_ratio * n / self.batch_size))
-                for n in self.session_sizes()]
+    def session_rows(self, pt_rows: int) -> list[int]:
+        """Rows one epoch of each session passes over (pt_rows: the labelled pre-training set's)."""
+        if self.schedule == "upsampled":
+            return [max(pt_rows, n) for n in self.session_sizes()]
+        return [self.train_ratio * n for n in self.session_sizes()]
+
+    def session_steps(self, pt_rows: int) -> list[int]:
+        """Adam steps after each session's rollout."""
+        return [min(self.max_steps, self.epochs * math.ceil(rows / self.batch_size))
+                for rows in self.session_rows(pt_rows)]
 
 
 @struct.dataclass
@@ -120,13 +141,16 @@ def _stats_finite(stats: dict) -> jax.Array:
 
 
 def _drift(key, value, drift, bounds):
+    """The next session's value: a Gaussian step clipped to `bounds`; without drift, `value` as given."""
     offset, std = drift
+    if offset == 0 and std == 0:
+        return value
     return jnp.clip(value + offset + std * jax.random.normal(key), *bounds)
 
 
 def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
     policy, teacher_params = teacher
-    policy = dataclasses.replace(policy, d_min=cfg.d_min, d_max=cfg.d_max)
+    policy = dataclasses.replace(policy, d_min=cfg.alpha_apply_range[0], d_max=cfg.alpha_apply_range[1])
     env = envs.make("FetchReach", robot=cfg.robot, episode_length=cfg.episode_length)
     decoder, _ = networks(cfg.loss)
     tx = optim.make(cfg.grad_clip)
@@ -147,15 +171,16 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
                 jax.random.split(k_act, n_envs), obs)
             x = emg.simulate(k_emg, user.bank, intended)
             decoded = decode(decoder, params, x)
-            teacher_a = jax.vmap(lambda o: policy.teacher_mode(teacher_params, o))(obs)
+            teacher_gap = jax.vmap(lambda o: jnp.abs(policy.teacher_mode(teacher_params, o)
+                                                     - policy.user_mode(teacher_params, o, utype)))(obs)
             nxt = jax.vmap(env.step)(state, decoded)
-            return nxt, (obs, x, intended, decoded, teacher_a, nxt.reward)
+            return nxt, (obs, x, intended, decoded, teacher_gap, nxt.reward)
 
-        _, (obs, x, intended, decoded, teacher_a, reward) = jax.lax.scan(
+        _, (obs, x, intended, decoded, teacher_gap, reward) = jax.lax.scan(
             step, state, jax.random.split(k_run, cfg.episode_length))
         flat = lambda v: v.reshape((-1,) + v.shape[2:])  # noqa: E731
         stats = {"mae": jnp.mean(jnp.abs(decoded - intended)), "reward": jnp.mean(reward),
-                 "teacher_mae": jnp.mean(jnp.abs(teacher_a - intended))}
+                 "teacher_mae": jnp.mean(teacher_gap)}
         return (flat(obs), flat(x), flat(intended)), stats
 
     def train_session(key, params, buf_x, buf_obs, n_valid, n_train, n_steps, hp, pt_x, pt_y):
@@ -180,17 +205,21 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
             return params, opt_state, diverged | ~finite, sums, counts
 
         zeros = {k: jnp.zeros(()) for k in LOSS_KEYS}
-        params, _, diverged, sums, counts = jax.lax.fori_loop(
+        params, opt_state, diverged, sums, counts = jax.lax.fori_loop(
             0, n_steps, step, (params, tx.init(params), jnp.zeros((), bool), zeros, dict(zeros)))
         losses = {k: jnp.where(counts[k] > 0, sums[k] / jnp.maximum(counts[k], 1), jnp.nan)
                   for k in LOSS_KEYS}  # mean over the finite steps
-        return params, losses, diverged
+        applied = optax.tree_utils.tree_get(opt_state, "count")  # Adam's count: the steps not skipped
+        return params, {**losses, "steps": applied}, diverged
 
     sizes = cfg.session_sizes()
     # one round per session and a last one, the validation: its rollout is not trained on
     rounds = sizes + sizes[-1:]
-    schedule = {"n_valid": rounds, "n_train": [max(1, int(cfg.train_ratio * n)) for n in rounds],
-                "n_steps": cfg.session_steps() + [0],
+    share = (lambda n: n) if cfg.schedule == "upsampled" else (lambda n: max(1, int(cfg.train_ratio * n)))  # noqa: E731
+
+    def schedule(pt_rows: int) -> dict:
+        return {"n_valid": rounds, "n_train": [share(n) for n in rounds],
+                "n_steps": cfg.session_steps(pt_rows) + [0],
                 "start": [s * cfg.samples_per_session if cfg.aggregate else 0 for s in range(cfg.n_sessions + 1)],
                 "validation": [0] * cfg.n_sessions + [1]}
 
@@ -212,7 +241,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
             params, losses, div = train_session(k_train, params, buf_x, buf_obs, xs["n_valid"], xs["n_train"],
                                                 xs["n_steps"], hp, pt_x, pt_y)
             diverged = diverged | div
-            losses = {k: jnp.where(xs["validation"] > 0, 0.0, v) for k, v in losses.items()}
+            losses = {k: jnp.where(xs["validation"] > 0, 0, v) for k, v in losses.items()}
             out = {**stats, **losses, "diverged": diverged, "b": b, "alpha": alpha}
             b = _drift(k_drift_b, b, cfg.noise_drift, cfg.noise_range)
             alpha = _drift(k_drift_a, alpha, cfg.alpha_drift, cfg.alpha_range)
@@ -220,7 +249,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
 
         init = (start.params, jnp.zeros((capacity, 8)), jnp.zeros((capacity, envs.fetch_reach.OBS_SIZE)),
                 jnp.zeros((), bool), jnp.asarray(user.b, jnp.float32), jnp.asarray(user.alpha, jnp.float32))
-        xs = {"keys": round_keys, **{k: jnp.asarray(v, jnp.int32) for k, v in schedule.items()}}
+        xs = {"keys": round_keys, **{k: jnp.asarray(v, jnp.int32) for k, v in schedule(pt_x.shape[0]).items()}}
         return jax.lax.scan(session, init, xs)[1]
 
     return finetune

@@ -6,11 +6,16 @@ For a batch, z ~ Q(.|x) by reparameterisation (a tanh-squashed sample), then
   closed-form pre-tanh Gaussian entropy of Q,
 - pre-training (labelled y): prior N(z | y, sigma^2) in place of the teacher, plus the
   likelihood -log N(y | z, sigma^2), sigma = 0.2.
-Fine-tuning loss = ft_loss + lambda * pt_loss, with
-  LIFT:               ft_loss = MI + beta * (-log pi) - [beta > 0] * 0.01 * H
-  copy-the-teacher:   ft_loss =          (-log pi) - 0.01 * H
+Fine-tuning loss = ft_loss + lambda * pt_loss, with w = entropy_weight (0.01) and
+  LIFT:               ft_loss = MI + beta * (-log pi) - [beta > 0] * w * H
+  copy-the-teacher:   ft_loss =          (-log pi) - w_copy * H
 (the original scales its entropy weight by 1 / beta inside the beta-weighted term, so the
-entropy bonus keeps weight 0.01 whatever beta is, and vanishes with the teacher at beta = 0).
+entropy bonus keeps weight w whatever beta is, and vanishes with the teacher at beta = 0).
+w_copy is w (`copy_teacher_entropy="fixed"`) or, as the original computes it, w / beta
+(`"over_beta"`: its copy-the-teacher term is not weighted by beta, its entropy weight still is
+divided by it; 0 at beta = 0, where the original's is infinite).
+The pre-training loss is w_mi * MI + w_kl * KL + w_sl * SL (`pt_weights`; the original's
+pretrain.beta_1..3 are (1, 0.1, 1)), in pre-training and inside the lambda term alike.
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ class LossConfig:
     pt_weights: tuple = (1.0, 1.0, 1.0)  # pre-training (MI, prior, likelihood) weights
     matmul_dtype: str = "float32"  # or "bfloat16" for the critic's matmuls
     critic_kernel: str = "xla"  # "fused": the Pallas Triton kernel of lift/critic_kernel.py; "mgpu": lift/critic_mgpu.py
+    copy_teacher_entropy: str = "fixed"  # or "over_beta" (the original's entropy_weight / beta)
 
     def __post_init__(self):
         if self.critic_kernel in ("fused", "mgpu"):
@@ -107,7 +113,10 @@ def finetune_loss(params, decoder, cfg: LossConfig, teacher_log_prob: Callable, 
     copy = hp["copy_teacher"]
     w_mi = 1.0 - copy
     w_teacher = copy + (1.0 - copy) * hp["beta"]
-    w_entropy = cfg.entropy_weight * jnp.where((copy > 0) | (hp["beta"] > 0), 1.0, 0.0)
+    beta_on = hp["beta"] > 0
+    w_copy = (cfg.entropy_weight / jnp.where(beta_on, hp["beta"], 1.0) * beta_on
+              if cfg.copy_teacher_entropy == "over_beta" else cfg.entropy_weight)
+    w_entropy = jnp.where(copy > 0, w_copy, cfg.entropy_weight * beta_on)
     ft_total = w_teacher * teacher_nll - w_entropy * entropy
     if with_infonce:
         mi = infonce(params["critic"], cfg, ft[0], z, x_neg)

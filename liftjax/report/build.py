@@ -41,7 +41,27 @@ def _tables(df: pd.DataFrame, noise_varies: bool, beta_varies: bool) -> list[tup
     return out
 
 
-def build(results_dir: str | Path, out: str | Path | None = None, user_model: str | Path | None = None) -> Path:
+def _paper_tables(df: pd.DataFrame, paper_path) -> list[tuple[str, str, pd.DataFrame]]:
+    paper = numbers.read_paper(paper_path)
+    cells = numbers.paper_cells(df, paper)
+    if cells is None:
+        return [("Against the paper", f"No α = 1 cell of both methods matches a cell of {paper_path}.",
+                 pd.DataFrame())]
+    cols = ["noise", "noise_slope", "copy_teacher", "copy_teacher_mae", "d_copy_teacher", "lift", "lift_mae",
+            "d_lift", "gain", "gain_ci95", "improvement", "d_gain", "seeds"]
+    return [("Against the paper: cells", f"Validation MAE per (b, k) at α = 1, seed means (ours) beside the "
+             f"paper's ({paper_path}: copy_teacher_mae, lift_mae, improvement); d_* = ours - paper's; "
+             "gain_ci95 over seeds.", cells[cols].set_index(["noise", "noise_slope"])),
+            ("Against the paper: rows", "Means over k per b; gain_ci95 over seeds.",
+             numbers.paper_rows(df, cells)),
+            ("Against the paper: mean absolute differences", "Over the cells compared.",
+             numbers.paper_summary(cells))]
+
+
+def build(results_dir: str | Path, out: str | Path | None = None, user_model: str | Path | None = None,
+          paper: str | Path | None = None) -> Path:
+    """Writes figures, report.md and report.html of a sweep directory into `out` (default
+    RESULTS/report); `paper`: a CSV of the paper's cells (numbers.PAPER_COLUMNS) to compare with."""
     rdir = Path(results_dir)
     csv = rdir / "results.csv"
     if not csv.is_file():
@@ -76,6 +96,8 @@ def build(results_dir: str | Path, out: str | Path | None = None, user_model: st
         sections.append(("Teacher importance", "Validation MAE of LIFT over β × λ (paper Fig. 2).",
                          ["beta_lambda.png"]))
     tables = _tables(df, varies("noise"), varies("beta"))
+    if paper is not None:
+        tables += _paper_tables(df, paper)
     if user_model is not None:
         rows = json.loads(Path(user_model).read_text())["rows"]
         figures.user_model_plots(rows, out / "user_model.png")

@@ -2,6 +2,12 @@
 
 Each function takes the results DataFrame (engine layout) and returns a DataFrame, or None
 where the sweep lacks the axes. "ci95" is the 95% t-interval over the values counted in "n".
+
+Pooled intervals are over seeds, the independent unit: the cells of one seed share its PRNG key
+(goals, EMG draws, batches, as every run of the original seeded with `seed` does), so their
+results are correlated. A pooled statistic first averages over the pooled cells within each
+seed, then takes the mean and interval of those seed means ("n" counts seeds). LIFT and
+copy-the-teacher of one user type and seed share their draws too: gains are paired.
 """
 
 from __future__ import annotations
@@ -27,12 +33,18 @@ def _stats(g: pd.Series) -> pd.Series:
     return pd.Series({"mean": g.mean(), "ci95": ci95(g), "n": len(g)})
 
 
+def seed_means(table: pd.DataFrame, by: list[str], column: str) -> pd.DataFrame:
+    """`column` averaged over everything but `by` within each seed: one row per (by, seed)."""
+    return table.groupby(by + ["seed"])[column].mean().reset_index()
+
+
 def gain_by(df: pd.DataFrame, by: str) -> pd.DataFrame | None:
-    """LIFT's MAE gain over copy-the-teacher per value of `by` (over the other axes and seeds)."""
+    """LIFT's MAE gain over copy-the-teacher per value of `by`: the mean over the other axes, with
+    its interval over seeds; lift_better is the share of (user type, seed) pairs where LIFT wins."""
     mae = paired(df, "mae")
     if mae is None:
         return None
-    out = mae.groupby(by)["gain"].apply(_stats).unstack().astype({"n": int})
+    out = seed_means(mae, [by], "gain").groupby(by)["gain"].apply(_stats).unstack().astype({"n": int})
     out["lift_better"] = mae.groupby(by)["gain"].apply(lambda g: (g > 0).mean())
     return out
 
@@ -51,11 +63,67 @@ def best_cells(df: pd.DataFrame) -> pd.DataFrame | None:
 
 
 def reward_gap(df: pd.DataFrame) -> pd.DataFrame | None:
-    """LIFT - copy-the-teacher validation reward (m per step), over every user type and seed."""
+    """LIFT - copy-the-teacher validation reward (m per step), the mean over user types with its
+    interval over seeds."""
     reward = paired(df, "reward")
     if reward is None:
         return None
-    return _stats(reward["lift"] - reward["copy_teacher"]).to_frame("lift - copy_teacher").T.astype({"n": int})
+    per_seed = seed_means(reward.assign(gap=reward["lift"] - reward["copy_teacher"]), [], "gap")
+    return _stats(per_seed["gap"]).to_frame("lift - copy_teacher").T.astype({"n": int})
+
+
+PAPER_COLUMNS = ("noise_b", "slope_k", "copy_teacher_mae", "lift_mae", "improvement")
+
+
+def read_paper(path) -> pd.DataFrame:
+    """A CSV of the paper's cells (columns PAPER_COLUMNS, as ../shared/paper/fig3_alpha1.csv)."""
+    from liftjax.errors import UserError
+
+    try:
+        paper = pd.read_csv(path)
+    except (OSError, pd.errors.ParserError, UnicodeDecodeError) as e:
+        raise UserError(f"--paper {path}: cannot read it as CSV ({e})") from e
+    missing = [c for c in PAPER_COLUMNS if c not in paper.columns]
+    if missing:
+        raise UserError(f"--paper {path}: missing column(s) {', '.join(missing)} (expected {', '.join(PAPER_COLUMNS)})")
+    if not all(pd.api.types.is_numeric_dtype(paper[c]) for c in PAPER_COLUMNS):
+        raise UserError(f"--paper {path}: every column must be numeric")
+    return paper.rename(columns={"noise_b": "noise", "slope_k": "noise_slope"})
+
+
+def paper_cells(df: pd.DataFrame, paper: pd.DataFrame, alpha: float = 1.0) -> pd.DataFrame | None:
+    """Per (b, k) cell at `alpha`: this sweep's seed-mean validation MAEs and gain beside the
+    paper's, with the differences (ours - paper's)."""
+    mae = paired(df, "mae")
+    if mae is None or not (mae["alpha"] == alpha).any():
+        return None
+    ours = mae[mae["alpha"] == alpha].groupby(["noise", "noise_slope"]).agg(
+        copy_teacher=("copy_teacher", "mean"), lift=("lift", "mean"), gain=("gain", "mean"),
+        gain_ci95=("gain", ci95), seeds=("gain", "count")).reset_index()
+    both = ours.merge(paper, on=["noise", "noise_slope"], how="inner")
+    if both.empty:
+        return None
+    return both.assign(d_copy_teacher=both["copy_teacher"] - both["copy_teacher_mae"],
+                       d_lift=both["lift"] - both["lift_mae"], d_gain=both["gain"] - both["improvement"])
+
+
+def paper_rows(df: pd.DataFrame, cells: pd.DataFrame, alpha: float = 1.0) -> pd.DataFrame:
+    """Row means by b of paper_cells: ours (the gain with its interval over seeds) beside the paper's."""
+    rows = cells.groupby("noise").agg(copy_teacher=("copy_teacher", "mean"),
+                                      paper_copy_teacher=("copy_teacher_mae", "mean"), lift=("lift", "mean"),
+                                      paper_lift=("lift_mae", "mean"), paper_gain=("improvement", "mean"))
+    sub = df[df["alpha"] == alpha]
+    sub = sub[sub.set_index(["noise", "noise_slope"]).index.isin(cells.set_index(["noise", "noise_slope"]).index)]
+    gain = gain_by(sub, "noise")
+    rows = rows.assign(gain=gain["mean"], gain_ci95=gain["ci95"], seeds=gain["n"])
+    return rows.assign(d_gain=rows["gain"] - rows["paper_gain"])[
+        ["copy_teacher", "paper_copy_teacher", "lift", "paper_lift", "gain", "gain_ci95", "paper_gain", "d_gain", "seeds"]]
+
+
+def paper_summary(cells: pd.DataFrame) -> pd.DataFrame:
+    """Mean absolute differences from the paper's cells (baseline, LIFT, gain) over the cells compared."""
+    return pd.DataFrame({"cells": [len(cells)], "mad_copy_teacher": [cells["d_copy_teacher"].abs().mean()],
+                         "mad_lift": [cells["d_lift"].abs().mean()], "mad_gain": [cells["d_gain"].abs().mean()]})
 
 
 def by_session(df: pd.DataFrame, metric: str) -> pd.DataFrame:

@@ -27,7 +27,7 @@ def register(sub) -> None:
 def _main(args) -> int:
     axes, notes, text = sweepfile.load(args.file, args.overrides)
     cells = sweepfile.cells(axes)
-    sweep = engine.Sweep(cells, axes, notes, text, str(args.file))
+    sweep = engine.Sweep(cells, sweepfile.labels(axes), notes, text, str(args.file))
     if args.chunk is not None and args.chunk < 1:
         from liftjax.errors import UserError
 

@@ -122,7 +122,7 @@ def _rows(sweep: Sweep, cell_ids: list[int], metrics: dict) -> list[dict]:
             row = dict(base, session="val" if s == n_sess - 1 else s)
             for name, v in metrics.items():
                 row[name if name not in ("b", "alpha") else f"{name}_actual"] = (
-                    bool(v[j, s]) if name == "diverged" else float(v[j, s]))
+                    bool(v[j, s]) if name == "diverged" else int(v[j, s]) if name == "steps" else float(v[j, s]))
             rows.append(row)
     return rows
 
@@ -172,6 +172,7 @@ def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False,
     sizes = {p.index: 1 if serial else chunk_size([sweep.cells[i] for i in p.cells], n_dev, chunk) for p in progs}
     for p in progs:
         programs.validate(p.static)
+    programs.validate_cells(sweep.cells)
     _claim(out, sweep)
     log = log or (lambda msg: tqdm.write(msg))
     devices = np.array(jax.local_devices()[:1] if serial else jax.local_devices())

@@ -26,6 +26,7 @@ import numpy as np
 
 from liftjax import checkpoints, config, emg, users
 from liftjax.emg import pretraining_set
+from liftjax.errors import UserError
 from liftjax.lift import pretrained
 from liftjax.lift.finetune import SimUser, Start, hparams, make_finetune
 from liftjax.lift.losses import critic_flops
@@ -51,7 +52,8 @@ class Program:
         return {"program": self.index, "cells": len(self.cells), "vmapped_axes": sorted(swept),
                 "method": self.method,
                 "sessions": self.static["n_sessions"], "samples_per_session": self.static["samples_per_session"],
-                "steps_per_session": config.finetune_config(self.static).session_steps(),
+                "steps_per_session": config.finetune_config(self.static).session_steps(pretrain_rows(self.static)),
+                "pretraining_rows": pretrain_rows(self.static), "schedule": self.static["schedule"],
                 "hidden": self.static["hidden"], "robot": self.static["robot"],
                 "data": self.static["data"] or "synthetic"}
 
@@ -59,7 +61,7 @@ class Program:
 def _saved_flops(cells: list[dict]) -> float:
     """Critic FLOPs the copy-the-teacher cells spend on the fine-tuning InfoNCE."""
     return sum(critic_flops(config.loss_config(c), c["batch_size"], 1)
-               * sum(config.finetune_config(c).session_steps()) for c in cells if c["copy_teacher"])
+               * sum(config.finetune_config(c).session_steps(pretrain_rows(c))) for c in cells if c["copy_teacher"])
 
 
 def plan(cells: list[dict]) -> list[Program]:
@@ -92,6 +94,17 @@ def validate(static: dict) -> None:
     checkpoints.read_meta(path.expanduser().resolve(), "teacher", ("robot",))
 
 
+def validate_cells(cells: list[dict]) -> None:
+    """Fails (UserError) before anything is written for a cell whose drifting b or alpha starts
+    outside the range it drifts within (it would be clipped there, silently)."""
+    for i, c in enumerate(cells):
+        for value, drift, bounds in (("noise", "noise_drift", "noise_range"), ("alpha", "alpha_drift", "alpha_range")):
+            lo, hi = c[bounds]
+            if any(c[drift]) and not lo <= c[value] <= hi:
+                raise UserError(f"cell {i}: {value} = {c[value]} lies outside {bounds} [{lo}, {hi}], within which "
+                                f"{drift} {c[drift]} keeps it; widen {bounds} or set {value} inside it")
+
+
 @dataclasses.dataclass
 class Prepared:
     batched: callable  # (keys, users, hparams, start) -> metrics, each with a leading cell axis
@@ -112,6 +125,12 @@ def _training_data(static: dict):
     validation = None if static["validation"] is None else tuple(static["validation"])
     return _pretraining_set(static["data"], static["target"], validation,
                             static["pretrain_seed"], static["n_augment"])
+
+
+def pretrain_rows(static: dict) -> int:
+    """Rows of the labelled pre-training set (its training people's): what the `upsampled`
+    schedule upsamples each session's samples to."""
+    return len(_training_data(static)[2].train_x)
 
 
 def prepare(prog: Program) -> Prepared:

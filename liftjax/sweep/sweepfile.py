@@ -10,6 +10,15 @@
 Top-level `program:`, `metric:` (and W&B's name/project/entity/command/description) are read
 and ignored with a note. Parameter names are liftjax's own (see liftjax.config.SCHEMA) or the
 original's, mapped by ALIASES.
+
+liftjax's one extension, `variants:`, runs the whole grid once per variant, each a mapping of
+fixed keys (a one-at-a-time ablation, which a grid cannot express):
+
+    variants:
+      original: {}
+      epochs_schedule: {schedule: epochs}
+
+A variant's keys may not be grid axes; a `key=value` override fixes that key in every variant.
 """
 
 from __future__ import annotations
@@ -42,10 +51,14 @@ ALIASES = {
     "pretrain.lr": "pretrain_lr",
     "pretrain.batch_size": "pretrain_batch_size",
     "pretrain.num_augmentation": "n_augment",
+    "pretrain.beta_1": "pretrain_mi_weight",
+    "pretrain.beta_2": "pretrain_kl_weight",
+    "pretrain.beta_3": "pretrain_sl_weight",
     "gradient_clip_val": "grad_clip",
     "teacher.max_eps_steps": "episode_length",
 }
 IGNORED = ("program", "metric", "name", "description", "project", "entity", "command")
+VARIANTS = "variants"  # the axes' entry holding the variants (name -> fixed keys), when the file has them
 
 
 def canonical(name: str) -> str:
@@ -88,7 +101,7 @@ def parse(text: str, source: str = "sweep file") -> tuple[dict, list[str]]:
     if not isinstance(doc, dict):
         raise UserError(f"{source}: expected a mapping at the top level")
     notes = [f"{k}: read and ignored ({doc[k]!r})" for k in IGNORED if k in doc]
-    unknown = [k for k in doc if k not in IGNORED + ("method", "parameters")]
+    unknown = [k for k in doc if k not in IGNORED + ("method", "parameters", VARIANTS)]
     if unknown:
         raise UserError(f"{source}: unknown top-level key {unknown[0]!r} (expected method, parameters, "
                         f"{', '.join(IGNORED)})")
@@ -96,7 +109,24 @@ def parse(text: str, source: str = "sweep file") -> tuple[dict, list[str]]:
         raise UserError(f"{source}: method {doc['method']!r} is not supported; only 'grid'")
     axes: dict = {}
     _flatten(doc.get("parameters") or {}, "", axes)
+    if VARIANTS in doc:
+        axes[VARIANTS] = _variants(doc[VARIANTS], axes, source)
     return axes, notes
+
+
+def _variants(spec, axes: dict, source: str) -> dict:
+    if not isinstance(spec, dict) or not spec:
+        raise UserError(f"{source}: variants: expected a mapping of names to mappings of fixed keys")
+    out = {}
+    for name, fixed in spec.items():
+        if not isinstance(fixed, dict):
+            raise UserError(f"{source}: variants.{name}: expected a mapping of keys to values (or {{}})")
+        keys = {canonical(str(k)): v for k, v in fixed.items()}
+        clash = [k for k in keys if k in axes]
+        if clash:
+            raise UserError(f"{source}: variants.{name}: {clash[0]!r} is also a grid parameter; fix it in one place")
+        out[str(name)] = keys
+    return out
 
 
 def apply_overrides(axes: dict, overrides: list[str]) -> dict:
@@ -110,14 +140,31 @@ def apply_overrides(axes: dict, overrides: list[str]) -> dict:
             value = yaml.safe_load(raw)
         except yaml.YAMLError as e:
             raise UserError(f"override {item!r}: bad value ({e})") from e
-        axes[canonical(key.strip())] = [value]
+        name = canonical(key.strip())
+        axes[name] = [value]
+        if VARIANTS in axes:
+            axes[VARIANTS] = {v: {k: x for k, x in fixed.items() if k != name} for v, fixed in axes[VARIANTS].items()}
     return axes
 
 
 def cells(axes: dict) -> list[dict]:
-    """Every cell of the grid (last axis fastest), each resolved to the full config."""
-    keys = list(axes)
-    return [config.resolve(dict(zip(keys, combo))) for combo in itertools.product(*(axes[k] for k in keys))]
+    """Every cell of the grid (last axis fastest; per variant, in the file's order), each resolved
+    to the full config."""
+    grid = {k: v for k, v in axes.items() if k != VARIANTS}
+    keys = list(grid)
+    return [config.resolve({**dict(zip(keys, combo)), **fixed}) for fixed in (axes.get(VARIANTS) or {"": {}}).values()
+            for combo in itertools.product(*(grid[k] for k in keys))]
+
+
+def labels(axes: dict) -> dict:
+    """The axes a sweep's results are labelled by: the grid's, and each key a variant fixes."""
+    grid = {k: v for k, v in axes.items() if k != VARIANTS}
+    for fixed in (axes.get(VARIANTS) or {}).values():
+        for k, v in fixed.items():
+            grid.setdefault(k, [])
+            if v not in grid[k]:
+                grid[k].append(v)
+    return grid
 
 
 def load(path: str | Path, overrides: list[str] = ()) -> tuple[dict, list[str], str]:

@@ -4,6 +4,12 @@ The network is brax's SAC policy (3 x 256 ReLU, tanh-squashed Normal). Its input
 18-d user observation: the env's 16-d observation and z = (k, b). A user's std is scaled per
 dimension by rho(s), 1 at distance-to-goal d_min along that dimension and alpha at d_max or
 more, linear in between (the paper's state-dependent variance scaling, eq. 6-9).
+
+An observation dimension whose normaliser std is below STD_FLOOR never varied in training (the
+gripper's finger entries, always 0 in liftjax's env): it is left out of the policy input
+(normalised to 0, what training saw), so a value there that training never saw, such as
+Gymnasium-Robotics' finger readings of ~1e-4, cannot be divided by a std of 1e-6 into a saturated
+action.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from flax import linen, struct
 HIDDEN = (256, 256, 256)
 MIN_STD = 0.001  # brax's NormalTanhDistribution
 ATANH_CLIP = 1.0 - 1e-6
+STD_FLOOR = 1e-3  # the smallest std of a varying input of the shipped teacher is 0.018
 
 
 def make_networks(obs_size: int, hidden=HIDDEN) -> sac_networks.SACNetworks:
@@ -58,8 +65,9 @@ class Policy:
 
     def gaussian(self, params: PolicyParams, obs: jax.Array, z: jax.Array):
         """(loc, scale) of the pre-tanh Normal for observation (16,) and belief z (2,)."""
-        logits = self.networks.policy_network.apply(params.normalizer, params.policy,
-                                                    jnp.concatenate([obs, z]))
+        norm = params.normalizer
+        norm = norm.replace(std=jnp.where(norm.std < STD_FLOOR, jnp.inf, norm.std))  # left out: (x - mean) / inf = 0
+        logits = self.networks.policy_network.apply(norm, params.policy, jnp.concatenate([obs, z]))
         loc, raw = jnp.split(logits, 2, axis=-1)
         return loc, jax.nn.softplus(raw) + MIN_STD
 
