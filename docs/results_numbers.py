@@ -1,42 +1,77 @@
-"""The numbers of docs/results.md, from the two grids' results.csv.
+"""The numbers of docs/results.md, from the runs' results.csv files.
 
-    python docs/results_numbers.py docs/results/user_adaptation_results.csv docs/results/teacher_importance_results.csv
+    python docs/results_numbers.py --ua docs/results/user_adaptation_results.csv \
+        --ti docs/results/teacher_importance_results.csv --ablation docs/results/ablation_results.csv \
+        --paper ../shared/paper/fig3_alpha1.csv
 
 The tables are `liftjax report`'s (liftjax.report.numbers); the lines after them are the few
-extra cuts the text quotes. "ci95" is the 95% t-interval over the "n" values.
+extra cuts the text quotes. "ci95" is the 95% t-interval over the "n" values: seeds, the
+independent unit (the cells of one seed share its random streams).
 """
 
 from __future__ import annotations
 
-import sys
+import argparse
 
 import pandas as pd
 
 from liftjax.report import figures, numbers
 
+ABLATION_KEYS = ("preset", "schedule", "sample_intent", "episode_length", "pretrain_kl_weight", "copy_teacher_entropy")
 
-def user_adaptation(df: pd.DataFrame) -> None:
+
+def user_adaptation(df: pd.DataFrame, paper: str | None) -> None:
     print("## user_adaptation")
-    for table in (numbers.gain_by(df, "noise"), numbers.gain_by(df, "alpha"), numbers.best_cells(df),
-                  numbers.reward_gap(df), numbers.by_session(df, "mae"), numbers.by_session(df, "reward"),
-                  numbers.by_session(df[df["noise"] >= 0.5], "mae").rename_axis("method, b >= 0.5")):
+    for table in (numbers.gain_by(df, "noise"), numbers.best_cells(df), numbers.reward_gap(df),
+                  numbers.by_session(df, "mae"), numbers.by_session(df, "reward"),
+                  numbers.by_session(df[df["noise"] >= 0.75], "mae").rename_axis("method, b >= 0.75")):
         print(table.round(4).to_string(), end="\n\n")
+    if df["alpha"].nunique() > 1:
+        print(numbers.gain_by(df, "alpha").round(4).to_string(), end="\n\n")
     val = figures.validation(df)
-    corner = val[(val["noise"] == 1) & (val["noise_slope"] == 1) & (val["method"] == "copy_teacher")]
-    print("copy-the-teacher val MAE at b = k = 1 by alpha:", corner.groupby("alpha")["mae"].mean().round(4).to_dict())
     teacher = val.groupby(["noise", "noise_slope"])["teacher_mae"].mean()
-    print(f"teacher-vs-intended MAE over (b, k): {teacher.min():.3f}-{teacher.max():.3f}")
+    print(f"teacher-vs-user mode MAE over (b, k): {teacher.min():.3f}-{teacher.max():.3f}")
+    if "steps" in df:
+        print("steps per session:", sorted(df[df["session"].astype(str) != "val"]["steps"].unique().tolist()))
     print("diverged cells:", int(df.groupby("cell")["diverged"].any().sum()), end="\n\n")
+    if paper:
+        cells = numbers.paper_cells(df, numbers.read_paper(paper))
+        print(numbers.paper_rows(df, cells).round(4).to_string(), end="\n\n")
+        print(numbers.paper_summary(cells).round(4).to_string(), end="\n\n")
 
 
 def teacher_importance(df: pd.DataFrame) -> None:
     print("## teacher_importance")
     print(numbers.mae_by_beta(df).round(4).to_string())
     val = figures.validation(df)
-    print("val MAE at beta = 0 by lambda:", val[val["beta"] == 0].groupby("lam")["mae"].mean().round(4).to_dict())
-    print("diverged cells:", int(df.groupby("cell")["diverged"].any().sum()))
+    print(val.pivot_table(index="beta", columns="lam", values="mae").round(4).to_string())
+    print("steps:", sorted(df[df["session"].astype(str) != "val"]["steps"].unique().tolist()))
+    print("diverged cells:", int(df.groupby("cell")["diverged"].any().sum()), end="\n\n")
+
+
+def ablation(df: pd.DataFrame) -> None:
+    """Per variant (the keys it fixes), both methods' validation MAE and LIFT's gain per b, with
+    intervals over seeds."""
+    print("## ablation")
+    keys = [k for k in ABLATION_KEYS if k in df.columns]
+    for variant, sub in df.groupby(keys, dropna=False):
+        gain = numbers.gain_by(sub, "noise")
+        mae = figures.validation(sub).groupby(["noise", "method"])["mae"].mean().unstack()
+        print(dict(zip(keys, variant)))
+        print(pd.concat([mae, gain[["mean", "ci95", "n"]].rename(columns={"mean": "gain"})], axis=1).round(4).to_string(),
+              end="\n\n")
 
 
 if __name__ == "__main__":
-    user_adaptation(pd.read_csv(sys.argv[1]))
-    teacher_importance(pd.read_csv(sys.argv[2]))
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--ua")
+    p.add_argument("--ti")
+    p.add_argument("--ablation")
+    p.add_argument("--paper")
+    a = p.parse_args()
+    if a.ua:
+        user_adaptation(pd.read_csv(a.ua), a.paper)
+    if a.ti:
+        teacher_importance(pd.read_csv(a.ti))
+    if a.ablation:
+        ablation(pd.read_csv(a.ablation))

@@ -4,7 +4,7 @@
 On a GPU, XLA chooses among kernels by timing them while it compiles (autotuning), and some of
 its ops sum with atomics, so two compiles of one program can differ in the last bits; three
 closed-loop sessions grow that into differences of up to ~0.02-0.04 in a cell's final MAE
-(docs/results.md). `--xla_gpu_deterministic_ops=true` makes both deterministic. On the CPU runs
+(docs/performance.md). `--xla_gpu_deterministic_ops=true` makes both deterministic. On the CPU runs
 are deterministic already and the flag changes nothing. XLA reads its flags when its backend
 starts, so `enable` must come before the process's first computation.
 """

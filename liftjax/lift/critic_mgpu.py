@@ -27,7 +27,7 @@ maths took the whole tile).
 
 Measured on one H100 at 400 cells (critic_kernel_v9-gpu.json), per cell-step with wgs=2: 0.163 ms
 against XLA bf16's 0.265 ms (1.63x); the kernel alone 0.107 ms, 0.050 without its TMA stores
-(critic_knockouts_v9-gpu.json). docs/results.md has every revision's timings, the knock-outs, the
+(critic_knockouts_v9-gpu.json). docs/performance.md has every revision's timings, the knock-outs, the
 schedules tried and not merged, and what bounds the kernel: the pair tensors' round trip through
 HBM (the weight gradients' 512 KiB of float32 accumulators do not fit one SM), the SiLUs'
 arithmetic beside the 128-register accumulator, and the waits between the matmuls' chunks.
