@@ -1,17 +1,21 @@
 """Checkpoint directories: orbax for the arrays (`params/`), `meta.json` for everything else.
 
-Every loader goes through `read`, which turns a missing, corrupt or mismatched checkpoint
-into a UserError that names the path.
+Every loader goes through `read`, which turns a missing, corrupt or mismatched checkpoint, or
+one whose arrays hold a NaN or infinity, into a UserError that names the path. `meta.json` is
+written last and atomically (a temporary file, then a rename): a directory without it is an
+unfinished write.
 """
 
 from __future__ import annotations
 
 import importlib.metadata
 import json
+import os
 from pathlib import Path
 from typing import Any, Callable
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 
 from liftjax.errors import UserError
@@ -36,7 +40,9 @@ def write(path: str | Path, tree: Any, meta: dict) -> Path:
     path.mkdir(parents=True, exist_ok=True)
     with ocp.StandardCheckpointer() as ckpt:
         ckpt.save(path / PARAMS, jax.device_get(tree), force=True)
-    (path / META).write_text(json.dumps({**meta, "versions": versions()}, indent=2) + "\n")
+    tmp = path / (META + ".tmp")
+    tmp.write_text(json.dumps({**meta, "versions": versions()}, indent=2) + "\n")
+    os.replace(tmp, path / META)
     return path
 
 
@@ -54,9 +60,10 @@ def read_meta(path: Path, what: str, required: tuple[str, ...]) -> dict:
 
 
 def read(path: str | Path, what: str, required: tuple[str, ...], template: Callable[[dict], Any],
-         check: Callable[[dict], None] = lambda meta: None):
+         check: Callable[[dict], None] = lambda meta: None, finite: bool = True):
     """(tree, meta) from a checkpoint dir; `template(meta)` gives the tree's structure and
-    `check(meta)` raises UserError for a checkpoint made for something else."""
+    `check(meta)` raises UserError for a checkpoint made for something else; with `finite`,
+    so does an array holding a NaN or infinity (damaged weights)."""
     path = Path(path).expanduser().resolve()
     meta = read_meta(path, what, required)
     check(meta)
@@ -66,4 +73,11 @@ def read(path: str | Path, what: str, required: tuple[str, ...], template: Calla
     except Exception as e:  # orbax raises many types for a damaged directory
         first = str(e).splitlines()[0] if str(e) else ""
         raise UserError(f"{what} checkpoint {path}: cannot restore {PARAMS}/ ({type(e).__name__}: {first})") from e
+    if finite:
+        bad = [jax.tree_util.keystr(k) for k, v in jax.tree_util.tree_leaves_with_path(tree)
+               if not np.all(np.isfinite(np.asarray(v)))]
+        if bad:
+            raise UserError(f"{what} checkpoint {path}: {PARAMS}/ holds NaN or infinite values in {bad[0]}"
+                            f"{f' and {len(bad) - 1} more arrays' if len(bad) > 1 else ''}: damaged; "
+                            "restore it from a copy or train it again")
     return tree, meta

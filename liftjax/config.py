@@ -9,6 +9,8 @@ valid name suggested, wrong types are named) and returns the full cell.
 from __future__ import annotations
 
 import difflib
+import math
+import re
 from typing import Any
 
 from liftjax.errors import UserError
@@ -94,9 +96,24 @@ PRESETS = {
 }
 
 
+# Bounds of numeric keys, inclusive ((low, high); None: unbounded). Checked with the types, so a
+# bad size stops a run before anything is written.
+RANGES = {
+    "seed": (0, 2**32 - 1), "pretrain_seed": (0, 2**32 - 1), "n_sessions": (1, None),
+    "samples_per_session": (1, None), "episode_length": (1, None), "epochs": (1, None), "max_steps": (1, None),
+    "batch_size": (1, None), "pretrain_batch_size": (1, None), "pretrain_epochs": (1, None), "n_augment": (0, None),
+    "n_negatives": (1, None), "train_ratio": (1e-9, 1.0), "lr": (0.0, None), "pretrain_lr": (0.0, None),
+    "beta": (0.0, None), "lam": (0.0, None), "alpha": (1e-9, None),
+    "grad_clip": (0.0, None), "entropy_weight": (0.0, None),
+}
+_FLOAT_TEXT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)$")  # 5e-1: a string to YAML 1.1, a number here
+
+
 def _check(key: str, value: Any) -> Any:
     default, kind, _ = SCHEMA[key]
     bad = UserError(f"{key}: expected {_kind_name(kind)}, got {value!r}")
+    if kind is float and isinstance(value, str) and _FLOAT_TEXT.match(value.strip()):
+        value = float(value)
     if kind is bool:
         if not isinstance(value, bool):
             raise bad
@@ -107,6 +124,8 @@ def _check(key: str, value: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise bad
         value = float(value)
+        if not math.isfinite(value):
+            raise UserError(f"{key}: expected a finite number, got {value!r}")
     elif kind is str:
         if not isinstance(value, str):
             raise bad
@@ -123,8 +142,15 @@ def _check(key: str, value: Any) -> Any:
                 and (kind == "ints" and len(value) > 0 or len(value) == 2)):
             raise bad
         value = [int(v) if kind == "ints" else float(v) for v in value]
+        if kind == "pair" and not all(math.isfinite(v) for v in value):
+            raise UserError(f"{key}: expected finite numbers, got {value!r}")
     if key in CHOICES and value not in CHOICES[key]:
         raise UserError(f"{key}: {value!r} is not one of {', '.join(CHOICES[key])}")
+    if key in RANGES:
+        low, high = RANGES[key]
+        if (low is not None and value < low) or (high is not None and value > high):
+            span = f"at least {low}" if high is None else f"between {low} and {high}"
+            raise UserError(f"{key}: {value!r} is out of range (must be {span})")
     return value
 
 

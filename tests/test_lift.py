@@ -239,6 +239,16 @@ def test_values_outside_the_drift_ranges_are_used_as_given_without_drift(setup):
     np.testing.assert_array_equal(out["steps"], [[60, 60, 0]] * 2)
 
 
+def test_divergence_beyond_the_bounds_is_flagged(setup):
+    """lr = 1e6 keeps every value finite but the decoder broken (the red team's loss 2.9e20, MAE
+    1.69): the rule's bounds flag it; the other cell is untouched."""
+    _, batched, bank = setup
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(2))
+    out = batched(keys, _users(bank, [0.5, 0.5]), hparams(jnp.full(2, 0.5), jnp.full(2, 0.5), jnp.zeros(2),
+                                                          jnp.array([1e-3, 1e6])))
+    assert bool(out["diverged"][1, -1]) and not bool(out["diverged"][0, -1])
+
+
 def test_session_schedule():
     """The original's schedule: each session's samples upsampled to the pre-training set's rows
     (65,179 with the real data), 20 epochs over them, capped at max_steps: 2000 in every session

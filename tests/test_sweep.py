@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -256,6 +257,21 @@ def test_kill_and_resume_loses_nothing(tiny, reference, tmp_path):
     pd.testing.assert_frame_equal(pd.read_csv(out / "results.csv"), pd.read_csv(reference / "results.csv"))
     run = json.loads((out / "run.json").read_text())
     assert sum(c.get("resumed", False) for c in run["timings"]["programs"][0]["chunks"]) == len(done)
+
+
+def test_damaged_chunk_is_computed_again(tiny, reference, tmp_path):
+    """A chunk whose arrays are damaged (or whose meta.json is cut short) is computed again on
+    resume, and the finished results are the uninterrupted run's; results.csv is never cut."""
+    run = tmp_path / "run"
+    shutil.copytree(reference, run)
+    for f in (run / "chunks" / "p0_c1" / "params").rglob("*"):
+        if f.is_file() and f.stat().st_size > 0:
+            f.write_bytes(b"\x00garbage" * 8)
+    (run / "chunks" / "p0_c2" / "meta.json").write_text('{"cells": [2')
+    r = run_cli("sweep", str(tiny), "--out", str(run), "--chunk", "1")
+    assert r.returncode == 0, r.stderr
+    assert "computing it again" in r.stderr + r.stdout
+    pd.testing.assert_frame_equal(pd.read_csv(run / "results.csv"), pd.read_csv(reference / "results.csv"))
 
 
 def test_reuse_pretrained_from_another_run(tiny, reference, tmp_path):

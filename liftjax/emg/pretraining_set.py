@@ -14,6 +14,7 @@ import numpy as np
 
 from liftjax.emg.dataset import EMGData
 from liftjax.emg.simulator import augment, feature_bank
+from liftjax.errors import UserError
 
 N_AUGMENT = 1000
 N_VALIDATION = 3
@@ -69,7 +70,7 @@ def default_split(data: EMGData, target: str | None = None, validation: list[str
         validation = [n for n in evals if n != target][-N_VALIDATION:]
     data.select(validation)
     if target in validation:
-        raise ValueError(f"target {target!r} is also a validation person")
+        raise UserError(f"target {target!r} is also a validation person: choose other validation people")
     train = [n for n in names if n != target and n not in validation]
     return Split(target, list(validation), train)
 

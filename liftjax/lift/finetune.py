@@ -44,8 +44,9 @@ the paper's Fig. 5), `steps` (the Adam updates applied after that rollout: Adam'
 the schedule's steps less any skipped non-finite one; 0 for the validation),
 the mean training losses of the steps that followed that session's rollout (over the finite
 steps; NaN if none was; zero for the validation), and `diverged`: from the first step whose
-loss, gradients or update were not finite (it was skipped) or the first rollout whose metrics
-were not, onward. A metric that is not finite only ever appears with `diverged` set (or as the
+loss, gradients or update were not finite (it was skipped), the first rollout whose metrics were
+not finite or whose intent MAE exceeds MAX_MAE, or the first session whose mean training loss
+exceeds MAX_LOSS, onward. A metric that is not finite only ever appears with `diverged` set (or as the
 `mi` a program did not compute).
 """
 
@@ -65,6 +66,11 @@ from liftjax.lift.losses import LossConfig, finetune_loss
 from liftjax.lift.pretrain import decode, networks
 from liftjax.users.policy import Policy, PolicyParams, UserType
 
+# The divergence rule's bounds (besides non-finite values). An intent MAE above 1 is worse than
+# decoding every action as 0 (whose MAE is the mean |intent| <= 1); the losses of a healthy run
+# stay below ~1e2.
+MAX_MAE = 1.0
+MAX_LOSS = 1e6
 LOSS_KEYS = ("loss", "mi", "kl", "teacher_nll", "pt_loss", "pt_mi", "pt_kl", "sl")
 
 
@@ -234,13 +240,13 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
             k_roll, k_train, k_drift_b, k_drift_a = xs["keys"]
             here = user.replace(b=b, alpha=alpha)
             (obs, x, _), stats = rollout(k_roll, params, here)
-            diverged = diverged | ~_stats_finite(stats)
+            diverged = diverged | ~_stats_finite(stats) | (stats["mae"] > MAX_MAE)
             # the validation round writes past the last session's samples (capacity clamps it); nothing reads them
             buf_x = jax.lax.dynamic_update_slice(buf_x, x, (xs["start"], 0))
             buf_obs = jax.lax.dynamic_update_slice(buf_obs, obs, (xs["start"], 0))
             params, losses, div = train_session(k_train, params, buf_x, buf_obs, xs["n_valid"], xs["n_train"],
                                                 xs["n_steps"], hp, pt_x, pt_y)
-            diverged = diverged | div
+            diverged = diverged | div | (losses["loss"] > MAX_LOSS)
             losses = {k: jnp.where(xs["validation"] > 0, 0, v) for k, v in losses.items()}
             out = {**stats, **losses, "diverged": diverged, "b": b, "alpha": alpha}
             b = _drift(k_drift_b, b, cfg.noise_drift, cfg.noise_range)

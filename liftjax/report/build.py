@@ -67,9 +67,12 @@ def build(results_dir: str | Path, out: str | Path | None = None, user_model: st
     if not csv.is_file():
         raise UserError(f"no results.csv in {rdir}: not a liftjax sweep directory (or nothing finished yet)")
     df = pd.read_csv(csv)
+    diverged = sorted(df.loc[df["diverged"].astype(bool), "cell"].unique()) if "diverged" in df else []
+    done_all = df
+    df = df[~df["cell"].isin(diverged)]
     out = Path(out) if out else rdir / "report"
     out.mkdir(parents=True, exist_ok=True)
-    done, total = _missing(rdir, df)
+    done, total = _missing(rdir, done_all)
     run = json.loads((rdir / "run.json").read_text()) if (rdir / "run.json").is_file() else {}
     sections: list[tuple[str, str, list[str]]] = []  # (title, text, figure files)
 
@@ -107,6 +110,10 @@ def build(results_dir: str | Path, out: str | Path | None = None, user_model: st
     summary = val.groupby("method")[["mae", "reward", "teacher_mae"]].mean().round(4)
     status = (f"{done} of {total} cells finished" + ("" if done == total else
               f" — **partial results**: {total - done} cells are missing; figures show what has finished"))
+    if diverged:
+        status += (f". **{len(diverged)} diverged** (non-finite values, intent MAE above 1 or a mean training loss "
+                   f"above 1e6; cells {', '.join(map(str, diverged[:10]))}{' ...' if len(diverged) > 10 else ''}): "
+                   "left out of every table and figure")
     md = [f"# liftjax report: {rdir}", "", status, ""]
     if run:
         md += [f"Sweep file `{run.get('source')}`, device {run.get('device_kind')}, "

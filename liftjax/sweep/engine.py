@@ -174,7 +174,6 @@ def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False,
         programs.validate(p.static)
     programs.validate_cells(sweep.cells)
     _claim(out, sweep)
-    log = log or (lambda msg: tqdm.write(msg))
     devices = np.array(jax.local_devices()[:1] if serial else jax.local_devices())
     mesh = Mesh(devices, ("cells",))
     shard, rep = NamedSharding(mesh, PartitionSpec("cells")), NamedSharding(mesh, PartitionSpec())
@@ -182,8 +181,10 @@ def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False,
     chunks = {p.index: [p.cells[i:i + sizes[p.index]] for i in range(0, len(p.cells), sizes[p.index])]
               for p in progs}
     ckpt = lambda p, c: out / "chunks" / f"p{p}_c{c}"  # noqa: E731
-    todo = [p for p in progs if any(not (ckpt(p.index, c) / checkpoints.META).is_file()
-                                    for c in range(len(chunks[p.index])))]
+    log = log or (lambda msg: tqdm.write(msg))
+    saved = {(p.index, c): _saved_chunk(ckpt(p.index, c), ids, log)
+             for p in progs for c, ids in enumerate(chunks[p.index])}
+    todo = [p for p in progs if any(saved[p.index, c] is None for c in range(len(chunks[p.index])))]
     prog_ts = {p.index: {"program": p.index, "method": p.method, "cells": len(p.cells), "chunk": sizes[p.index],
                          "chunks": []} for p in progs}
     timings = {"programs": list(prog_ts.values()), "started": time.time()}
@@ -201,8 +202,8 @@ def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False,
     for prog in progs:
         prog_t = prog_ts[prog.index]
         for c, ids in enumerate(chunks[prog.index]):
-            if (ckpt(prog.index, c) / checkpoints.META).is_file():
-                metrics = _load_chunk(ckpt(prog.index, c), ids)
+            if saved[prog.index, c] is not None:
+                metrics = saved[prog.index, c]
                 prog_t["chunks"].append({"chunk": c, "resumed": True})
             else:
                 name = programs.pretrain_hash(prog.static)
@@ -252,11 +253,27 @@ def _save_chunk(path: Path, ids: list[int], metrics: dict) -> None:
     checkpoints.write(path, {k: v.astype(np.float32) for k, v in metrics.items()}, {"cells": ids})
 
 
-def _load_chunk(path: Path, ids: list[int]) -> dict:
-    meta = checkpoints.read_meta(path, "sweep chunk", ("cells",))
+def _saved_chunk(path: Path, ids: list[int], log) -> dict | None:
+    """A completed chunk's metrics, or None where there is none to resume: never written, or
+    written only in part or damaged (it is then computed again, and says so). A chunk of other
+    cells (another --chunk) is the user's to resolve."""
+    if not (path / checkpoints.META).is_file():
+        return None
+    try:
+        meta = checkpoints.read_meta(path, "sweep chunk", ("cells",))
+    except UserError as e:
+        log(f"{e}: computing it again")
+        return None
     if meta["cells"] != ids:
         raise UserError(f"{path}: chunk holds cells {meta['cells'][:3]}..., expected {ids[:3]}...; "
                         "rerun with the same --chunk as before, or another --out")
-    with ocp.StandardCheckpointer() as ckpt:
-        tree = ckpt.restore(path / checkpoints.PARAMS)
-    return {k: np.asarray(v) if k != "diverged" else np.asarray(v) > 0.5 for k, v in tree.items()}
+    try:
+        with ocp.StandardCheckpointer() as ckpt:
+            tree = ckpt.restore(path / checkpoints.PARAMS)
+        tree = {k: np.asarray(v) for k, v in tree.items()}
+        if any(v.shape[0] != len(ids) for v in tree.values()):
+            raise ValueError(f"arrays of {len(ids)} cells expected")
+    except Exception as e:  # orbax raises many types for a damaged directory
+        log(f"sweep chunk {path} is damaged ({type(e).__name__}): computing it again")
+        return None
+    return {k: v if k != "diverged" else v > 0.5 for k, v in tree.items()}

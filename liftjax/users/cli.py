@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from liftjax import envs
+from liftjax.errors import UserError
 from liftjax.users import checkpoint
 from liftjax.users.evaluate import evaluate
 from liftjax.users.policy import Policy, UserType, make_networks
@@ -105,6 +106,8 @@ def _train(args) -> int:
 
 
 def _eval(args) -> int:
+    if args.episodes < 1 or args.episode_length < 1:
+        raise UserError(f"--episodes ({args.episodes}) and --episode-length ({args.episode_length}) must be at least 1")
     params, meta = checkpoint.load(args.checkpoint, robot=args.robot)
     env = envs.UserNoise(envs.make("FetchReach", robot=meta["robot"], episode_length=args.episode_length))
     policy = Policy(make_networks(meta["obs_size"], meta["hidden"]))

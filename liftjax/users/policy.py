@@ -5,7 +5,7 @@ The network is brax's SAC policy (3 x 256 ReLU, tanh-squashed Normal). Its input
 dimension by rho(s), 1 at distance-to-goal d_min along that dimension and alpha at d_max or
 more, linear in between (the paper's state-dependent variance scaling, eq. 6-9).
 
-An observation dimension whose normaliser std is below STD_FLOOR never varied in training (the
+An observation dimension whose normaliser std is below `std_floor` (STD_FLOOR) never varied in training (the
 gripper's finger entries, always 0 in liftjax's env): it is left out of the policy input
 (normalised to 0, what training saw), so a value there that training never saw, such as
 Gymnasium-Robotics' finger readings of ~1e-4, cannot be divided by a std of 1e-6 into a saturated
@@ -62,11 +62,12 @@ class Policy:
     networks: sac_networks.SACNetworks
     d_min: float = 0.0
     d_max: float = 0.15
+    std_floor: float = STD_FLOOR  # inputs whose normaliser std is below it are left out (0: none)
 
     def gaussian(self, params: PolicyParams, obs: jax.Array, z: jax.Array):
         """(loc, scale) of the pre-tanh Normal for observation (16,) and belief z (2,)."""
         norm = params.normalizer
-        norm = norm.replace(std=jnp.where(norm.std < STD_FLOOR, jnp.inf, norm.std))  # left out: (x - mean) / inf = 0
+        norm = norm.replace(std=jnp.where(norm.std < self.std_floor, jnp.inf, norm.std))  # left out: (x - mean) / inf = 0
         logits = self.networks.policy_network.apply(norm, params.policy, jnp.concatenate([obs, z]))
         loc, raw = jnp.split(logits, 2, axis=-1)
         return loc, jax.nn.softplus(raw) + MIN_STD
