@@ -97,3 +97,51 @@ def test_bad_target_and_colliding_validation_are_refused_before_writing(tmp_path
     assert main(["sweep", ROOT_SMOKE, "validation=[eval/Synth0]", "target=eval/Synth0", "--out", str(out)]) == 2
     assert "is also a validation person" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_a_second_sweep_into_a_running_folder_is_refused(tmp_path, capsys):
+    """While one sweep holds out/.lock, a second into the same folder exits 2 and writes nothing."""
+    import fcntl
+
+    from liftjax.sweep import engine, sweepfile
+
+    out = tmp_path / "out"
+    axes, notes, text = sweepfile.load(ROOT_SMOKE)
+    engine._claim(out, engine.Sweep(sweepfile.cells(axes), sweepfile.labels(axes), notes, text, ROOT_SMOKE))
+    before = sorted(p.name for p in out.iterdir())
+    with open(out / ".lock", "a+") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        assert main(["sweep", ROOT_SMOKE, "--out", str(out)]) == 2
+    assert "another liftjax sweep is running into this folder" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == sorted(set(before) | {".lock"})
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"\x00\xff\x13garbage\n\x01", "results.csv"), (b"", "not a readable results.csv"),
+    (b"cell,session,method,reward\n0,0,lift,-0.1\n", "missing column(s) mae"),
+    (b"cell,session,method,mae,reward\n0,val,lift,abc,-0.1\n", "'mae' holds text"),
+])
+def test_report_refuses_a_damaged_results_csv(tmp_path, capsys, content, message):
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "results.csv").write_bytes(content)
+    assert main(["report", str(tmp_path / "r")]) == 2
+    assert message in capsys.readouterr().err and not (tmp_path / "r" / "report").exists()
+
+
+def test_report_drops_a_half_written_row_and_refuses_bad_outputs(tmp_path, capsys):
+    cells = grid(noise=[0.0, 1.0], seed=[0, 1], copy_teacher=[False, True])
+    fake_results(tmp_path / "ua", cells, sessions=1)
+    csv = tmp_path / "ua" / "results.csv"
+    text = csv.read_text()
+    last = text.rstrip("\n").split("\n")[-1]
+    csv.write_text(text + last[: len(last) // 2])  # a cut-off copy of the last row
+    assert main(["report", str(tmp_path / "ua")]) == 0
+    assert "1 incomplete rows" in (tmp_path / "ua" / "report" / "report.md").read_text()
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["report", str(tmp_path / "ua"), "--out", str(blocker)]) == 2
+    assert "is a file" in capsys.readouterr().err and blocker.read_text() == "x"
+    bad = tmp_path / "um.json"
+    bad.write_text("{not json")
+    assert main(["report", str(tmp_path / "ua"), "--out", str(tmp_path / "rep"), "--user-model", str(bad)]) == 2
+    assert "--user-model" in capsys.readouterr().err and not (tmp_path / "rep").exists()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import html
+import io
 import json
 from pathlib import Path
 
@@ -41,6 +42,42 @@ def _tables(df: pd.DataFrame, noise_varies: bool, beta_varies: bool) -> list[tup
     return out
 
 
+REQUIRED = ("cell", "session", "method", "mae", "reward")
+
+
+def _read_results(csv: Path) -> tuple[pd.DataFrame, int]:
+    """(results, number of incomplete rows dropped); a file that is not a sweep's results.csv is
+    refused by name, with what is wrong."""
+    try:
+        df = pd.read_csv(csv)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, ValueError) as e:
+        raise UserError(f"{csv}: not a readable results.csv ({type(e).__name__}: {str(e).splitlines()[0]})") from e
+    missing = [c for c in REQUIRED if c not in df.columns]
+    if missing:
+        raise UserError(f"{csv}: missing column(s) {', '.join(missing)}: not a liftjax results.csv")
+    for col in ("mae", "reward"):
+        values = pd.to_numeric(df[col], errors="coerce")
+        if (values.isna() & df[col].notna()).any():
+            raise UserError(f"{csv}: column {col!r} holds text where numbers belong: damaged")
+        df[col] = values
+    complete = df[list(REQUIRED)].notna().all(axis=1)
+    if complete.all():
+        return df, 0
+    # re-read without the incomplete rows, so a cut-off value leaves no column typed as text
+    return pd.read_csv(io.StringIO(df[complete].to_csv(index=False))), int((~complete).sum())
+
+
+def _read_user_model(path) -> list[dict]:
+    try:
+        rows = json.loads(Path(path).read_text())["rows"]
+        if not all({"b", "k"} <= set(r) for r in rows):
+            raise KeyError("b, k")
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise UserError(f"--user-model {path}: not a `liftjax teacher eval --table --json` file "
+                        f"({type(e).__name__}: {e})") from e
+    return rows
+
+
 def _paper_tables(df: pd.DataFrame, paper_path) -> list[tuple[str, str, pd.DataFrame]]:
     paper = numbers.read_paper(paper_path)
     cells = numbers.paper_cells(df, paper)
@@ -66,11 +103,15 @@ def build(results_dir: str | Path, out: str | Path | None = None, user_model: st
     csv = rdir / "results.csv"
     if not csv.is_file():
         raise UserError(f"no results.csv in {rdir}: not a liftjax sweep directory (or nothing finished yet)")
-    df = pd.read_csv(csv)
+    df, incomplete = _read_results(csv)
+    user_rows = _read_user_model(user_model) if user_model is not None else None
+    paper_tables = _paper_tables(df, paper) if paper is not None else []
     diverged = sorted(df.loc[df["diverged"].astype(bool), "cell"].unique()) if "diverged" in df else []
     done_all = df
     df = df[~df["cell"].isin(diverged)]
     out = Path(out) if out else rdir / "report"
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} is a file, not a folder (nothing was written)")
     out.mkdir(parents=True, exist_ok=True)
     done, total = _missing(rdir, done_all)
     run = json.loads((rdir / "run.json").read_text()) if (rdir / "run.json").is_file() else {}
@@ -99,17 +140,17 @@ def build(results_dir: str | Path, out: str | Path | None = None, user_model: st
         sections.append(("Teacher importance", "Validation MAE of LIFT over β × λ (paper Fig. 2).",
                          ["beta_lambda.png"]))
     tables = _tables(df, varies("noise"), varies("beta"))
-    if paper is not None:
-        tables += _paper_tables(df, paper)
-    if user_model is not None:
-        rows = json.loads(Path(user_model).read_text())["rows"]
-        figures.user_model_plots(rows, out / "user_model.png")
+    tables += paper_tables
+    if user_rows is not None:
+        figures.user_model_plots(user_rows, out / "user_model.png")
         sections.append(("User model", "The simulated users over believed b × k (paper Fig. 4 and 5), from "
                          "`liftjax teacher eval --table --json`.", ["user_model.png"]))
     val = figures.validation(df)
     summary = val.groupby("method")[["mae", "reward", "teacher_mae"]].mean().round(4)
     status = (f"{done} of {total} cells finished" + ("" if done == total else
               f" — **partial results**: {total - done} cells are missing; figures show what has finished"))
+    if incomplete:
+        status += f". {incomplete} incomplete rows of results.csv (a cut-off write) were left out"
     if diverged:
         status += (f". **{len(diverged)} diverged** (non-finite values, intent MAE above 1 or a mean training loss "
                    f"above 1e6; cells {', '.join(map(str, diverged[:10]))}{' ...' if len(diverged) > 10 else ''}): "

@@ -10,6 +10,7 @@ Output directory layout:
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import json
 import math
 import os
@@ -94,6 +95,19 @@ def _identity(sweep: Sweep) -> str:
     return json.dumps(sweep.cells, sort_keys=True)
 
 
+def _lock(out: Path):
+    """An exclusive lock on out/.lock for this process's life (released when it exits, however it
+    exits): a second sweep into the same folder is refused instead of duplicating the work."""
+    handle = open(out / ".lock", "a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        raise UserError(f"{out}: another liftjax sweep is running into this folder; wait for it to finish "
+                        "(or stop it), then rerun to resume") from None
+    return handle
+
+
 def _claim(out: Path, sweep: Sweep) -> None:
     """Creates the output dir for this sweep, or checks an existing one holds the same sweep."""
     ident = out / "cells.json"
@@ -174,6 +188,15 @@ def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False,
         programs.validate(p.static)
     programs.validate_cells(sweep.cells)
     _claim(out, sweep)
+    lock = _lock(out)
+    try:
+        return _execute(sweep, out, progs, sizes, serial, log, reuse_pretrained)
+    finally:
+        lock.close()
+
+
+def _execute(sweep: Sweep, out: Path, progs: list, sizes: dict, serial: bool, log, reuse_pretrained) -> dict:
+    """run's work once the folder is claimed and locked: compile, pre-train, resume, execute, write."""
     devices = np.array(jax.local_devices()[:1] if serial else jax.local_devices())
     mesh = Mesh(devices, ("cells",))
     shard, rep = NamedSharding(mesh, PartitionSpec("cells")), NamedSharding(mesh, PartitionSpec())
