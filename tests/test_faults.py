@@ -1,6 +1,8 @@
 """Faults a user meets: damaged checkpoints, bad sizes, diverged cells (issue: nothing lost,
 nothing silent). Each asserts the exit code, the message, and that nothing earlier is lost."""
 
+import json
+import shutil
 from pathlib import Path
 
 import jax
@@ -145,3 +147,117 @@ def test_report_drops_a_half_written_row_and_refuses_bad_outputs(tmp_path, capsy
     bad.write_text("{not json")
     assert main(["report", str(tmp_path / "ua"), "--out", str(tmp_path / "rep"), "--user-model", str(bad)]) == 2
     assert "--user-model" in capsys.readouterr().err and not (tmp_path / "rep").exists()
+
+
+def _mad(root, evaluation=True, values=None):
+    """A tiny MAD folder: one pre-training person (and one evaluation person), 7 classes."""
+    rng = np.random.default_rng(0)
+    people = [("PreTrainingDataset", "P0")] + [("EvaluationDataset", "E0")] * evaluation
+    for sub, person in people:
+        folder = root / sub / person / "training0"
+        folder.mkdir(parents=True)
+        for i in range(7):
+            data = rng.integers(-128, 128, (400, 8)) if values is None else np.full((400, 8), values)
+            data.astype("<i2").tofile(folder / f"classe_{i}.dat")
+    return root
+
+
+def test_damaged_and_crafted_feature_exports_are_refused(tmp_path, capsys):
+    good = tmp_path / "good.npz"
+    assert main(["data", "export", "--data", str(_mad(tmp_path / "mad")), "--out", str(good)]) == 0
+    capsys.readouterr()
+    z = dict(np.load(good))
+    cases = {"zero.npz": b"", "cut.npz": good.read_bytes()[: good.stat().st_size // 2]}
+    for name, content in cases.items():
+        (tmp_path / name).write_bytes(content)
+    np.savez(tmp_path / "labels.npz", **{**z, "labels": z["labels"] + 7})
+    np.savez(tmp_path / "nan.npz", **{**z, "features": np.where(np.arange(z["features"].size).reshape(
+        z["features"].shape) == 3, np.nan, z["features"])})
+    expect = {"zero.npz": "not a liftjax EMG feature export", "cut.npz": "not a liftjax EMG feature export",
+              "labels.npz": "labels outside the 7 classes", "nan.npz": "not finite MAV values"}
+    for name, message in expect.items():
+        assert main(["data", "info", "--data", str(tmp_path / name)]) == 2, name
+        err = capsys.readouterr().err
+        assert message in err and name in err, (name, err)
+        out = tmp_path / f"run_{name}"
+        assert main(["sweep", ROOT_SMOKE, f"data={tmp_path / name}", "--out", str(out)]) == 2
+        assert message in capsys.readouterr().err and not out.exists()
+
+
+def test_garbage_recordings_and_a_missing_evaluation_set_are_refused(tmp_path, capsys):
+    assert main(["data", "info", "--data", str(_mad(tmp_path / "g", values=20000))]) == 2
+    assert "outside the Myo armband's [-128, 127]" in capsys.readouterr().err
+    no_eval = _mad(tmp_path / "p", evaluation=False)
+    out = tmp_path / "out"
+    assert main(["sweep", ROOT_SMOKE, f"data={no_eval}", "--out", str(out)]) == 2
+    assert "has no evaluation people" in capsys.readouterr().err and not out.exists()
+
+
+def test_data_export_without_the_suffix_names_what_it_wrote(tmp_path, capsys):
+    assert main(["data", "export", "--data", str(_mad(tmp_path / "mad")), "--out", str(tmp_path / "feats")]) == 0
+    assert f"wrote {tmp_path / 'feats.npz'}" in capsys.readouterr().out and (tmp_path / "feats.npz").is_file()
+
+
+def test_duplicate_keys_binary_files_and_repeated_overrides_are_refused(tmp_path, capsys):
+    cases = {"dup.yaml": "parameters:\n  noise: {value: 0.1}\n  noise: {value: 0.2}\n",
+             "alias.yaml": "parameters:\n  beta: {value: 0.1}\n  mi: {parameters: {beta_2: {value: 0.3}}}\n"}
+    for name, text in cases.items():
+        (tmp_path / name).write_text(text)
+    (tmp_path / "bin.yaml").write_bytes(b"\xff\xfe\x00\x81binary")
+    for name, message in (("dup.yaml", "'noise' given twice"), ("alias.yaml", "'beta' is given twice"),
+                          ("bin.yaml", "not a text file")):
+        assert main(["sweep", str(tmp_path / name), "--dry-run"]) == 2
+        assert message in capsys.readouterr().err, name
+    assert main(["sweep", ROOT_SMOKE, "beta=0.1", "mi.beta_2=0.3", "--dry-run"]) == 2
+    assert "'beta' is already set by 'beta=0.1'" in capsys.readouterr().err
+
+
+def test_a_teacher_of_other_sizes_is_refused_before_writing(tmp_path, capsys):
+    teacher = tmp_path / "teacher"
+    shutil.copytree(checkpoint.DEFAULT, teacher)
+    meta = json.loads((teacher / "meta.json").read_text())
+    (teacher / "meta.json").write_text(json.dumps({**meta, "hidden": [64, 64]}))
+    out = tmp_path / "out"
+    assert main(["sweep", ROOT_SMOKE, f"teacher={teacher}", "--out", str(out)]) == 2
+    assert str(teacher) in capsys.readouterr().err and not out.exists()
+
+
+def test_flipped_bytes_in_the_teachers_weights_are_refused(tmp_path, capsys):
+    """The red team's case: 16 bytes flipped in the middle of the teacher's weight file."""
+    teacher = tmp_path / "teacher"
+    shutil.copytree(checkpoint.DEFAULT, teacher)
+    data = max((p for p in (teacher / "params").rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
+    raw = bytearray(data.read_bytes())
+    mid = len(raw) // 2
+    raw[mid:mid + 16] = bytes(b ^ 0xFF for b in raw[mid:mid + 16])
+    data.write_bytes(bytes(raw))
+    assert main(["teacher", "eval", "--checkpoint", str(teacher), "--episodes", "2"]) == 2
+    assert str(teacher) in capsys.readouterr().err
+    out = tmp_path / "out"
+    assert main(["sweep", ROOT_SMOKE, f"teacher={teacher}", "--out", str(out)]) == 2
+    assert "damaged" in capsys.readouterr().err and not out.exists()
+
+
+def test_sweep_out_at_a_file_or_unwritable_place_is_refused(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["sweep", ROOT_SMOKE, "--out", str(blocker)]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err and blocker.read_text() == "x"
+    assert main(["sweep", ROOT_SMOKE, "--out", str(blocker / "sub")]) == 2
+    assert "cannot create the output folder" in capsys.readouterr().err
+
+
+def test_a_failed_write_leaves_no_temporary_file_and_keeps_the_old_one(tmp_path):
+    from liftjax.errors import UserError
+    from liftjax.sweep.engine import atomic_write
+
+    target = tmp_path / "run.json"
+    target.write_text("old")
+
+    def full_disk(path):
+        path.write_text("partial")
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(UserError, match="No space left on device"):
+        atomic_write(target, full_disk)
+    assert target.read_text() == "old" and not (tmp_path / "run.json.tmp").exists()

@@ -77,8 +77,11 @@ def read_recording(path: Path) -> np.ndarray:
     size = path.stat().st_size
     if size % (2 * N_CHANNELS):
         raise UserError(f"{path}: size {size} bytes is not a multiple of 16 (8 int16 channels)")
-    raw = np.fromfile(path, dtype="<i2").reshape(-1, N_CHANNELS).astype(np.float32)
-    return (raw + 128.0) / 255.0 * 2.0 - 1.0  # [-128, 127] -> [-1, 1]
+    raw = np.fromfile(path, dtype="<i2").reshape(-1, N_CHANNELS)
+    if raw.size and (raw.min() < -128 or raw.max() > 127):
+        raise UserError(f"{path}: values from {raw.min()} to {raw.max()}, outside the Myo armband's [-128, 127]: "
+                        "not a Myo Armband Dataset recording (damaged?)")
+    return (raw.astype(np.float32) + 128.0) / 255.0 * 2.0 - 1.0  # [-128, 127] -> [-1, 1]
 
 
 def mav_windows(emg: np.ndarray, window: int = WINDOW, hop: int = HOP) -> np.ndarray:
@@ -163,6 +166,8 @@ def export(data: EMGData, path: str | Path) -> Path:
 
     Creates path's folder if missing; fails (UserError naming the path) if it cannot be written."""
     path = Path(path).expanduser()
+    if path.suffix != ".npz":
+        path = path.with_name(path.name + ".npz")  # what numpy writes; the returned path says so
     names = list(data.people)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -184,14 +189,26 @@ def _require_export(path: Path) -> None:
 
 
 def load_export(path: Path) -> EMGData:
+    """The people of a feature export, checked: a damaged or foreign file is refused by name."""
     _require_export(path)
     try:
-        z = np.load(path)
-        names, lengths = z["names"].tolist(), z["lengths"]
-        feats, labels = z["features"], z["labels"]
-        source, synthetic = str(z["source"]), bool(z["synthetic"])
-    except (OSError, ValueError, KeyError) as e:
-        raise UserError(f"{path}: not a liftjax EMG feature export ({e})") from e
+        with np.load(path, allow_pickle=False) as z:
+            names, lengths = z["names"].tolist(), np.asarray(z["lengths"])
+            feats, labels = np.asarray(z["features"]), np.asarray(z["labels"])
+            source, synthetic = str(z["source"]), bool(z["synthetic"])
+    except Exception as e:  # numpy raises BadZipFile, EOFError, OSError, ValueError, KeyError ... for a damaged file
+        raise UserError(f"{path}: not a liftjax EMG feature export ({type(e).__name__}: {e})") from e
+    problem = None
+    if feats.ndim != 2 or feats.shape[1] != N_CHANNELS or len(labels) != len(feats):
+        problem = f"features of shape {feats.shape} and {len(labels)} labels, expected (n, {N_CHANNELS}) and n"
+    elif len(names) != len(lengths) or lengths.sum() != len(feats) or (lengths < 0).any():
+        problem = f"{len(names)} people with lengths summing to {lengths.sum()} for {len(feats)} windows"
+    elif not np.issubdtype(labels.dtype, np.integer) or labels.min(initial=0) < 0 or labels.max(initial=0) >= N_CLASSES:
+        problem = f"labels outside the {N_CLASSES} classes 0..{N_CLASSES - 1}"
+    elif not np.all(np.isfinite(feats)) or feats.min(initial=0) < 0 or feats.max(initial=0) > 1:
+        problem = "features that are not finite MAV values in [0, 1]"
+    if problem:
+        raise UserError(f"{path}: damaged EMG feature export: {problem}")
     bounds = np.concatenate([[0], np.cumsum(lengths)])
     people = {n: Person(n, feats[a:b], labels[a:b]) for n, a, b in zip(names, bounds[:-1], bounds[1:])}
     return EMGData(people, source=f"{source} (features exported to {path.name})", synthetic=synthetic)

@@ -61,9 +61,14 @@ class PretrainingSet:
 
 def default_split(data: EMGData, target: str | None = None, validation: list[str] | None = None) -> Split:
     """Target: the first evaluation person unless given; validation: the last 3 other
-    evaluation people unless given; everyone else trains."""
+    evaluation people unless given; everyone else trains. A dataset without evaluation people
+    needs both named (the defaults would silently move them to pre-training people)."""
     names = list(data.people)
-    evals = [n for n in names if n.startswith("eval/")] or names
+    evals = [n for n in names if n.startswith("eval/")]
+    if not evals and (target is None or validation is None):
+        raise UserError(f"{data.source} has no evaluation people (EvaluationDataset/), where the target and "
+                        "validation people come from; add it, or name `target` and `validation` from: "
+                        f"{', '.join(names)}")
     target = target or evals[0]
     data.select([target])
     if validation is None:

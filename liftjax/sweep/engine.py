@@ -68,9 +68,15 @@ def chunk_size(cells: list[dict], n_devices: int, forced: int | None) -> int:
 
 
 def atomic_write(path: Path, write) -> None:
+    """write(tmp) then a rename over `path`: readers see the old file or the new one, never a part.
+    A failed write (a full disk) removes its temporary file and names the file it was for."""
     tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    os.replace(tmp, path)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise UserError(f"cannot write {path}: {e.strerror or e} (the previous version, if any, is intact)") from e
 
 
 @dataclasses.dataclass
@@ -111,6 +117,8 @@ def _lock(out: Path):
 def _claim(out: Path, sweep: Sweep) -> None:
     """Creates the output dir for this sweep, or checks an existing one holds the same sweep."""
     ident = out / "cells.json"
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} is a file, not a folder; choose another --out (nothing was written)")
     if ident.is_file():
         if ident.read_text() != _identity(sweep):
             raise UserError(f"{out} holds results of a different sweep; choose another --out "
@@ -118,7 +126,10 @@ def _claim(out: Path, sweep: Sweep) -> None:
         return
     if out.exists() and any(out.iterdir()):
         raise UserError(f"{out} exists and is not a liftjax sweep directory; choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"cannot create the output folder {out}: {e.strerror or e}") from e
     atomic_write(out / "sweep.yaml", lambda p: p.write_text(sweep.text))
     atomic_write(ident, lambda p: p.write_text(_identity(sweep)))
 
@@ -219,7 +230,8 @@ def _execute(sweep: Sweep, out: Path, progs: list, sizes: dict, serial: bool, lo
         compiles[p.index] = _background(_compile, prepared[p.index], p.static, sizes[p.index], shardings)
         prog_ts[p.index]["prepare_s"] = time.perf_counter() - t0
     starts: dict[str, tuple] = {}  # pre-training hash -> (Start on the devices, meta)
-    all_rows: list[dict] = []
+    # rows by chunk, the saved ones from the start: results.csv never holds fewer cells than before
+    rows = {key: _rows(sweep, chunks[key[0]][key[1]], m) for key, m in saved.items() if m is not None}
     done_cells = 0
     bar = tqdm(total=len(sweep.cells), unit="cell", desc="sweep", dynamic_ncols=True)
     for prog in progs:
@@ -255,8 +267,8 @@ def _execute(sweep: Sweep, out: Path, progs: list, sizes: dict, serial: bool, lo
                 log(f"program {prog.index} ({prog.method}) chunk {c + 1}/{len(chunks[prog.index])}: "
                     f"{len(ids)} cells in {seconds:.1f} s ({rate:,.0f} cells/h); "
                     f"mean val MAE {metrics['mae'][:, -1].mean():.4f}")
-            all_rows += _rows(sweep, ids, metrics)
-            _write_results(out, all_rows)
+            rows[prog.index, c] = _rows(sweep, ids, metrics)
+            _write_results(out, [r for key in sorted(rows) for r in rows[key]])
             done_cells += len(ids)
             bar.update(len(ids))
             elapsed = time.perf_counter() - t_start

@@ -90,8 +90,7 @@ def validate(static: dict) -> None:
     config.finetune_config(static)
     if static["data"] is not None:
         emg.dataset.check(static["data"])
-    path = Path(static["teacher"]) if static["teacher"] else users.checkpoint.DEFAULT
-    checkpoints.read_meta(path.expanduser().resolve(), "teacher", ("robot",))
+    users.load(static["teacher"], robot=static["robot"])  # meta, arrays (their shapes and finiteness), robot
 
 
 def validate_cells(cells: list[dict]) -> None:

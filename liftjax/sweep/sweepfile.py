@@ -61,6 +61,19 @@ IGNORED = ("program", "metric", "name", "description", "project", "entity", "com
 VARIANTS = "variants"  # the axes' entry holding the variants (name -> fixed keys), when the file has them
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """YAML's safe loader, refusing a key given twice in one mapping (plain YAML keeps the last)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(None, None, f"key {key!r} given twice", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
 def canonical(name: str) -> str:
     if name in config.SCHEMA:
         return name
@@ -84,18 +97,25 @@ def _flatten(params: dict, prefix: str, out: dict) -> None:
                 raise UserError(f"{full}: 'values' must be a list")
             if not values:
                 raise UserError(f"{full}: 'values' is empty")
-            out[canonical(full)] = values
+            _put(out, full, values)
         elif "value" in spec:
-            out[canonical(full)] = [spec["value"]]
+            _put(out, full, [spec["value"]])
         else:
             keys = ", ".join(spec) or "nothing"
             raise UserError(f"{full}: only grid 'values' / 'value' are supported (got {keys})")
 
 
+def _put(out: dict, name: str, values: list) -> None:
+    key = canonical(name)
+    if key in out:
+        raise UserError(f"{name}: the parameter {key!r} is given twice (under two of its names)")
+    out[key] = values
+
+
 def parse(text: str, source: str = "sweep file") -> tuple[dict, list[str]]:
     """(axes: canonical key -> list of values, notes)."""
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as e:
         raise UserError(f"{source}: not valid YAML ({e})") from e
     if not isinstance(doc, dict):
@@ -132,6 +152,7 @@ def _variants(spec, axes: dict, source: str) -> dict:
 def apply_overrides(axes: dict, overrides: list[str]) -> dict:
     """key=value strings (YAML values) replace an axis with that single value."""
     axes = dict(axes)
+    given: dict[str, str] = {}
     for item in overrides:
         key, sep, raw = item.partition("=")
         if not sep or not key:
@@ -141,6 +162,9 @@ def apply_overrides(axes: dict, overrides: list[str]) -> dict:
         except yaml.YAMLError as e:
             raise UserError(f"override {item!r}: bad value ({e})") from e
         name = canonical(key.strip())
+        if name in given:
+            raise UserError(f"override {item!r}: {name!r} is already set by {given[name]!r}; give it once")
+        given[name] = item
         axes[name] = [value]
         if VARIANTS in axes:
             axes[VARIANTS] = {v: {k: x for k, x in fixed.items() if k != name} for v, fixed in axes[VARIANTS].items()}
@@ -171,6 +195,9 @@ def load(path: str | Path, overrides: list[str] = ()) -> tuple[dict, list[str], 
     path = Path(path)
     if not path.is_file():
         raise UserError(f"sweep file not found: {path}")
-    text = path.read_text()
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError as e:
+        raise UserError(f"{path}: not a text file (a sweep file is YAML)") from e
     axes, notes = parse(text, str(path))
     return apply_overrides(axes, list(overrides)), notes, text

@@ -9,7 +9,7 @@ from brax.training.acme import running_statistics, specs
 
 from liftjax import checkpoints
 from liftjax.errors import UserError
-from liftjax.users.policy import PolicyParams, make_networks
+from liftjax.users.policy import Policy, PolicyParams, make_networks
 
 DEFAULT = Path(__file__).parent / "checkpoints" / "teacher_gripper"
 
@@ -37,4 +37,10 @@ def load(path: str | Path | None = None, robot: str | None = None, obs_size: int
         if meta["obs_size"] != obs_size:
             raise UserError(f"teacher checkpoint {path} expects {meta['obs_size']}-d observations, not {obs_size}")
 
-    return checkpoints.read(path, "teacher", ("obs_size", "hidden", "robot"), template, check)
+    params, meta = checkpoints.read(path, "teacher", ("obs_size", "hidden", "robot"), template, check)
+    probe = Policy(make_networks(meta["obs_size"], meta["hidden"])).gaussian(
+        params, jax.numpy.asarray(params.normalizer.mean)[:-2], jax.numpy.zeros(2))
+    if not all(bool(jax.numpy.all(jax.numpy.isfinite(v))) for v in probe):
+        raise UserError(f"teacher checkpoint {path}: its policy gives non-finite actions at the mean observation "
+                        "(damaged weights); restore it from a copy or train it again")
+    return params, meta
