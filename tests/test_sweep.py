@@ -305,3 +305,11 @@ def test_sharded_over_4_devices_matches_one(tiny, tmp_path):
     num = a.select_dtypes("number").columns
     # same cells, same keys: equal up to float reassociation across the shards
     pd.testing.assert_frame_equal(a[num], b[num], rtol=1e-4, atol=1e-5)
+
+
+def test_dry_run_says_why_the_synthetic_stand_in_trains_fewer_steps(capsys):
+    """On the synthetic stand-in (14,760 pre-training rows) the upsampled schedule reaches
+    20 x ceil(14,760 / 256) = 1,160 steps, not max_steps: the dry run says so."""
+    assert main(["sweep", str(ROOT / "sweeps" / "user_adaptation.yaml"), "--dry-run", "--json"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert all(p["steps_per_session"] == [1160] * 5 and "synthetic stand-in" in p["note"] for p in plan["programs"])

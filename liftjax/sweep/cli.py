@@ -42,6 +42,8 @@ def _main(args) -> int:
                 print(f"  program {p['program']}: {p['cells']} cells, vmapped over {p['vmapped_axes']}, "
                       f"{p['sessions']} sessions x {p['samples_per_session']} samples, "
                       f"steps {p['steps_per_session']}")
+                if p["note"]:
+                    print(f"    note: {p['note']}")
             for n in notes:
                 print(f"  note: {n}")
         return 0

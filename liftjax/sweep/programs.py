@@ -49,11 +49,17 @@ class Program:
 
     def describe(self, all_cells: list[dict]) -> dict:
         swept = {k for k in config.TRACED if len({repr(all_cells[i][k]) for i in self.cells}) > 1}
-        return {"program": self.index, "cells": len(self.cells), "vmapped_axes": sorted(swept),
+        rows = pretrain_rows(self.static)
+        steps = config.finetune_config(self.static).session_steps(rows)
+        note = None
+        if self.static["schedule"] == "upsampled" and min(steps) < self.static["max_steps"]:
+            note = (f"sessions train {steps} steps, below max_steps {self.static['max_steps']}: {self.static['epochs']} "
+                    f"epochs over the pre-training set's {rows:,} rows ({self.static['data'] or 'the synthetic stand-in'}) "
+                    "reach no further (the real Myo Armband data's pre-training set is larger: docs/sweeps.md)")
+        return {"note": note, "program": self.index, "cells": len(self.cells), "vmapped_axes": sorted(swept),
                 "method": self.method,
                 "sessions": self.static["n_sessions"], "samples_per_session": self.static["samples_per_session"],
-                "steps_per_session": config.finetune_config(self.static).session_steps(pretrain_rows(self.static)),
-                "pretraining_rows": pretrain_rows(self.static), "schedule": self.static["schedule"],
+                "steps_per_session": steps, "pretraining_rows": rows, "schedule": self.static["schedule"],
                 "hidden": self.static["hidden"], "robot": self.static["robot"],
                 "data": self.static["data"] or "synthetic"}
 
