@@ -24,7 +24,7 @@ SCHEMA: dict[str, tuple[Any, Any, str]] = {
     "seed": (0, int, "fine-tuning seed of the cell (rollouts, negatives, batches)"),
     "noise": (0.0, float, "user's believed decoder noise bias b"),
     "noise_slope": (0.0, float, "user's believed decoder noise slope k"),
-    "alpha": (1.0, float, "user expertise: std scale at d_max distance to goal (1 = teacher-like)"),
+    "alpha": (1.0, float, "user expertise: std scale at the far end of alpha_apply_range (1 = teacher-like)"),
     "beta": (0.5, float, "teacher-term weight beta"),
     "lam": (0.5, float, "pre-training loss weight lambda"),
     "copy_teacher": (False, bool, "method: false = LIFT, true = copy-the-teacher baseline"),

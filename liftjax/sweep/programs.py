@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from liftjax import checkpoints, config, emg, users
+from liftjax import config, emg, users
 from liftjax.emg import pretraining_set
 from liftjax.errors import UserError
 from liftjax.lift import pretrained
