@@ -27,7 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
 from liftjax import envs, users  # noqa: E402
-from liftjax.users.evaluate import evaluate  # noqa: E402
+from liftjax.users.evaluate import rollout  # noqa: E402
 from liftjax.users.policy import UserType  # noqa: E402
 
 EPISODE = 50
@@ -71,29 +71,11 @@ def _stats(final: np.ndarray) -> dict:
 
 
 def liftjax_episodes(policy, params, episodes: int, key, sample: bool) -> dict:
-    """The same teacher in liftjax's env: per-episode final distances from its own rollout."""
+    """The same teacher in liftjax's env: the final distances of `evaluate`'s own rollout."""
     env = envs.UserNoise(envs.make("FetchReach", episode_length=EPISODE))
     teacher = UserType(jnp.zeros(()), jnp.zeros(()), jnp.ones(()))
-    k_reset, k_run = jax.random.split(key)
-
-    @jax.jit
-    def run():
-        state = jax.vmap(env.reset_with, in_axes=(0, None, None))(jax.random.split(k_reset, episodes), jnp.zeros(2),
-                                                                 jnp.zeros(2))
-
-        def step(state, k):
-            obs = state.obs[:, :16]
-            act = jax.vmap(lambda kk, o: policy.user_action(kk, params, o, teacher, sample))(
-                jax.random.split(k, episodes), obs)
-            return jax.vmap(env.step)(state, act), None
-
-        state, _ = jax.lax.scan(step, state, jax.random.split(k_run, EPISODE))
-        return state.metrics["distance"]
-
-    out = _stats(np.asarray(run()))
-    check = evaluate(policy, params, env, key, teacher, jnp.zeros(2), episodes, sample)
-    out["success_rate_evaluate"] = float(check["success_rate"])  # liftjax's own evaluation, same episodes
-    return out
+    final = jax.jit(lambda k: rollout(policy, params, env, k, teacher, jnp.zeros(2), episodes, sample)[0])(key)
+    return _stats(np.asarray(final.metrics["distance"]))
 
 
 def main() -> None:

@@ -105,10 +105,10 @@ def build(results_dir: str | Path, out: str | Path | None = None, user_model: st
         raise UserError(f"no results.csv in {rdir}: not a liftjax sweep directory (or nothing finished yet)")
     df, incomplete = _read_results(csv)
     user_rows = _read_user_model(user_model) if user_model is not None else None
-    paper_tables = _paper_tables(df, paper) if paper is not None else []
     diverged = sorted(df.loc[df["diverged"].astype(bool), "cell"].unique()) if "diverged" in df else []
     done_all = df
     df = df[~df["cell"].isin(diverged)]
+    paper_tables = _paper_tables(df, paper) if paper is not None else []  # read before anything is written
     out = Path(out) if out else rdir / "report"
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out} is a file, not a folder (nothing was written)")

@@ -12,15 +12,12 @@ from liftjax import envs
 from liftjax.users.policy import Policy, PolicyParams, UserType
 
 
-def evaluate(policy: Policy, params: PolicyParams, env: envs.UserNoise, key: jax.Array,
-             user: UserType, true_noise: jax.Array, episodes: int, sample: bool = True) -> dict:
-    """Metrics of `episodes` parallel episodes of one user type under decoder noise (k, b).
-
-    The user believes z = (user.k, user.b); the env applies `true_noise`. Returns means of:
-    success_rate and final_distance (m) at the last step, return (sum of rewards),
-    action_magnitude (mean |a| per dimension of the intended actions), and teacher_mae
-    (mean |user mode - teacher mode| along the user's own trajectories).
-    """
+def rollout(policy: Policy, params: PolicyParams, env: envs.UserNoise, key: jax.Array, user: UserType,
+            true_noise: jax.Array, episodes: int, sample: bool = True):
+    """(final state, per-step trajectory) of `episodes` parallel episodes of one user type under
+    decoder noise (k, b): the user believes z = (user.k, user.b); the env applies `true_noise`.
+    The trajectory holds, per step and episode, reward, magnitude (mean |a| of the intended
+    action) and mae (mean |user mode - teacher mode|)."""
     z = jnp.stack([user.k, user.b])
     k_reset, k_run = jax.random.split(key)
     state = jax.vmap(env.reset_with, in_axes=(0, None, None))(jax.random.split(k_reset, episodes), z, true_noise)
@@ -37,7 +34,17 @@ def evaluate(policy: Policy, params: PolicyParams, env: envs.UserNoise, key: jax
         return nxt, out
 
     length = env.unwrapped.episode_length
-    state, traj = jax.lax.scan(step, state, jax.random.split(k_run, length))
+    return jax.lax.scan(step, state, jax.random.split(k_run, length))
+
+
+def evaluate(policy: Policy, params: PolicyParams, env: envs.UserNoise, key: jax.Array,
+             user: UserType, true_noise: jax.Array, episodes: int, sample: bool = True) -> dict:
+    """Metrics of `rollout`'s episodes. Returns means of: success_rate and final_distance (m) at
+    the last step, return (sum of rewards), action_magnitude (mean |a| per dimension of the
+    intended actions), and teacher_mae (mean |user mode - teacher mode| along the user's own
+    trajectories).
+    """
+    state, traj = rollout(policy, params, env, key, user, true_noise, episodes, sample)
     return {
         "success_rate": state.info["is_success"].mean(),
         "final_distance": state.metrics["distance"].mean(),
