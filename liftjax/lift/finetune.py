@@ -66,9 +66,9 @@ from liftjax.lift.losses import LossConfig, finetune_loss
 from liftjax.lift.pretrain import decode, networks
 from liftjax.users.policy import Policy, PolicyParams, UserType
 
-# The divergence rule's bounds (besides non-finite values). An intent MAE above 1 is worse than
-# decoding every action as 0 (whose MAE is the mean |intent| <= 1); the losses of a healthy run
-# stay below ~1e2.
+# The divergence rule's bounds (besides non-finite values; docs/reliability.md). An intent MAE
+# above 1 is worse than decoding every action as 0 (whose MAE is the mean |intent| <= 1); a mean
+# training loss above MAX_LOSS is orders of magnitude beyond a healthy run's.
 MAX_MAE = 1.0
 MAX_LOSS = 1e6
 LOSS_KEYS = ("loss", "mi", "kl", "teacher_nll", "pt_loss", "pt_mi", "pt_kl", "sl")

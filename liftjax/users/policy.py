@@ -26,7 +26,7 @@ from flax import linen, struct
 HIDDEN = (256, 256, 256)
 MIN_STD = 0.001  # brax's NormalTanhDistribution
 ATANH_CLIP = 1.0 - 1e-6
-STD_FLOOR = 1e-3  # the smallest std of a varying input of the shipped teacher is 0.018
+STD_FLOOR = 1e-3  # far below any input that varies in training (docs/user_model.md)
 
 
 def make_networks(obs_size: int, hidden=HIDDEN) -> sac_networks.SACNetworks:
