@@ -37,18 +37,26 @@ CACHE_WARNING = re.compile(r"persistent (compilation )?cache", re.IGNORECASE)
 
 def _sweep(file: str, overrides: list[str], cache: str, out: Path) -> dict:
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "liftjax.cli", "--compile-cache", cache, "sweep", file, *overrides,
-                           "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "liftjax.cli", "--compile-cache", cache, "sweep", file, *overrides, "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     wall = time.perf_counter() - t0
     if proc.returncode:
         raise SystemExit(f"liftjax sweep --compile-cache {cache} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
     t = json.loads((out / "run.json").read_text())["timings"]
     val = figures.validation(pd.read_csv(out / "results.csv")).sort_values("cell")
     warnings = sorted({line.strip()[:300] for line in proc.stderr.splitlines() if CACHE_WARNING.search(line)})
-    return {"process_wall_s": wall, "total_s": t["total_s"],
-            **{key: common.program_sum(t, key) for key in ("pretrain_s", "compile_s", "compile_wait_s")},
-            "cache_entries": len(list(Path(cache).iterdir())) if cache != "off" else 0,
-            "cache_warnings": warnings, "final_mae": val["mae"].round(6).tolist()}
+    return {
+        "process_wall_s": wall,
+        "total_s": t["total_s"],
+        **{key: common.program_sum(t, key) for key in ("pretrain_s", "compile_s", "compile_wait_s")},
+        "cache_entries": len(list(Path(cache).iterdir())) if cache != "off" else 0,
+        "cache_warnings": warnings,
+        "final_mae": val["mae"].round(6).tolist(),
+    }
 
 
 def main() -> None:
@@ -65,13 +73,19 @@ def main() -> None:
             for other in ("off", "cold") if run == "warm" else ("off",):
                 diff = np.subtract(r["final_mae"], runs[other]["final_mae"])
                 r[f"max_abs_mae_diff_vs_{other}"] = float(np.abs(diff).max())
-            print(run, {k: round(v, 4) for k, v in r.items() if isinstance(v, float)},
-                  f"{r['cache_entries']} entries, {len(r['cache_warnings'])} cache warnings", flush=True)
+            print(
+                run,
+                {k: round(v, 4) for k, v in r.items() if isinstance(v, float)},
+                f"{r['cache_entries']} entries, {len(r['cache_warnings'])} cache warnings",
+                flush=True,
+            )
             payload = {"sweep": args.file, "overrides": args.overrides, "runs": runs}
             if run == "warm":
                 payload["off_over_warm"] = runs["off"]["total_s"] / r["total_s"]
-                print(f"end to end: off {runs['off']['total_s']:.1f} s, warm {r['total_s']:.1f} s "
-                      f"({payload['off_over_warm']:.2f}x)")
+                print(
+                    f"end to end: off {runs['off']['total_s']:.1f} s, warm {r['total_s']:.1f} s "
+                    f"({payload['off_over_warm']:.2f}x)"
+                )
             common.write("compile_cache_" + Path(args.file).stem, payload, args.tag)  # after every run
 
 

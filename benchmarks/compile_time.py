@@ -40,11 +40,21 @@ def main() -> None:
         t2 = time.perf_counter()
         lowered.compile()
         t3 = time.perf_counter()
-        rows.append({"program": prog.index, "method": prog.method, "chunk": args.chunk, "trace_s": t1 - t0,
-                     "lower_s": t2 - t1, "compile_s": t3 - t2, "hlo_chars": len(lowered.as_text())})
+        rows.append(
+            {
+                "program": prog.index,
+                "method": prog.method,
+                "chunk": args.chunk,
+                "trace_s": t1 - t0,
+                "lower_s": t2 - t1,
+                "compile_s": t3 - t2,
+                "hlo_chars": len(lowered.as_text()),
+            }
+        )
         print(rows[-1], flush=True)
-    common.write("compile_time_" + Path(args.file).stem,
-                 {"sweep": args.file, "overrides": args.overrides, "programs": rows})
+    common.write(
+        "compile_time_" + Path(args.file).stem, {"sweep": args.file, "overrides": args.overrides, "programs": rows}
+    )
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
 """The InfoNCE critic's forward+backward per cell-step: XLA (f32, bf16) against the fused
-Pallas kernel (liftjax/lift/critic_kernel.py), at 1, 64 and 400 cells vmapped, side by side.
+Pallas kernel (liftjax/lift/critic/fused.py), at 1, 64 and 400 cells vmapped, side by side.
 
     python benchmarks/critic_kernel.py [--cells 1 64 400] [--steps 10] [--variants ...] [--skip-checks] [--tag T]
 
@@ -29,7 +29,11 @@ import jax.numpy as jnp
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
 from benchmarks.lift_throughput import peak_tflops  # noqa: E402
-from liftjax.lift import critic_kernel, losses  # noqa: E402
+from liftjax.lift import (
+    critic,  # noqa: E402
+    losses,  # noqa: E402
+)
+from liftjax.lift.critic import fused  # noqa: E402
 from liftjax.lift.losses import LossConfig, critic_flops  # noqa: E402
 from liftjax.lift.pretrain import init_params  # noqa: E402
 
@@ -38,14 +42,14 @@ BATCH, N_NEG = 256, 50
 VARIANTS = {
     "xla-f32": ("xla", "float32", None),
     "xla-bf16": ("xla", "bfloat16", None),
-    "fused-f32": ("fused", "float32", critic_kernel.Tuning(rows=8, block=64, warps=4)),
-    "fused-bf16": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=64, warps=4)),
-    "fused-bf16-w8": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=64, warps=8)),
-    "fused-bf16-b32": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=32, warps=4)),
-    "fused-bf16-b128": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, block=128, warps=8)),
-    "mgpu-bf16": ("fused", "bfloat16", critic_kernel.Tuning(rows=8, backend="mgpu")),  # lift/critic_mgpu.py
-    "mgpu-bf16-wg2": ("fused", "bfloat16", losses.MGPU_TUNING),  # critic_kernel: mgpu
-    "mgpu-bf16-wg2-h0xla": ("fused", "bfloat16", dataclasses.replace(losses.MGPU_TUNING, store_h0=False)),
+    "fused-f32": ("fused", "float32", fused.Tuning(rows=8, block=64, warps=4)),
+    "fused-bf16": ("fused", "bfloat16", fused.Tuning(rows=8, block=64, warps=4)),
+    "fused-bf16-w8": ("fused", "bfloat16", fused.Tuning(rows=8, block=64, warps=8)),
+    "fused-bf16-b32": ("fused", "bfloat16", fused.Tuning(rows=8, block=32, warps=4)),
+    "fused-bf16-b128": ("fused", "bfloat16", fused.Tuning(rows=8, block=128, warps=8)),
+    "mgpu-bf16": ("fused", "bfloat16", fused.Tuning(rows=8, backend="mgpu")),  # lift/critic/mgpu.py
+    "mgpu-bf16-wg2": ("fused", "bfloat16", critic.MGPU_TUNING),  # critic_kernel: mgpu
+    "mgpu-bf16-wg2-h0xla": ("fused", "bfloat16", dataclasses.replace(critic.MGPU_TUNING, store_h0=False)),
 }
 
 # the issue's four; the tuning variants are asked for by name (each fused one compiles for ~25 s or more)
@@ -57,7 +61,7 @@ def loss_fn(kernel: str, dtype: str, tuning):
 
     def infonce(p, x, a, xn):
         if kernel == "fused":
-            return critic_kernel.infonce(p, cfg.hidden, x, a, xn, jnp.dtype(dtype), tuning)
+            return fused.infonce(p, cfg.hidden, x, a, xn, jnp.dtype(dtype), tuning)
         return losses.infonce(p, cfg, x, a, xn)
 
     def both(p, a_ft, a_pt, data):
@@ -71,8 +75,12 @@ def cell_data(key):
     ks = jax.random.split(key, 6)
     x = lambda k, n: jax.random.normal(k, (n, 8))  # noqa: E731
     a = lambda k: jax.random.uniform(k, (BATCH, 3), minval=-1, maxval=1)  # noqa: E731
-    return init_params(ks[0], LossConfig())["critic"], a(ks[1]), a(ks[2]), (x(ks[3], BATCH), x(ks[4], BATCH),
-                                                                             x(ks[5], N_NEG))
+    return (
+        init_params(ks[0], LossConfig())["critic"],
+        a(ks[1]),
+        a(ks[2]),
+        (x(ks[3], BATCH), x(ks[4], BATCH), x(ks[5], N_NEG)),
+    )
 
 
 def make_run(grad, steps: int):
@@ -91,9 +99,11 @@ def _error(e: Exception) -> str:
 
 
 def max_rel_error(got, want) -> float:
-    errs = [float(jnp.max(jnp.abs(g.astype(jnp.float32) - w.astype(jnp.float32))) / max(float(jnp.max(jnp.abs(w))), 1e-6))
-            for (path, w), g in zip(jax.tree_util.tree_leaves_with_path(want), jax.tree_util.tree_leaves(got))
-            if "out" not in jax.tree_util.keystr(path) or "bias" not in jax.tree_util.keystr(path)]
+    errs = [
+        float(jnp.max(jnp.abs(g.astype(jnp.float32) - w.astype(jnp.float32))) / max(float(jnp.max(jnp.abs(w))), 1e-6))
+        for (path, w), g in zip(jax.tree_util.tree_leaves_with_path(want), jax.tree_util.tree_leaves(got))
+        if "out" not in jax.tree_util.keystr(path) or "bias" not in jax.tree_util.keystr(path)
+    ]
     return max(errs)
 
 
@@ -108,11 +118,19 @@ def main() -> None:
     peak = peak_tflops()
     flops = critic_flops(LossConfig(n_negatives=N_NEG), BATCH)
     rows, checks = [], []
-    payload = {"batch": BATCH, "n_negatives": N_NEG, "hidden": [256, 256, 256], "critic_gflop_per_step": flops / 1e9,
-               "peak_tflops_assumed": peak, "variants": {k: [VARIANTS[k][0], VARIANTS[k][1],
-                                                             dataclasses.asdict(VARIANTS[k][2]) if VARIANTS[k][2] else None]
-                                                         for k in args.variants},
-               "checks": checks, "results": rows}
+    payload = {
+        "batch": BATCH,
+        "n_negatives": N_NEG,
+        "hidden": [256, 256, 256],
+        "critic_gflop_per_step": flops / 1e9,
+        "peak_tflops_assumed": peak,
+        "variants": {
+            k: [VARIANTS[k][0], VARIANTS[k][1], dataclasses.asdict(VARIANTS[k][2]) if VARIANTS[k][2] else None]
+            for k in args.variants
+        },
+        "checks": checks,
+        "results": rows,
+    }
     data = jax.vmap(cell_data)(jax.random.split(jax.random.PRNGKey(0), 4))
     ref = {d: jax.jit(jax.vmap(loss_fn("xla", d, None)))(*data) for d in ("float32", "bfloat16")}
     for name in [] if args.skip_checks else args.variants:  # on the device, 4 cells, vs XLA f32 and same-dtype XLA
@@ -126,8 +144,14 @@ def main() -> None:
             print(json.dumps(checks[-1]), flush=True)
             continue
         for vs in dict.fromkeys(("float32", dtype) if kernel == "fused" else ("float32",)):
-            checks.append({"variant": name, "vs": f"xla-{vs}", "loss_rel_error": max_rel_error(got[0], ref[vs][0]),
-                           "grad_rel_error": max_rel_error(got[1], ref[vs][1])})
+            checks.append(
+                {
+                    "variant": name,
+                    "vs": f"xla-{vs}",
+                    "loss_rel_error": max_rel_error(got[0], ref[vs][0]),
+                    "grad_rel_error": max_rel_error(got[1], ref[vs][1]),
+                }
+            )
             print(json.dumps(checks[-1]), flush=True)
             common.write("critic_kernel", payload, args.tag)
     for n in args.cells:
@@ -141,8 +165,12 @@ def main() -> None:
                 row["error"] = _error(e)
             else:
                 per = best / (n * args.steps)
-                row.update(compile_and_first_s=first, seconds=best, ms_per_cell_step=per * 1e3,
-                           critic_tflops=flops / per / 1e12)
+                row.update(
+                    compile_and_first_s=first,
+                    seconds=best,
+                    ms_per_cell_step=per * 1e3,
+                    critic_tflops=flops / per / 1e12,
+                )
                 if peak:
                     row["fraction_of_dense_peak"] = row["critic_tflops"] / peak[dtype]
             rows.append(row)

@@ -3,8 +3,8 @@
     python benchmarks/critic_knockouts.py [--cells 400] [--knockouts none nostore nomma nostore+nomma]
         [--kernels installed FILE...] [--tunings ROWS,KC,SLOTS,WGS...] [--repeats 5] [--tag T]
 
-The kernel is critic_split.py's: critic_kernel.mgpu_pairs (critic_mgpu.pair_grads) on both batches
-of a cell-step, in each tuning (default: losses.MGPU_TUNING). A knock-out patches calls of the
+The kernel is critic_split.py's: fused.mgpu_pairs (mgpu.pair_grads) on both batches
+of a cell-step, in each tuning (default: critic.MGPU_TUNING). A knock-out patches calls of the
 kernel module's `plgpu` while it traces, so any revision of the kernel can be taken apart with no
 switches in it:
 
@@ -13,10 +13,10 @@ switches in it:
 - nosig: the kernel module's sigmoid `_sig` is the constant 1/2 (no tanh; the SiLUs' other
   multiply-adds stay), so nostore+nosig leaves mostly the matmuls.
 
-A knocked-out kernel's outputs are wrong; each row gives its error against critic_mgpu.reference
+A knocked-out kernel's outputs are wrong; each row gives its error against mgpu.reference
 (the whole kernel's error says it is right). --kernels times other revisions of
-liftjax/lift/critic_mgpu.py beside the installed one ("installed"), each a copy outside the package,
-e.g. `git show REV:liftjax/lift/critic_mgpu.py > /tmp/rev.py`.
+liftjax/lift/critic/mgpu.py beside the installed one ("installed"), each a copy outside the package,
+e.g. `git show REV:liftjax/lift/critic/mgpu.py > /tmp/rev.py`.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from jax.experimental.pallas import mosaic_gpu as plgpu
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common, critic_split  # noqa: E402
 from benchmarks.critic_kernel import N_NEG, cell_data, max_rel_error  # noqa: E402
-from liftjax.lift import critic_kernel, critic_mgpu  # noqa: E402
+from liftjax.lift.critic import fused, mgpu  # noqa: E402
 
 KNOCKOUTS = {"nostore": ("copy_smem_to_gmem",), "nomma": ("wgmma", "wgmma_wait"), "nosig": ()}  # plgpu names
 
@@ -69,10 +69,10 @@ def knocked_out(spec: str) -> types.SimpleNamespace:
 
 
 def kernel_module(source: str):
-    """The installed critic_mgpu, or a revision of it loaded from a file (one older than
+    """The installed critic/mgpu.py, or a revision of it loaded from a file (one older than
     Tuning.store_h0, whose kernel always stores h0, takes store_h0=True as well)."""
     if source == "installed":
-        return critic_mgpu
+        return mgpu
     path = Path(source)
     if not path.is_file():
         raise SystemExit(f"critic_knockouts: no kernel file {source}")
@@ -86,19 +86,20 @@ def kernel_module(source: str):
             if not store_h0:
                 raise SystemExit(f"critic_knockouts: kernel file {source} predates store_h0=False")
             return stores_h0(*args, **kwargs)
+
         module.pair_grads = pair_grads
     return module
 
 
 def reference_error(module, inputs, pairs) -> float:
-    """critic_kernel.py's max_rel_error of the kernel's outputs against module.reference's, over both
+    """fused.py's max_rel_error of the kernel's outputs against module.reference's, over both
     batches and the seven outputs (the logits' -inf past the negatives as 0)."""
     want = [jax.vmap(lambda *a: module.reference(*a, N_NEG + 1))(*batch) for batch in inputs]
     finite = lambda t: jnp.where(jnp.isfinite(t), t.astype(jnp.float32), 0.0)  # noqa: E731
     return max_rel_error(jax.tree_util.tree_map(finite, pairs), jax.tree_util.tree_map(finite, want))
 
 
-def tuning(spec: str) -> critic_kernel.Tuning:
+def tuning(spec: str) -> fused.Tuning:
     """ROWS,KC,SLOTS,WGS as the Mosaic GPU kernel's tuning."""
     rows, chunk, slots, warpgroups = (int(v) for v in spec.split(","))
     return dataclasses.replace(critic_split.TUNING, rows=rows, chunk=chunk, slots=slots, warpgroups=warpgroups)
@@ -108,7 +109,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--cells", type=int, default=400)
     p.add_argument("--knockouts", nargs="+", default=["none", "nostore", "nomma", "nostore+nomma"])
-    p.add_argument("--kernels", nargs="+", default=["installed"], help='"installed" or critic_mgpu.py revisions')
+    p.add_argument("--kernels", nargs="+", default=["installed"], help='"installed" or mgpu.py revisions')
     p.add_argument("--tunings", nargs="+", type=tuning, default=[critic_split.TUNING])
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--tag", default="")
@@ -117,7 +118,7 @@ def main() -> None:
         if spec != "none" and not set(spec.split("+")) <= set(KNOCKOUTS):
             p.error(f"--knockouts: {spec!r} is not none or a +-joined subset of {sorted(KNOCKOUTS)}")
     try:
-        critic_mgpu.require_gpu()
+        mgpu.require_gpu()
     except ValueError as e:
         raise SystemExit(f"critic_knockouts: {e}") from None
     modules = {source: kernel_module(source) for source in args.kernels}
@@ -126,11 +127,10 @@ def main() -> None:
     inputs = jax.block_until_ready(jax.jit(jax.vmap(critic_split.prepared))(*data))
     first_two = lambda tree: jax.tree_util.tree_map(lambda t: t[:2], tree)  # noqa: E731  (checked cells)
     rows = []
-    payload = {"cells": args.cells,
-               "knockouts": {k: list(v) for k, v in KNOCKOUTS.items()}, "results": rows}
+    payload = {"cells": args.cells, "knockouts": {k: list(v) for k, v in KNOCKOUTS.items()}, "results": rows}
     try:
         for source, module in modules.items():
-            critic_kernel.critic_mgpu = module  # critic_kernel.mgpu_pairs calls module.pair_grads
+            fused.mgpu = module  # fused.mgpu_pairs calls module.pair_grads
             for tune, spec in itertools.product(args.tunings, args.knockouts):
                 module.plgpu = knocked_out(spec)
                 if sigs[source] is not None:
@@ -138,15 +138,19 @@ def main() -> None:
                 module._cells.cache_clear()  # the kernel traces again under the patched calls
                 fn = jax.jit(jax.vmap(functools.partial(critic_split.kernel, tuning=tune)))
                 first, best = common.timed(fn, inputs, repeats=args.repeats)
-                row = {"kernel": source, "tuning": dataclasses.asdict(tune), "knockout": spec,
-                       "kernel_ms_per_cell_step": best / args.cells * 1e3,
-                       "compile_and_first_s": first,
-                       "max_rel_error_vs_reference": reference_error(module, first_two(inputs), first_two(fn(inputs)))}
+                row = {
+                    "kernel": source,
+                    "tuning": dataclasses.asdict(tune),
+                    "knockout": spec,
+                    "kernel_ms_per_cell_step": best / args.cells * 1e3,
+                    "compile_and_first_s": first,
+                    "max_rel_error_vs_reference": reference_error(module, first_two(inputs), first_two(fn(inputs))),
+                }
                 rows.append(row)
                 print(json.dumps(row), flush=True)
                 common.write("critic_knockouts", payload, args.tag)
     finally:
-        critic_kernel.critic_mgpu = critic_mgpu
+        fused.mgpu = mgpu
         for source, module in modules.items():
             module.plgpu = plgpu
             if sigs[source] is not None:

@@ -1,6 +1,6 @@
 """EMG simulator throughput (features/s) at 10^3 ... 10^6 actions, and the dataset load time.
 
-    python benchmarks/emg_throughput.py [--data ../shared/data/MyoArmbandDataset]
+python benchmarks/emg_throughput.py [--data ../shared/data/MyoArmbandDataset]
 """
 
 from __future__ import annotations
@@ -37,9 +37,16 @@ def main() -> None:
         first, best = common.timed(sim, jax.random.PRNGKey(0), bank, actions, repeats=5)
         rows.append({"actions": n, "seconds": best, "features_per_s": n / best})
         print(json.dumps(rows[-1]), flush=True)
-    common.write("emg_throughput", {"data": data.source, "synthetic": data.synthetic,
-                                    "people": len(data.people), "load_and_features_s": load_s,
-                                    "results": rows})
+    common.write(
+        "emg_throughput",
+        {
+            "data": data.source,
+            "synthetic": data.synthetic,
+            "people": len(data.people),
+            "load_and_features_s": load_s,
+            "results": rows,
+        },
+    )
 
 
 if __name__ == "__main__":

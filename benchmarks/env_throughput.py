@@ -59,8 +59,16 @@ def measure(robot: str, sizes: list[int], steps: int, rows: list[dict], save) ->
     env = envs.make("FetchReach", robot=robot, episode_length=10**9)
     for n in sizes:
         first, best = common.timed(make_rollout(env, n, steps), jax.random.PRNGKey(0), repeats=2)
-        rows.append({"robot": robot, "envs": n, "steps": steps, "seconds": best,
-                     "compile_s": first - best, "env_steps_per_s": n * steps / best})
+        rows.append(
+            {
+                "robot": robot,
+                "envs": n,
+                "steps": steps,
+                "seconds": best,
+                "compile_s": first - best,
+                "env_steps_per_s": n * steps / best,
+            }
+        )
         print(json.dumps(rows[-1]), flush=True)
         save()
     return rows
@@ -77,9 +85,15 @@ def main() -> None:
     gpu = jax.devices()[0].platform != "cpu"
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--robots", nargs="+", default=["gripper", "arm"])
-    p.add_argument("--sizes", nargs="+", type=int,
-                   default=[1, 64, 1024, 4096, 16384, 65536] if gpu else [1, 16, 64, 256, 1024])
-    p.add_argument("--arm-max", type=int, default=None, help="largest batch for the arm (CPU default 16: MJX on the CPU steps the arm at ~2 env steps/s once vmapped)")
+    p.add_argument(
+        "--sizes", nargs="+", type=int, default=[1, 64, 1024, 4096, 16384, 65536] if gpu else [1, 16, 64, 256, 1024]
+    )
+    p.add_argument(
+        "--arm-max",
+        type=int,
+        default=None,
+        help="largest batch for the arm (CPU default 16: MJX on the CPU steps the arm at ~2 env steps/s once vmapped)",
+    )
     p.add_argument("--steps", type=int, default=50 if gpu else 20, help="control steps per rollout")
     p.add_argument("--peer-python", default=None)
     args = p.parse_args()
@@ -87,8 +101,7 @@ def main() -> None:
     rows: list[dict] = []
     payload = {"substeps_per_env_step": envs.fetch_reach.N_SUBSTEPS, "results": rows}
     if args.peer_python:
-        payload["peer"] = {"env": "FetchReachDense-v4 (Gymnasium-Robotics, 1 env, CPU)",
-                           **peer(args.peer_python, 2000)}
+        payload["peer"] = {"env": "FetchReachDense-v4 (Gymnasium-Robotics, 1 env, CPU)", **peer(args.peer_python, 2000)}
     for robot in args.robots:
         sizes = [n for n in args.sizes if robot != "arm" or n <= arm_max]
         measure(robot, sizes, args.steps, rows, lambda: common.write("env_throughput", payload))

@@ -50,9 +50,9 @@ def make_steps(loss: LossConfig, batch: int, n_steps: int):
 
         def step(carry, key):
             params, opt = carry
-            (l, _), g = jax.value_and_grad(finetune_loss, has_aux=True)(params, decoder, loss, tlp, ft, pt, hp, key)
-            params, opt, _ = optim.apply(tx, params, opt, g, l, hp["lr"])
-            return (params, opt), l
+            (value, _), g = jax.value_and_grad(finetune_loss, has_aux=True)(params, decoder, loss, tlp, ft, pt, hp, key)
+            params, opt, _ = optim.apply(tx, params, opt, g, value, hp.lr)
+            return (params, opt), value
 
         (params, _), ls = jax.lax.scan(step, (params, tx.init(params)), jax.random.split(k_loop, n_steps))
         return ls[-1]
@@ -66,13 +66,17 @@ def main() -> None:
     p.add_argument("--cells", nargs="+", type=int, default=[1, 8, 64, 256, 512] if gpu else [1, 2])
     p.add_argument("--steps", type=int, default=20 if gpu else 2)
     p.add_argument("--dtypes", nargs="+", default=["float32", "bfloat16"])
-    p.add_argument("--kernels", nargs="+", default=["xla"], choices=["xla", "fused", "mgpu"],
-                   help="critic_kernel (mgpu: bfloat16 only)")
+    p.add_argument(
+        "--kernels",
+        nargs="+",
+        default=["xla"],
+        choices=["xla", "fused", "mgpu"],
+        help="critic_kernel (mgpu: bfloat16 only)",
+    )
     args = p.parse_args()
     peak = peak_tflops()
     rows: list[dict] = []
-    payload = {"batch": 256, "n_negatives": 50, "hidden": [256, 256, 256], "peak_tflops_assumed": peak,
-               "results": rows}
+    payload = {"batch": 256, "n_negatives": 50, "hidden": [256, 256, 256], "peak_tflops_assumed": peak, "results": rows}
     if "mgpu" in args.kernels and "float32" in args.dtypes:
         print("lift_throughput: mgpu runs bfloat16 only; its float32 case is skipped", file=sys.stderr)
     for dtype, kernel in [(d, k) for k in args.kernels for d in args.dtypes if k != "mgpu" or d == "bfloat16"]:
@@ -82,13 +86,21 @@ def main() -> None:
         params = init_params(jax.random.PRNGKey(0), loss)
         for n in args.cells:
             keys = jax.random.split(jax.random.PRNGKey(1), n)
-            hp = hparams(jnp.full(n, 0.5), jnp.full(n, 0.5), jnp.zeros(n), jnp.full(n, 1e-3))
+            hp = hparams(beta=jnp.full(n, 0.5), lam=jnp.full(n, 0.5), copy_teacher=jnp.zeros(n), lr=jnp.full(n, 1e-3))
             first, best = common.timed(fn, keys, params, hp, repeats=2)
             per = best / (n * args.steps)
-            row = {"matmul_dtype": dtype, "critic_kernel": kernel, "cells": n, "steps": args.steps, "seconds": best,
-                   "ms_per_cell_step": per * 1e3, "cell_steps_per_s": 1 / per,
-                   "grad_steps_per_s_per_cell": args.steps / best,
-                   "critic_gflop_per_step": flops / 1e9, "critic_tflops": flops / per / 1e12}
+            row = {
+                "matmul_dtype": dtype,
+                "critic_kernel": kernel,
+                "cells": n,
+                "steps": args.steps,
+                "seconds": best,
+                "ms_per_cell_step": per * 1e3,
+                "cell_steps_per_s": 1 / per,
+                "grad_steps_per_s_per_cell": args.steps / best,
+                "critic_gflop_per_step": flops / 1e9,
+                "critic_tflops": flops / per / 1e12,
+            }
             if peak:
                 row["fraction_of_dense_peak"] = row["critic_tflops"] / peak[dtype]
             rows.append(row)

@@ -5,6 +5,12 @@ import json
 import sys
 
 rows = json.load(open(sys.argv[1]))["results"]
-best = max(rows, key=lambda r: (r["teacher_eval"]["sample"]["success_rate"], r["teacher_eval"]["mode"]["success_rate"],
-                                -r["teacher_eval"]["sample"]["final_distance"]))
+best = max(
+    rows,
+    key=lambda r: (
+        r["teacher_eval"]["sample"]["success_rate"],
+        r["teacher_eval"]["mode"]["success_rate"],
+        -r["teacher_eval"]["sample"]["final_distance"],
+    ),
+)
 print(best["checkpoint"])

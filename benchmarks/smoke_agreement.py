@@ -35,16 +35,18 @@ from benchmarks import common  # noqa: E402
 from liftjax.report import figures  # noqa: E402
 from liftjax.sweep import engine, sweepfile  # noqa: E402
 
-VARIANTS = {"xla-f32": ["critic_kernel=xla", "matmul_dtype=float32"],
-            "xla-bf16": ["critic_kernel=xla", "matmul_dtype=bfloat16"],
-            "fused-f32": ["critic_kernel=fused", "matmul_dtype=float32"],
-            "fused-bf16": ["critic_kernel=fused", "matmul_dtype=bfloat16"],
-            # GPU only, and the 3 x 256 critic: run every variant with the override hidden=[256,256,256]
-            "mgpu-bf16": ["critic_kernel=mgpu", "matmul_dtype=bfloat16"],
-            # the yardstick: XLA f32 again with the other seed, i.e. what a different sample path does
-            "xla-f32-seed1": ["critic_kernel=xla", "matmul_dtype=float32", "seed=1"],
-            # the floor: XLA f32 again, same seed (on a GPU, XLA's reductions are not bit-reproducible)
-            "xla-f32-again": ["critic_kernel=xla", "matmul_dtype=float32"]}
+VARIANTS = {
+    "xla-f32": ["critic_kernel=xla", "matmul_dtype=float32"],
+    "xla-bf16": ["critic_kernel=xla", "matmul_dtype=bfloat16"],
+    "fused-f32": ["critic_kernel=fused", "matmul_dtype=float32"],
+    "fused-bf16": ["critic_kernel=fused", "matmul_dtype=bfloat16"],
+    # GPU only, and the 3 x 256 critic: run every variant with the override hidden=[256,256,256]
+    "mgpu-bf16": ["critic_kernel=mgpu", "matmul_dtype=bfloat16"],
+    # the yardstick: XLA f32 again with the other seed, i.e. what a different sample path does
+    "xla-f32-seed1": ["critic_kernel=xla", "matmul_dtype=float32", "seed=1"],
+    # the floor: XLA f32 again, same seed (on a GPU, XLA's reductions are not bit-reproducible)
+    "xla-f32-again": ["critic_kernel=xla", "matmul_dtype=float32"],
+}
 BAR = 0.005
 
 
@@ -53,8 +55,12 @@ def _against(diffs: np.ndarray) -> dict:
     (with its standard error over the cells, paired), the mean absolute, and the bar on each."""
     n = len(diffs)
     se = float(np.std(diffs, ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
-    out = {"max_abs_diff_vs_xla_f32": float(np.abs(diffs).max()), "grid_mean_diff_vs_xla_f32": float(diffs.mean()),
-           "grid_mean_diff_se": se, "mean_abs_diff_vs_xla_f32": float(np.abs(diffs).mean())}
+    out = {
+        "max_abs_diff_vs_xla_f32": float(np.abs(diffs).max()),
+        "grid_mean_diff_vs_xla_f32": float(diffs.mean()),
+        "grid_mean_diff_se": se,
+        "mean_abs_diff_vs_xla_f32": float(np.abs(diffs).mean()),
+    }
     out["cells_within_bar"] = out["max_abs_diff_vs_xla_f32"] <= BAR
     out["grid_mean_within_bar"] = abs(out["grid_mean_diff_vs_xla_f32"]) <= BAR
     return out
@@ -79,14 +85,24 @@ def summarise(path: str, reference: str) -> None:
     rows = []
     for name, v in variants.items():
         diffs = np.array(v["final_mae"]) - ref
-        for which, keep in (("all", np.ones(len(ref), bool)), ("lift", method == "lift"),
-                            ("copy_teacher", method == "copy_teacher")):
+        for which, keep in (
+            ("all", np.ones(len(ref), bool)),
+            ("lift", method == "lift"),
+            ("copy_teacher", method == "copy_teacher"),
+        ):
             if keep.any():
                 a = _against(diffs[keep])
-                rows.append({"variant": name, "cells": which, "n": int(keep.sum()),
-                             "max_abs": a["max_abs_diff_vs_xla_f32"], "mean": a["grid_mean_diff_vs_xla_f32"],
-                             "se": a["grid_mean_diff_se"],
-                             "mean_abs": a["mean_abs_diff_vs_xla_f32"]})
+                rows.append(
+                    {
+                        "variant": name,
+                        "cells": which,
+                        "n": int(keep.sum()),
+                        "max_abs": a["max_abs_diff_vs_xla_f32"],
+                        "mean": a["grid_mean_diff_vs_xla_f32"],
+                        "se": a["grid_mean_diff_se"],
+                        "mean_abs": a["mean_abs_diff_vs_xla_f32"],
+                    }
+                )
     print(f"{path}: final MAE against {reference}")
     print(pd.DataFrame(rows).to_string(index=False, float_format=lambda x: f"{x:.4f}"))
 
@@ -98,8 +114,12 @@ def main() -> None:
     p.add_argument("--summarise", metavar="RESULT.json", help="print a written result per method, and run nothing")
     p.add_argument("--reference", default="xla-f32", help="the variant --summarise compares against")
     gpu = jax.default_backend() == "gpu"
-    p.add_argument("--variants", nargs="+", default=[v for v in VARIANTS if gpu or not v.startswith("mgpu")],
-                   choices=list(VARIANTS))
+    p.add_argument(
+        "--variants",
+        nargs="+",
+        default=[v for v in VARIANTS if gpu or not v.startswith("mgpu")],
+        choices=list(VARIANTS),
+    )
     p.add_argument("--tag", default="", help="suffix of the result file's name")
     args = p.parse_args()
     if args.summarise:
@@ -119,13 +139,18 @@ def main() -> None:
             info = engine.run(sweep, Path(tmp) / name)
             df = pd.read_csv(Path(tmp) / name / "results.csv")
             val = figures.validation(df).sort_values("cell")
-            results[name] = {"final_mae": val["mae"].round(6).tolist(), "wall_s": info["timings"]["total_s"],
-                             "diverged": bool(val["diverged"].any())}
+            results[name] = {
+                "final_mae": val["mae"].round(6).tolist(),
+                "wall_s": info["timings"]["total_s"],
+                "diverged": bool(val["diverged"].any()),
+            }
             _compare(results)
             common.write("smoke_agreement", payload, args.tag)  # after every variant: a time limit keeps the done ones
     for name, r in results.items() if "xla-f32" in results else ():
-        print(f"{name}: final MAE {r['final_mae']}  vs xla-f32: max |diff| {r['max_abs_diff_vs_xla_f32']:.4f}, "
-              f"grid mean diff {r['grid_mean_diff_vs_xla_f32']:+.4f} (standard error {r['grid_mean_diff_se']:.4f})")
+        print(
+            f"{name}: final MAE {r['final_mae']}  vs xla-f32: max |diff| {r['max_abs_diff_vs_xla_f32']:.4f}, "
+            f"grid mean diff {r['grid_mean_diff_vs_xla_f32']:+.4f} (standard error {r['grid_mean_diff_se']:.4f})"
+        )
 
 
 if __name__ == "__main__":

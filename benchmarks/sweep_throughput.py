@@ -26,8 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
 from benchmarks.lift_throughput import peak_tflops  # noqa: E402
 from liftjax.lift.losses import critic_flops  # noqa: E402
-from liftjax import config  # noqa: E402
-from liftjax.sweep import engine, programs, sweepfile  # noqa: E402
+from liftjax.sweep import engine, programs, schema, sweepfile  # noqa: E402
 
 
 def _chunk_seconds(timings: dict) -> float:
@@ -42,9 +41,15 @@ def _serial(sub: engine.Sweep, n_cells: int, vec_out: Path, pretrain_s: float, o
     k = len(sub.cells)
     per_cell = _chunk_seconds(t) / k
     overhead = t["total_s"] - _chunk_seconds(t) - common.program_sum(t, "pretrain_s")
-    return {"cells_run": k, "wall_s": t["total_s"], "compile_s": common.program_sum(t, "compile_s"),
-            "overhead_s": overhead, "per_cell_s": per_cell, "pretraining_s": pretrain_s,
-            "extrapolated_grid_s": pretrain_s + overhead + per_cell * n_cells}
+    return {
+        "cells_run": k,
+        "wall_s": t["total_s"],
+        "compile_s": common.program_sum(t, "compile_s"),
+        "overhead_s": overhead,
+        "per_cell_s": per_cell,
+        "pretraining_s": pretrain_s,
+        "extrapolated_grid_s": pretrain_s + overhead + per_cell * n_cells,
+    }
 
 
 def main() -> None:
@@ -54,22 +59,34 @@ def main() -> None:
     p.add_argument("--serial-cells", type=int, default=2, help="cells of the serial baseline (0: none)")
     p.add_argument("--chunk", type=int, default=None)
     p.add_argument("--out", default=None, help="keep the vectorised run's output here")
-    p.add_argument("--vectorised-run", default=None, metavar="DIR",
-                   help="take the vectorised timings from this completed sweep (same file, same device "
-                        "kind) and run only the serial baseline")
-    p.add_argument("--reuse-pretrained", default=None, metavar="DIR",
-                   help="take the pre-trained decoder from this sweep directory's cache where it matches "
-                        "(its pre-training time is then not in wall_s)")
+    p.add_argument(
+        "--vectorised-run",
+        default=None,
+        metavar="DIR",
+        help="take the vectorised timings from this completed sweep (same file, same device "
+        "kind) and run only the serial baseline",
+    )
+    p.add_argument(
+        "--reuse-pretrained",
+        default=None,
+        metavar="DIR",
+        help="take the pre-trained decoder from this sweep directory's cache where it matches "
+        "(its pre-training time is then not in wall_s)",
+    )
     p.add_argument("--tag", default="", help="suffix of the result file's name (e.g. the critic kernel)")
     args = p.parse_args()
     axes, notes, text = sweepfile.load(args.file, args.overrides)
     cells = sweepfile.cells(axes)
     sweep = engine.Sweep(cells, sweepfile.labels(axes), notes, text, args.file)
     payload = {"sweep": args.file, "overrides": args.overrides, "cells": len(cells)}
-    steps_of = lambda c: sum(config.finetune_config(c).session_steps(programs.pretrain_rows(c)))  # noqa: E731
+    steps_of = lambda c: sum(schema.finetune_config(c).session_steps(programs.pretrain_rows(c)))  # noqa: E731
     steps = sum(steps_of(c) for c in cells)
-    flops = sum(critic_flops(config.loss_config(cells[i]), cells[i]["batch_size"], 1 if p.method == "copy_teacher" else 2)
-                * steps_of(cells[i]) for p in sweep.programs() for i in p.cells)
+    flops = sum(
+        critic_flops(schema.loss_config(cells[i]), cells[i]["batch_size"], 1 if p.method == "copy_teacher" else 2)
+        * steps_of(cells[i])
+        for p in sweep.programs()
+        for i in p.cells
+    )
     payload["cell_steps"] = steps
     with tempfile.TemporaryDirectory() as tmp:
         if args.vectorised_run:  # a completed `liftjax sweep` of this file: take its run.json
@@ -81,8 +98,12 @@ def main() -> None:
             vec_out = Path(args.out) if args.out else Path(tmp) / "vec"
             info = engine.run(sweep, vec_out, chunk=args.chunk, reuse_pretrained=args.reuse_pretrained)
         t = info["timings"]
-        payload["vectorised"] = {"wall_s": t["total_s"], "programs": t["programs"], "out": str(vec_out),
-                                 "from_earlier_run": bool(args.vectorised_run)}
+        payload["vectorised"] = {
+            "wall_s": t["total_s"],
+            "programs": t["programs"],
+            "out": str(vec_out),
+            "from_earlier_run": bool(args.vectorised_run),
+        }
         peak = peak_tflops()
         payload["critic_tflops_end_to_end"] = flops / t["total_s"] / 1e12
         if peak:
@@ -90,8 +111,13 @@ def main() -> None:
             payload["fraction_of_dense_peak_end_to_end"] = payload["critic_tflops_end_to_end"] / peak[dtype]
         k = min(args.serial_cells, len(cells))
         if k:
-            payload["serial"] = _serial(dataclasses.replace(sweep, cells=cells[:k]), len(cells), vec_out,
-                                        common.program_sum(t, "pretrain_s"), Path(tmp) / "serial")
+            payload["serial"] = _serial(
+                dataclasses.replace(sweep, cells=cells[:k]),
+                len(cells),
+                vec_out,
+                common.program_sum(t, "pretrain_s"),
+                Path(tmp) / "serial",
+            )
             payload["serial_over_vectorised"] = payload["serial"]["extrapolated_grid_s"] / t["total_s"]
     common.write("sweep_throughput_" + Path(args.file).stem, payload, args.tag)
 

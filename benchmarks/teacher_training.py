@@ -34,7 +34,8 @@ def teacher_quality(params, meta: dict, episodes: int = 1000) -> dict:
     out = {}
     for name, sample in (("sample", True), ("mode", False)):
         m = jax.jit(lambda k: evaluate(policy, params, env, k, teacher, jnp.zeros(2), episodes, sample))(
-            jax.random.PRNGKey(1))
+            jax.random.PRNGKey(1)
+        )
         out[name] = {n: float(v) for n, v in m.items()}
     return out
 
@@ -47,8 +48,13 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=1, help="seeds trained at once (vmapped)")
     p.add_argument("--reward-scaling", type=float, default=1.0)
     p.add_argument("--out", default="runs/teachers")
-    p.add_argument("--record", nargs="+", default=None, metavar="CHECKPOINT",
-                   help="train nothing: evaluate CHECKPOINTs here and record their training (meta.json)")
+    p.add_argument(
+        "--record",
+        nargs="+",
+        default=None,
+        metavar="CHECKPOINT",
+        help="train nothing: evaluate CHECKPOINTs here and record their training (meta.json)",
+    )
     p.add_argument("--trained-by", default=None, help="with --record: the command that trained them")
     p.add_argument("--name", default=None, help="with --record: result file name (default teacher_training_ROBOT)")
     args = p.parse_args()
@@ -56,20 +62,41 @@ def main() -> None:
         rows = []
         for path in args.record:
             params, meta = checkpoint.load(path)
-            rows.append({"checkpoint": path, "trained_by": args.trained_by, "robot": meta["robot"],
-                         "config": meta["config"], **meta["training"], "teacher_eval": teacher_quality(params, meta),
-                         "evaluated_on": common.device_name()})
+            rows.append(
+                {
+                    "checkpoint": path,
+                    "trained_by": args.trained_by,
+                    "robot": meta["robot"],
+                    "config": meta["config"],
+                    **meta["training"],
+                    "teacher_eval": teacher_quality(params, meta),
+                    "evaluated_on": common.device_name(),
+                }
+            )
             print(json.dumps(rows[-1]), flush=True)
         common.write(args.name or f"teacher_training_{meta['robot']}", {"results": rows})
         return
     rows = []
     for steps in args.steps:
-        cfg = SACConfig(robot=args.robot, total_env_steps=steps, n_envs=args.envs, updates_per_step=args.envs,
-                        reward_scaling=args.reward_scaling)
+        cfg = SACConfig(
+            robot=args.robot,
+            total_env_steps=steps,
+            n_envs=args.envs,
+            updates_per_step=args.envs,
+            reward_scaling=args.reward_scaling,
+        )
         path = Path(args.out) / f"teacher_{args.robot}_{steps}"
         for record in train(cfg, path, 0, args.seeds):
-            rows.append({"robot": args.robot, "n_envs": args.envs, "utd": 1.0, "reward_scaling": args.reward_scaling,
-                         **record, "teacher_eval": teacher_quality(*checkpoint.load(record["checkpoint"]))})
+            rows.append(
+                {
+                    "robot": args.robot,
+                    "n_envs": args.envs,
+                    "utd": 1.0,
+                    "reward_scaling": args.reward_scaling,
+                    **record,
+                    "teacher_eval": teacher_quality(*checkpoint.load(record["checkpoint"])),
+                }
+            )
             print(json.dumps(rows[-1]), flush=True)
         common.write(f"teacher_training_{args.robot}", {"results": rows})
 

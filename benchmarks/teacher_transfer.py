@@ -37,7 +37,8 @@ gym.register_envs(gymnasium_robotics)
 env = gym.make("FetchReachDense-v4", max_episode_steps=10**6)
 def out(o):
     flat = np.concatenate([o["observation"], o["achieved_goal"], o["desired_goal"]]).tolist()
-    print(json.dumps({"obs": flat, "distance": float(np.linalg.norm(o["achieved_goal"] - o["desired_goal"]))}), flush=True)
+    distance = float(np.linalg.norm(o["achieved_goal"] - o["desired_goal"]))
+    print(json.dumps({"obs": flat, "distance": distance}), flush=True)
 print(json.dumps({"mujoco": mujoco.__version__, "gymnasium_robotics": gymnasium_robotics.__version__}), flush=True)
 for line in sys.stdin:
     cmd, *args = line.split()
@@ -65,9 +66,13 @@ def gym_episodes(peer, act, episodes: int, key) -> dict:
 
 
 def _stats(final: np.ndarray) -> dict:
-    return {"episodes": int(final.size), "success_rate": float((final < 0.05).mean()),
-            "final_distance_mean": float(final.mean()), "final_distance_median": float(np.median(final)),
-            "final_distance_max": float(final.max())}
+    return {
+        "episodes": int(final.size),
+        "success_rate": float((final < 0.05).mean()),
+        "final_distance_mean": float(final.mean()),
+        "final_distance_median": float(np.median(final)),
+        "final_distance_max": float(final.max()),
+    }
 
 
 def liftjax_episodes(policy, params, episodes: int, key, sample: bool) -> dict:
@@ -89,19 +94,31 @@ def main() -> None:
     teacher = UserType(jnp.zeros(()), jnp.zeros(()), jnp.ones(()))
     key = jax.random.PRNGKey(0)
     peer = subprocess.Popen([args.peer_python, "-c", PEER], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-    payload = {"checkpoint": str(args.checkpoint or users.checkpoint.DEFAULT), "episode_length": EPISODE,
-               "peer": json.loads(peer.stdout.readline()), "results": []}
+    payload = {
+        "checkpoint": str(args.checkpoint or users.checkpoint.DEFAULT),
+        "episode_length": EPISODE,
+        "peer": json.loads(peer.stdout.readline()),
+        "results": [],
+    }
     for floor in (True, False):
         pol = policy if floor else dataclasses.replace(policy, std_floor=0.0)
         for sample in (False, True):
             act = jax.jit(lambda k, o, pol=pol, sample=sample: pol.user_action(k, params, o, teacher, sample))
-            row = {"simulator": "gymnasium-robotics FetchReachDense-v4", "std_floor": pol.std_floor,
-                   "action": "sampled" if sample else "mode", **gym_episodes(peer, act, args.episodes, key)}
+            row = {
+                "simulator": "gymnasium-robotics FetchReachDense-v4",
+                "std_floor": pol.std_floor,
+                "action": "sampled" if sample else "mode",
+                **gym_episodes(peer, act, args.episodes, key),
+            }
             payload["results"].append(row)
             print(row, flush=True)
     for sample in (False, True):
-        row = {"simulator": "liftjax FetchReach (gripper)", "std_floor": policy.std_floor,
-               "action": "sampled" if sample else "mode", **liftjax_episodes(policy, params, args.episodes, key, sample)}
+        row = {
+            "simulator": "liftjax FetchReach (gripper)",
+            "std_floor": policy.std_floor,
+            "action": "sampled" if sample else "mode",
+            **liftjax_episodes(policy, params, args.episodes, key, sample),
+        }
         payload["results"].append(row)
         print(row, flush=True)
     peer.stdin.close()

@@ -22,9 +22,14 @@ ABLATION_KEYS = ("preset", "schedule", "sample_intent", "episode_length", "pretr
 
 def user_adaptation(df: pd.DataFrame, paper: str | None) -> None:
     print("## user_adaptation")
-    for table in (numbers.gain_by(df, "noise"), numbers.best_cells(df), numbers.reward_gap(df),
-                  numbers.by_session(df, "mae"), numbers.by_session(df, "reward"),
-                  numbers.by_session(df[df["noise"] >= 0.75], "mae").rename_axis("method, b >= 0.75")):
+    for table in (
+        numbers.gain_by(df, "noise"),
+        numbers.best_cells(df),
+        numbers.reward_gap(df),
+        numbers.by_session(df, "mae"),
+        numbers.by_session(df, "reward"),
+        numbers.by_session(df[df["noise"] >= 0.75], "mae").rename_axis("method, b >= 0.75"),
+    ):
         print(table.round(4).to_string(), end="\n\n")
     if df["alpha"].nunique() > 1:
         print(numbers.gain_by(df, "alpha").round(4).to_string(), end="\n\n")
@@ -58,8 +63,10 @@ def ablation(df: pd.DataFrame) -> None:
         gain = numbers.gain_by(sub, "noise")
         mae = figures.validation(sub).groupby(["noise", "method"])["mae"].mean().unstack()
         print(dict(zip(keys, variant)))
-        print(pd.concat([mae, gain[["mean", "ci95", "n"]].rename(columns={"mean": "gain"})], axis=1).round(4).to_string(),
-              end="\n\n")
+        print(
+            pd.concat([mae, gain[["mean", "ci95", "n"]].rename(columns={"mean": "gain"})], axis=1).round(4).to_string(),
+            end="\n\n",
+        )
 
 
 if __name__ == "__main__":

@@ -26,8 +26,18 @@ PARAMS = "params"
 
 def versions() -> dict:
     out = {}
-    for name in ("liftjax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax", "distrax",
-                 "orbax-checkpoint"):
+    for name in (
+        "liftjax",
+        "jax",
+        "jaxlib",
+        "mujoco",
+        "mujoco-mjx",
+        "brax",
+        "flax",
+        "optax",
+        "distrax",
+        "orbax-checkpoint",
+    ):
         try:
             out[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
@@ -59,8 +69,13 @@ def read_meta(path: Path, what: str, required: tuple[str, ...]) -> dict:
     return meta
 
 
-def read(path: str | Path, what: str, required: tuple[str, ...], template: Callable[[dict], Any],
-         check: Callable[[dict], None] = lambda meta: None):
+def read(
+    path: str | Path,
+    what: str,
+    required: tuple[str, ...],
+    template: Callable[[dict], Any],
+    check: Callable[[dict], None] = lambda meta: None,
+):
     """(tree, meta) from a checkpoint dir; `template(meta)` gives the tree's structure and
     `check(meta)` raises UserError for a checkpoint made for something else; so does an array
     holding a NaN or infinity (damaged weights)."""
@@ -73,10 +88,15 @@ def read(path: str | Path, what: str, required: tuple[str, ...], template: Calla
     except Exception as e:  # orbax raises many types for a damaged directory
         first = str(e).splitlines()[0] if str(e) else ""
         raise UserError(f"{what} checkpoint {path}: cannot restore {PARAMS}/ ({type(e).__name__}: {first})") from e
-    bad = [jax.tree_util.keystr(k) for k, v in jax.tree_util.tree_leaves_with_path(tree)
-           if not np.all(np.isfinite(np.asarray(v)))]
+    bad = [
+        jax.tree_util.keystr(k)
+        for k, v in jax.tree_util.tree_leaves_with_path(tree)
+        if not np.all(np.isfinite(np.asarray(v)))
+    ]
     if bad:
-        raise UserError(f"{what} checkpoint {path}: {PARAMS}/ holds NaN or infinite values in {bad[0]}"
-                        f"{f' and {len(bad) - 1} more arrays' if len(bad) > 1 else ''}: damaged; "
-                        "restore it from a copy or train it again")
+        raise UserError(
+            f"{what} checkpoint {path}: {PARAMS}/ holds NaN or infinite values in {bad[0]}"
+            f"{f' and {len(bad) - 1} more arrays' if len(bad) > 1 else ''}: damaged; "
+            "restore it from a copy or train it again"
+        )
     return tree, meta

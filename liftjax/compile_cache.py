@@ -8,8 +8,7 @@ $XDG_CACHE_HOME/liftjax/xla (~/.cache/liftjax/xla). Only programs that took at l
 compile are stored (JAX's default). A cache entry that cannot be read is compiled again, with
 JAX's warning; a directory that cannot be created leaves the cache off, with a warning.
 On a GPU the Mosaic GPU kernel's programs are stored and loaded too, and a loaded program gives
-the results of the run that stored it bit for bit (benchmarks/compile_cache.py on an H100,
-docs/sweeps.md).
+the results of the run that stored it bit for bit (docs/sweeps.md).
 """
 
 from __future__ import annotations
@@ -47,8 +46,9 @@ def enable(flag: str | None = None) -> Path | None:
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        print(f"liftjax: warning: compilation cache {path} unusable ({e.strerror}); compiling without it",
-              file=sys.stderr)
+        print(
+            f"liftjax: warning: compilation cache {path} unusable ({e.strerror}); compiling without it", file=sys.stderr
+        )
         jax.config.update("jax_enable_compilation_cache", False)
         return None
     jax.config.update("jax_enable_compilation_cache", True)

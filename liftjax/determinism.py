@@ -2,10 +2,10 @@
 `liftjax --deterministic`.
 
 On a GPU, XLA chooses among kernels by timing them while it compiles (autotuning), and some of
-its ops sum with atomics, so two compiles of one program can differ in the last bits; three
-closed-loop sessions grow that into differences of up to ~0.02-0.04 in a cell's final MAE
-(docs/performance.md). `--xla_gpu_deterministic_ops=true` makes both deterministic. On the CPU runs
-are deterministic already and the flag changes nothing. XLA reads its flags when its backend
+its ops sum with atomics, so two compiles of one program can differ in the last bits, which
+closed-loop sessions grow into visible differences in a cell's final MAE (docs/performance.md).
+`--xla_gpu_deterministic_ops=true` makes both deterministic. On the CPU runs are deterministic
+already and the flag changes nothing. XLA reads its flags when its backend
 starts, so `enable` must come before the process's first computation.
 """
 
@@ -16,8 +16,10 @@ import os
 try:  # JAX's own check (internal, long-standing); without it, enable trusts its caller
     from jax._src.xla_bridge import backends_are_initialized as _backend_started
 except ImportError:  # pragma: no cover
+
     def _backend_started() -> bool:
         return False
+
 
 FLAG = "--xla_gpu_deterministic_ops=true"
 

@@ -11,10 +11,10 @@ os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
 os.environ["LIFTJAX_COMPILE_CACHE"] = tempfile.mkdtemp(prefix="liftjax-test-xla-")
 atexit.register(shutil.rmtree, os.environ["LIFTJAX_COMPILE_CACHE"], True)
 
-import jax
-import pytest
+import jax  # noqa: E402  (after the environment above)
+import pytest  # noqa: E402
 
-from liftjax import envs
+from liftjax import envs  # noqa: E402
 
 
 class Compiled:

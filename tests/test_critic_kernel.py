@@ -6,20 +6,22 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import mgpu_interpret
+import numpy as np
+import pytest
 from jax import lax
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import mosaic_gpu as plgpu
-import numpy as np
-import pytest
 
-from liftjax import config, emg
+from liftjax import emg
 from liftjax.emg import pretraining_set
 from liftjax.errors import UserError
-from liftjax.lift import critic_kernel, critic_mgpu, losses
+from liftjax.lift import critic, losses
+from liftjax.lift.critic import fused, mgpu
 from liftjax.lift.losses import LossConfig
 from liftjax.lift.networks import critic_pair_logits
 from liftjax.lift.pretrain import init_params, networks
-from liftjax.sweep import programs
+from liftjax.sweep import programs, schema
 
 MAD = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "MyoArmbandDataset"
 RTOL = 1e-3
@@ -43,28 +45,37 @@ def _pretraining_set():
 
 def _inputs(seed, b, n):
     rng = np.random.default_rng(seed)
-    return [jnp.asarray(v, jnp.float32) for v in (rng.normal(size=(b, 8)), rng.uniform(-1, 1, (b, 3)),
-                                                  rng.normal(size=(n, 8)))]
+    return [
+        jnp.asarray(v, jnp.float32)
+        for v in (rng.normal(size=(b, 8)), rng.uniform(-1, 1, (b, 3)), rng.normal(size=(n, 8)))
+    ]
 
 
-@pytest.mark.parametrize("hidden,batch,n_neg,tuning", [
-    ((32, 32, 32), 8, 7, critic_kernel.Tuning(rows=4, block=16)),  # JP = 16, two programs
-    ((16, 16), 6, 20, critic_kernel.Tuning(rows=8, block=16)),  # JP = 32 with padding, rows = 2
-])
+@pytest.mark.parametrize(
+    "hidden,batch,n_neg,tuning",
+    [
+        ((32, 32, 32), 8, 7, fused.Tuning(rows=4, block=16)),  # JP = 16, two programs
+        ((16, 16), 6, 20, fused.Tuning(rows=8, block=16)),  # JP = 32 with padding, rows = 2
+    ],
+)
+@pytest.mark.slow
 def test_logits_loss_and_gradients_match_xla(hidden, batch, n_neg, tuning):
     params = init_params(jax.random.PRNGKey(0), LossConfig(hidden=hidden, n_negatives=n_neg))["critic"]
     x, a, xn = _inputs(1, batch, n_neg)
-    _close(critic_kernel.critic_pair_logits(params, hidden, x, a, xn, tuning=tuning),
-           critic_pair_logits(params, hidden, x, a, xn), "logits")
+    _close(
+        fused.critic_pair_logits(params, hidden, x, a, xn, tuning=tuning),
+        critic_pair_logits(params, hidden, x, a, xn),
+        "logits",
+    )
 
     def xla(p, x, a, xn):
         return -jnp.mean(jax.nn.log_softmax(critic_pair_logits(p, hidden, x, a, xn), -1)[:, 0])
 
-    def fused(p, x, a, xn):
-        return critic_kernel.infonce(p, hidden, x, a, xn, tuning=tuning)
+    def fused_loss(p, x, a, xn):
+        return fused.infonce(p, hidden, x, a, xn, tuning=tuning)
 
     want = jax.value_and_grad(xla, argnums=(0, 1, 2, 3))(params, x, a, xn)
-    got = jax.value_and_grad(fused, argnums=(0, 1, 2, 3))(params, x, a, xn)
+    got = jax.value_and_grad(fused_loss, argnums=(0, 1, 2, 3))(params, x, a, xn)
     _close(got[0], want[0], "loss")
     # the output bias cancels in the softmax: its true gradient is 0 (XLA leaves rounding noise)
     want_g = jax.tree_util.tree_map(lambda v: v, want[1])
@@ -73,17 +84,19 @@ def test_logits_loss_and_gradients_match_xla(hidden, batch, n_neg, tuning):
     assert float(jnp.max(jnp.abs(want[1][0]["params"]["mlp"]["out"]["bias"]))) < 1e-5
 
 
+@pytest.mark.slow
 def test_vmap_over_cells_equals_separate_calls():
     hidden, cfg = (16, 16, 16), LossConfig(hidden=(16, 16, 16), n_negatives=9)
     params = jax.vmap(lambda k: init_params(k, cfg)["critic"])(jax.random.split(jax.random.PRNGKey(2), 3))
     xs = [jnp.stack(v) for v in zip(*[_inputs(s, 4, 9) for s in range(3)])]
-    grad = jax.value_and_grad(lambda p, x, a, xn: critic_kernel.infonce(p, hidden, x, a, xn), argnums=(0, 2))
+    grad = jax.value_and_grad(lambda p, x, a, xn: fused.infonce(p, hidden, x, a, xn), argnums=(0, 2))
     batched = jax.jit(jax.vmap(grad))(params, *xs)
     for i in range(3):
         one = jax.jit(grad)(jax.tree_util.tree_map(lambda v: v[i], params), *(v[i] for v in xs))
         _close(jax.tree_util.tree_map(lambda v: v[i], batched), one, f"cell {i}")
 
 
+@pytest.mark.slow
 def test_real_batch_pretraining_gradients_match_xla():
     """A labelled batch of the pre-training set (the Myo Armband Dataset where it is beside the
     project, else the synthetic stand-in) through the whole pre-training loss."""
@@ -103,72 +116,77 @@ def test_real_batch_pretraining_gradients_match_xla():
     _close(grads(dataclasses.replace(cfg, critic_kernel="fused")), want, "pretrain")
 
 
+@pytest.mark.slow
 def test_bfloat16_matmuls_stay_close():
     hidden = (32, 32, 32)
     params = init_params(jax.random.PRNGKey(5), LossConfig(hidden=hidden, n_negatives=15))["critic"]
     x, a, xn = _inputs(6, 8, 15)
-    f32 = critic_kernel.infonce(params, hidden, x, a, xn)
+    f32 = fused.infonce(params, hidden, x, a, xn)
     xla16 = -jnp.mean(jax.nn.log_softmax(critic_pair_logits(params, hidden, x, a, xn, jnp.bfloat16), -1)[:, 0])
-    fused16 = critic_kernel.infonce(params, hidden, x, a, xn, jnp.bfloat16)
+    fused16 = fused.infonce(params, hidden, x, a, xn, jnp.bfloat16)
     assert abs(float(fused16) - float(f32)) < 1e-2 and abs(float(fused16) - float(xla16)) < 1e-2
 
 
 def test_config_switch_and_shape_errors():
-    cell = config.resolve({"critic_kernel": "fused"})
-    assert config.loss_config(cell).critic_kernel == "fused"
+    cell = schema.resolve({"critic_kernel": "fused"})
+    assert schema.loss_config(cell).critic_kernel == "fused"
     with pytest.raises(UserError, match="power-of-two"):
-        config.loss_config(config.resolve({"critic_kernel": "fused", "hidden": [64, 32]}))
+        schema.loss_config(schema.resolve({"critic_kernel": "fused", "hidden": [64, 32]}))
     with pytest.raises(UserError, match="critic_kernel"):
-        config.resolve({"critic_kernel": "triton"})
+        schema.resolve({"critic_kernel": "triton"})
 
 
 def test_config_mgpu_refused_with_reasons():
     """critic_kernel: mgpu names what it needs: bfloat16 (and the 3 x 256 critic), then a GPU."""
     with pytest.raises(UserError, match="bfloat16 matmuls; got .* float32"):
-        config.loss_config(config.resolve({"critic_kernel": "mgpu"}))
+        schema.loss_config(schema.resolve({"critic_kernel": "mgpu"}))
     with pytest.raises(UserError, match="GPU only"):  # this CPU
-        config.loss_config(config.resolve({"critic_kernel": "mgpu", "matmul_dtype": "bfloat16"}))
+        schema.loss_config(schema.resolve({"critic_kernel": "mgpu", "matmul_dtype": "bfloat16"}))
 
 
 def test_mgpu_pretrains_with_xla():
     """critic_kernel: mgpu pre-trains with XLA (one model does not fill the GPU) and shares XLA's
     pre-training cache."""
-    cells = {k: config.resolve({"critic_kernel": k, "matmul_dtype": "bfloat16", "hidden": [256] * 3})
-             for k in ("xla", "mgpu", "fused")}
-    assert config.pretrain_config(cells["mgpu"]).loss.critic_kernel == "xla"
+    cells = {
+        k: schema.resolve({"critic_kernel": k, "matmul_dtype": "bfloat16", "hidden": [256] * 3})
+        for k in ("xla", "mgpu", "fused")
+    }
+    assert schema.pretrain_config(cells["mgpu"]).loss.critic_kernel == "xla"
     assert programs.pretrain_hash(cells["mgpu"]) == programs.pretrain_hash(cells["xla"])
     assert programs.pretrain_hash(cells["fused"]) != programs.pretrain_hash(cells["xla"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n_valid,wgs,store_h0", [(51, 2, True), (21, 1, False)])  # 21: the smoke grid's 20 negatives
 def test_mgpu_kernel_matches_its_contract_in_interpret_mode(n_valid, wgs, store_h0):
     """The Mosaic GPU kernel itself, in Mosaic GPU's interpret mode on the CPU (simulated SMEM,
-    TMA, barriers and warpgroups; two programs of 8 rows), against critic_mgpu.reference: every
+    TMA, barriers and warpgroups; two programs of 8 rows), against mgpu.reference: every
     output within two bfloat16 steps of its largest value, the -inf padding where it belongs, and
     no shared-memory race between the warpgroups. Without store_h0, h0 is None and first_layer
     gives it."""
     rng = np.random.default_rng(n_valid)
-    h, jp = critic_mgpu.H, critic_mgpu.JP
+    h, jp = mgpu.H, mgpu.JP
     normal = lambda *shape, scale=0.5: jnp.asarray(rng.normal(size=shape) * scale, jnp.float32)  # noqa: E731
     hxn = normal(jp, h).at[0].set(0.0).at[n_valid:].set(0.0)
     w1, w2 = (normal(h, h, scale=1 / 16).astype(jnp.bfloat16) for _ in range(2))
     args = (normal(16, h), normal(16, h), hxn, jnp.stack([w1, w2, w2.T, w1.T]), normal(3, h, scale=0.1))
-    got = critic_mgpu.pair_grads(*args, n_valid, wgs=wgs, interpret=True, store_h0=store_h0)
-    assert not critic_mgpu.races_found()
-    want = critic_mgpu.reference(*args, n_valid)
+    got = mgpu.pair_grads(*args, n_valid, wgs=wgs, interpret=mgpu_interpret.PARAMS, store_h0=store_h0)
+    assert not mgpu_interpret.races_found()
+    want = mgpu.reference(*args, n_valid)
     if not store_h0:
         assert got[1] is None
-        got = (got[0], critic_mgpu.first_layer(*args[:3]), *got[2:])
+        got = (got[0], mgpu.first_layer(*args[:3]), *got[2:])
     assert bool(jnp.all(jnp.isfinite(got[0]) == jnp.isfinite(want[0])))
     mask = lambda o: jnp.where(jnp.isfinite(want[0]), o, 0.0)  # noqa: E731
-    _close([mask(got[0]), *got[1:]], [mask(want[0]), *want[1:]], "pair_grads", rtol=2 ** -7)
+    _close([mask(got[0]), *got[1:]], [mask(want[0]), *want[1:]], "pair_grads", rtol=2**-7)
 
 
 @pytest.mark.parametrize("synchronised", [False, True])
 def test_interpret_mode_race_detector_sees_an_unsynchronised_write(synchronised):
-    """What `not critic_mgpu.races_found()` above is worth: in critic_mgpu's interpret mode, one
+    """What `not mgpu_interpret.races_found()` above is worth: in Mosaic GPU's interpret mode, one
     warpgroup writing shared memory that the other reads is a race without a barrier between
     them, and none with one."""
+
     def body(x_ref, o_ref, smem, bar):
         w = lax.axis_index("wg")
 
@@ -185,34 +203,46 @@ def test_interpret_mode_race_detector_sees_an_unsynchronised_write(synchronised)
                 plgpu.barrier_wait(bar.at[0])
             o_ref[...] = smem[...] + 1.0
 
-    kernel = plgpu.kernel(body, out_type=jax.ShapeDtypeStruct((128,), jnp.float32),
-                          scratch_types=[plgpu.SMEM((128,), jnp.float32), plgpu.Barrier(num_barriers=1)],
-                          num_threads=2, thread_name="wg", interpret=critic_mgpu.interpret_params())
+    kernel = plgpu.kernel(
+        body,
+        out_type=jax.ShapeDtypeStruct((128,), jnp.float32),
+        scratch_types=[plgpu.SMEM((128,), jnp.float32), plgpu.Barrier(num_barriers=1)],
+        num_threads=2,
+        thread_name="wg",
+        interpret=mgpu_interpret.PARAMS,
+    )
     out = kernel(jnp.arange(128.0))
-    assert critic_mgpu.races_found() != synchronised
+    assert mgpu_interpret.races_found() != synchronised
     if synchronised:
         np.testing.assert_array_equal(out, 2.0 * np.arange(128.0) + 1.0)
 
 
-@pytest.mark.parametrize("n_neg,tuning,batch", [  # 20: fewer candidates than the kernel's tile (the smoke grid's)
-    (50, losses.MGPU_TUNING, "random"), (20, dataclasses.replace(losses.MGPU_TUNING, store_h0=False), "random"),
-    (50, losses.MGPU_TUNING, "real")])
+@pytest.mark.parametrize(
+    "n_neg,tuning,batch",
+    [  # 20: fewer candidates than the kernel's tile (the smoke grid's)
+        (50, critic.MGPU_TUNING, "random"),
+        (20, dataclasses.replace(critic.MGPU_TUNING, store_h0=False), "random"),
+        (50, critic.MGPU_TUNING, "real"),
+    ],
+)
+@pytest.mark.slow
 def test_mgpu_path_matches_xla_in_interpret_mode(monkeypatch, n_neg, tuning, batch):
     """critic_kernel: mgpu end to end (the kernel in interpret mode at the sweeps' tuning, and
     XLA's reductions of its pair tensors; h0 also recomputed by XLA), on random inputs and on 16
     labelled rows of the pre-training set (the Myo Armband Dataset where it is beside the project,
     else the synthetic stand-in): loss and gradients as XLA's float32 ones, to bf16 rounding."""
-    monkeypatch.setattr(critic_mgpu, "pair_grads", functools.partial(critic_mgpu.pair_grads, interpret=True))
+    monkeypatch.setattr(mgpu, "pair_grads", functools.partial(mgpu.pair_grads, interpret=mgpu_interpret.PARAMS))
     hidden = (256, 256, 256)
     params = init_params(jax.random.PRNGKey(7), LossConfig(hidden=hidden, n_negatives=n_neg))["critic"]
     if batch == "real":
         ps = _pretraining_set()
-        x, a, xn = ps.normalizer(ps.train_x[:16]), ps.train_y[:16], ps.normalizer(ps.train_x[100:100 + n_neg])
+        x, a, xn = ps.normalizer(ps.train_x[:16]), ps.train_y[:16], ps.normalizer(ps.train_x[100 : 100 + n_neg])
     else:
         x, a, xn = _inputs(8, 16, n_neg)
-    got = jax.value_and_grad(lambda p: critic_kernel.infonce(p, hidden, x, a, xn, jnp.bfloat16, tuning))(params)
-    want = jax.value_and_grad(lambda p: -jnp.mean(jax.nn.log_softmax(
-        critic_pair_logits(p, hidden, x, a, xn), -1)[:, 0]))(params)
+    got = jax.value_and_grad(lambda p: fused.infonce(p, hidden, x, a, xn, jnp.bfloat16, tuning))(params)
+    want = jax.value_and_grad(
+        lambda p: -jnp.mean(jax.nn.log_softmax(critic_pair_logits(p, hidden, x, a, xn), -1)[:, 0])
+    )(params)
     _close(got[0], want[0], "loss")
     want[1]["params"]["mlp"]["out"]["bias"] *= 0
     _close(got[1], want[1], "grad", rtol=2e-2)
@@ -221,18 +251,31 @@ def test_mgpu_path_matches_xla_in_interpret_mode(monkeypatch, n_neg, tuning, bat
 def test_mgpu_refuses_what_it_does_not_handle():
     params = init_params(jax.random.PRNGKey(9), LossConfig(hidden=(32, 32, 32), n_negatives=7))["critic"]
     x, a, xn = _inputs(10, 8, 7)
-    mgpu = critic_kernel.Tuning(backend="mgpu")
+    tuning = fused.Tuning(backend="mgpu")
     with pytest.raises(ValueError, match="hidden \\[256, 256, 256\\]"):
-        critic_kernel.infonce(params, (32, 32, 32), x, a, xn, jnp.bfloat16, mgpu)
+        fused.infonce(params, (32, 32, 32), x, a, xn, jnp.bfloat16, tuning)
     with pytest.raises(ValueError, match="GPU only"):
-        critic_mgpu.pair_grads(jnp.zeros((8, 256)), jnp.zeros((8, 256)), jnp.zeros((64, 256)),
-                               jnp.zeros((4, 256, 256), jnp.bfloat16), jnp.zeros((3, 256)), n_valid=8)
+        mgpu.pair_grads(
+            jnp.zeros((8, 256)),
+            jnp.zeros((8, 256)),
+            jnp.zeros((64, 256)),
+            jnp.zeros((4, 256, 256), jnp.bfloat16),
+            jnp.zeros((3, 256)),
+            n_valid=8,
+        )
 
 
-@pytest.mark.parametrize("tuning", [(8, 64, 2, 1), (8, 64, 2, 2), (8, 32, 4, 2),  # rows, kc, slots, wgs
-                                    (8, 64, 2, 2, False, False)])  # ..., interpret, store_h0
+@pytest.mark.parametrize(
+    "tuning",
+    [
+        (8, 64, 2, 1),
+        (8, 64, 2, 2),
+        (8, 32, 4, 2),  # rows, kc, slots, wgs
+        (8, 64, 2, 2, None, False),
+    ],
+)  # ..., interpret (None: for the GPU), store_h0
 def test_mgpu_kernel_lowers_for_the_gpu(tuning):
-    """The Mosaic GPU kernel, vmapped over cells (critic_mgpu._cells: pair_grads without its
+    """The Mosaic GPU kernel, vmapped over cells (mgpu._cells: pair_grads without its
     GPU check), lowers for CUDA on this CPU: its layouts, transfers and shared-memory budget (an
     over-budget kernel is refused here as on the device)."""
     _lower_mgpu(tuning)
@@ -240,9 +283,14 @@ def test_mgpu_kernel_lowers_for_the_gpu(tuning):
 
 def _lower_mgpu(tuning):
     f32 = jnp.float32
-    shapes = (((3, 1, 256, 256), f32), ((3, 1, 256, 256), f32), ((1, 64, 256), jnp.bfloat16),
-              ((3, 1, 4, 256, 256), jnp.bfloat16), ((3, 1, 3, 256), f32))
-    fn = jax.vmap(critic_mgpu._cells(51, *tuning), in_axes=(0, 0, None, 0, 0))
+    shapes = (
+        ((3, 1, 256, 256), f32),
+        ((3, 1, 256, 256), f32),
+        ((1, 64, 256), jnp.bfloat16),
+        ((3, 1, 4, 256, 256), jnp.bfloat16),
+        ((3, 1, 3, 256), f32),
+    )
+    fn = jax.vmap(mgpu._cells(51, *tuning), in_axes=(0, 0, None, 0, 0))
     jax.jit(fn).trace(*(jax.ShapeDtypeStruct(s, d) for s, d in shapes)).lower(lowering_platforms=("cuda",))
 
 
@@ -257,18 +305,18 @@ def test_knockouts_patch_the_kernel_and_it_still_lowers(monkeypatch, tmp_path):
     assert patched.copy_smem_to_gmem(None, None) is None and patched.wgmma(None, None, None) is None
     assert patched.copy_gmem_to_smem is plgpu.copy_gmem_to_smem
     assert critic_knockouts.knocked_out("none").wgmma is plgpu.wgmma
-    assert critic_knockouts.sigmoid("nostore", critic_mgpu._sig) is critic_mgpu._sig
-    half = critic_knockouts.sigmoid("nostore+nosig", critic_mgpu._sig)
+    assert critic_knockouts.sigmoid("nostore", mgpu._sig) is mgpu._sig
+    half = critic_knockouts.sigmoid("nostore+nosig", mgpu._sig)
     np.testing.assert_array_equal(half(jnp.arange(3.0)), 0.5)
-    monkeypatch.setattr(critic_mgpu, "plgpu", patched)
-    monkeypatch.setattr(critic_mgpu, "_sig", half)
-    critic_mgpu._cells.cache_clear()
+    monkeypatch.setattr(mgpu, "plgpu", patched)
+    monkeypatch.setattr(mgpu, "_sig", half)
+    mgpu._cells.cache_clear()
     try:
         _lower_mgpu((8, 64, 2, 2))
     finally:
-        critic_mgpu._cells.cache_clear()
-    revision = critic_knockouts.kernel_module(critic_mgpu.__file__)
-    assert revision is not critic_mgpu and revision.JP == critic_mgpu.JP
+        mgpu._cells.cache_clear()
+    revision = critic_knockouts.kernel_module(mgpu.__file__)
+    assert revision is not mgpu and revision.JP == mgpu.JP
     with pytest.raises(SystemExit, match="no kernel file"):
         critic_knockouts.kernel_module(str(tmp_path / "absent.py"))
     older = tmp_path / "older.py"  # a revision whose pair_grads predates store_h0

@@ -28,7 +28,7 @@ def numpy_mav(path: Path) -> np.ndarray:
     (libemg's FeatureExtractor, which the original used, requires numpy < 2 and cannot be
     installed beside this project's JAX stack, so this numpy computation stands in for it.)"""
     x = np.interp(np.fromfile(path, np.int16).reshape(-1, 8).astype(np.float64), (-128, 127), (-1, 1))
-    return np.array([np.abs(x[s:s + 200]).mean(0) for s in range(0, len(x) - 199, 50)])
+    return np.array([np.abs(x[s : s + 200]).mean(0) for s in range(0, len(x) - 199, 50)])
 
 
 @needs_mad
@@ -39,9 +39,11 @@ def test_counts_and_windowing(mad):
     per_file = [(np.fromfile(f, np.int16).size // 8 - 200) // 50 + 1 for f in files]
     assert len(p.labels) == sum(per_file)  # windows never span two files
     e = mad.people["eval/Male3"]  # three sessions: training0, Test0, Test1
-    n_eval = sum((np.fromfile(f, np.int16).size // 8 - 200) // 50 + 1
-                 for s in ("training0", "Test0", "Test1")
-                 for f in (MAD / "EvaluationDataset/Male3" / s).glob("classe_*.dat"))
+    n_eval = sum(
+        (np.fromfile(f, np.int16).size // 8 - 200) // 50 + 1
+        for s in ("training0", "Test0", "Test1")
+        for f in (MAD / "EvaluationDataset/Male3" / s).glob("classe_*.dat")
+    )
     assert len(e.labels) == n_eval
     info = mad.info()
     assert info["total_windows"] == sum(v["windows"] for v in info["people"].values())
@@ -127,8 +129,9 @@ def test_interpolation_weights_between_classes():
     np.testing.assert_allclose(w[0], expect / expect.sum(), rtol=1e-5)
     # and the feature is that weighted sum of one recording per neighbour class
     person = emg.synthetic.synthetic_person("pretrain/S", 2)
-    bank = emg.FeatureBank(jnp.asarray(np.stack([np.full((3, 8), c, np.float32) for c in range(7)])),
-                           jnp.full((7,), 3, jnp.int32))
+    bank = emg.FeatureBank(
+        jnp.asarray(np.stack([np.full((3, 8), c, np.float32) for c in range(7)])), jnp.full((7,), 3, jnp.int32)
+    )
     x = emg.simulate(KEY, bank, a)
     np.testing.assert_allclose(x[0], np.full(8, float((w[0] * classes[0]).sum())), rtol=1e-5)
     del person
@@ -164,6 +167,8 @@ def test_real_pretraining_set_counts(mad):
     split = pretraining_set.default_split(mad)
     assert split.target == "eval/Female0" and split.validation == ["eval/Male13", "eval/Male14", "eval/Male15"]
     s = pretraining_set.build(KEY, mad, split)
-    n = {k: sum(len(mad.people[p].labels) + 1000 for p in v)
-         for k, v in (("train", split.train), ("validation", split.validation))}
+    n = {
+        k: sum(len(mad.people[p].labels) + 1000 for p in v)
+        for k, v in (("train", split.train), ("validation", split.validation))
+    }
     assert s.counts()["train"] == n["train"] and s.counts()["validation"] == n["validation"]

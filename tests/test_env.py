@@ -13,6 +13,7 @@ from liftjax.envs.fetch_reach import INITIAL_GRIP_POS, OBS_KEYS
 KEY = jax.random.PRNGKey(0)
 
 
+@pytest.mark.slow
 def test_obs_layout(reach):
     s = reach.reset(KEY)
     assert s.obs.shape == (16,)
@@ -24,6 +25,7 @@ def test_obs_layout(reach):
     assert np.allclose(s.obs, np.concatenate([s.info[k] for k in OBS_KEYS]))
 
 
+@pytest.mark.slow
 def test_grip_velocity_matches_mujoco(reach):
     """grip_velocity is the site's linear velocity as mj_objectVelocity computes it.
 
@@ -115,6 +117,7 @@ def test_determinism(reach):
     assert not np.array_equal(roll(KEY), roll(jax.random.PRNGKey(1)))
 
 
+@pytest.mark.slow
 def test_vmap_64_envs(reach):
     keys = jax.random.split(KEY, 64)
     s = reach.vreset(keys)

@@ -13,7 +13,6 @@ import pytest
 
 from liftjax.cli import main
 from liftjax.users import checkpoint
-
 from tests.test_report import fake_results, grid
 
 ROOT_SMOKE = str(Path(__file__).resolve().parents[1] / "sweeps" / "smoke.yaml")
@@ -68,15 +67,21 @@ def test_report_leaves_diverged_cells_out_and_says_so(tmp_path):
         assert f"{value:.4f}".rstrip("0") in md, method
 
 
-
-@pytest.mark.parametrize("override, message", [
-    ("seed=-1", "seed: -1 is out of range"), ("samples_per_session=-500", "samples_per_session: -500 is out of range"),
-    ("n_sessions=0", "n_sessions: 0 is out of range"), ("batch_size=0", "batch_size: 0 is out of range"),
-    ("episode_length=0", "episode_length: 0 is out of range"),
-    ("pretrain_batch_size=0", "pretrain_batch_size: 0 is out of range"),
-    ("train_ratio=1.5", "train_ratio: 1.5 is out of range"), ("max_steps=0", "max_steps: 0 is out of range"),
-    ("lr=.nan", "lr: expected a finite number"), ("noise=.inf", "noise: expected a finite number"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("seed=-1", "seed: -1 is out of range"),
+        ("samples_per_session=-500", "samples_per_session: -500 is out of range"),
+        ("n_sessions=0", "n_sessions: 0 is out of range"),
+        ("batch_size=0", "batch_size: 0 is out of range"),
+        ("episode_length=0", "episode_length: 0 is out of range"),
+        ("pretrain_batch_size=0", "pretrain_batch_size: 0 is out of range"),
+        ("train_ratio=1.5", "train_ratio: 1.5 is out of range"),
+        ("max_steps=0", "max_steps: 0 is out of range"),
+        ("lr=.nan", "lr: expected a finite number"),
+        ("noise=.inf", "noise: expected a finite number"),
+    ],
+)
 def test_bad_sizes_and_values_are_refused_before_anything_is_written(tmp_path, capsys, override, message):
     out = tmp_path / "out"
     for extra in (["--dry-run"], ["--out", str(out)]):
@@ -118,11 +123,15 @@ def test_a_second_sweep_into_a_running_folder_is_refused(tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == sorted(set(before) | {".lock"})
 
 
-@pytest.mark.parametrize("content, message", [
-    (b"\x00\xff\x13garbage\n\x01", "results.csv"), (b"", "not a readable results.csv"),
-    (b"cell,session,method,reward\n0,0,lift,-0.1\n", "missing column(s) mae"),
-    (b"cell,session,method,mae,reward\n0,val,lift,abc,-0.1\n", "'mae' holds text"),
-])
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (b"\x00\xff\x13garbage\n\x01", "results.csv"),
+        (b"", "not a readable results.csv"),
+        (b"cell,session,method,reward\n0,0,lift,-0.1\n", "missing column(s) mae"),
+        (b"cell,session,method,mae,reward\n0,val,lift,abc,-0.1\n", "'mae' holds text"),
+    ],
+)
 def test_report_refuses_a_damaged_results_csv(tmp_path, capsys, content, message):
     (tmp_path / "r").mkdir()
     (tmp_path / "r" / "results.csv").write_bytes(content)
@@ -171,10 +180,21 @@ def test_damaged_and_crafted_feature_exports_are_refused(tmp_path, capsys):
     for name, content in cases.items():
         (tmp_path / name).write_bytes(content)
     np.savez(tmp_path / "labels.npz", **{**z, "labels": z["labels"] + 7})
-    np.savez(tmp_path / "nan.npz", **{**z, "features": np.where(np.arange(z["features"].size).reshape(
-        z["features"].shape) == 3, np.nan, z["features"])})
-    expect = {"zero.npz": "not a liftjax EMG feature export", "cut.npz": "not a liftjax EMG feature export",
-              "labels.npz": "labels outside the 7 classes", "nan.npz": "not finite MAV values"}
+    np.savez(
+        tmp_path / "nan.npz",
+        **{
+            **z,
+            "features": np.where(
+                np.arange(z["features"].size).reshape(z["features"].shape) == 3, np.nan, z["features"]
+            ),
+        },
+    )
+    expect = {
+        "zero.npz": "not a liftjax EMG feature export",
+        "cut.npz": "not a liftjax EMG feature export",
+        "labels.npz": "labels outside the 7 classes",
+        "nan.npz": "not finite MAV values",
+    }
     for name, message in expect.items():
         assert main(["data", "info", "--data", str(tmp_path / name)]) == 2, name
         err = capsys.readouterr().err
@@ -199,13 +219,18 @@ def test_data_export_without_the_suffix_names_what_it_wrote(tmp_path, capsys):
 
 
 def test_duplicate_keys_binary_files_and_repeated_overrides_are_refused(tmp_path, capsys):
-    cases = {"dup.yaml": "parameters:\n  noise: {value: 0.1}\n  noise: {value: 0.2}\n",
-             "alias.yaml": "parameters:\n  beta: {value: 0.1}\n  mi: {parameters: {beta_2: {value: 0.3}}}\n"}
+    cases = {
+        "dup.yaml": "parameters:\n  noise: {value: 0.1}\n  noise: {value: 0.2}\n",
+        "alias.yaml": "parameters:\n  beta: {value: 0.1}\n  mi: {parameters: {beta_2: {value: 0.3}}}\n",
+    }
     for name, text in cases.items():
         (tmp_path / name).write_text(text)
     (tmp_path / "bin.yaml").write_bytes(b"\xff\xfe\x00\x81binary")
-    for name, message in (("dup.yaml", "'noise' given twice"), ("alias.yaml", "'beta' is given twice"),
-                          ("bin.yaml", "not a text file")):
+    for name, message in (
+        ("dup.yaml", "'noise' given twice"),
+        ("alias.yaml", "'beta' is given twice"),
+        ("bin.yaml", "not a text file"),
+    ):
         assert main(["sweep", str(tmp_path / name), "--dry-run"]) == 2
         assert message in capsys.readouterr().err, name
     assert main(["sweep", ROOT_SMOKE, "beta=0.1", "mi.beta_2=0.3", "--dry-run"]) == 2
@@ -229,7 +254,7 @@ def test_flipped_bytes_in_the_teachers_weights_are_refused(tmp_path, capsys):
     data = max((p for p in (teacher / "params").rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
     raw = bytearray(data.read_bytes())
     mid = len(raw) // 2
-    raw[mid:mid + 16] = bytes(b ^ 0xFF for b in raw[mid:mid + 16])
+    raw[mid : mid + 16] = bytes(b ^ 0xFF for b in raw[mid : mid + 16])
     data.write_bytes(bytes(raw))
     assert main(["teacher", "eval", "--checkpoint", str(teacher), "--episodes", "2"]) == 2
     assert str(teacher) in capsys.readouterr().err

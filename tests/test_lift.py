@@ -11,7 +11,7 @@ import pytest
 from liftjax import emg, users
 from liftjax.emg import pretraining_set
 from liftjax.lift import losses
-from liftjax.lift.finetune import FinetuneConfig, SimUser, Start, hparams, make_finetune
+from liftjax.lift.finetune import FinetuneConfig, SimUser, Start, batch_axes, hparams, make_finetune
 from liftjax.lift.losses import LossConfig
 from liftjax.lift.networks import critic_pair_logits, gaussian_entropy
 from liftjax.lift.pretrain import PretrainConfig, init_params, make_pretrain, networks
@@ -40,10 +40,20 @@ def params():
 def test_infonce_against_numpy(params):
     rng = np.random.default_rng(0)
     x, a, xn = rng.normal(size=(5, 8)), rng.uniform(-1, 1, (5, 3)), rng.normal(size=(7, 8))
-    logits = np.asarray(critic_pair_logits(params["critic"], LOSS.hidden, jnp.asarray(x), jnp.asarray(a), jnp.asarray(xn)))
-    ref = np.stack([np.concatenate([[numpy_critic(params["critic"], x[i], a[i])],
-                                    [numpy_critic(params["critic"], xn[j], a[i]) for j in range(7)]])
-                    for i in range(5)])
+    logits = np.asarray(
+        critic_pair_logits(params["critic"], LOSS.hidden, jnp.asarray(x), jnp.asarray(a), jnp.asarray(xn))
+    )
+    ref = np.stack(
+        [
+            np.concatenate(
+                [
+                    [numpy_critic(params["critic"], x[i], a[i])],
+                    [numpy_critic(params["critic"], xn[j], a[i]) for j in range(7)],
+                ]
+            )
+            for i in range(5)
+        ]
+    )
     np.testing.assert_allclose(logits, ref, rtol=1e-4, atol=1e-5)
     lse = np.log(np.exp(ref).sum(1))
     expect = np.mean(lse - ref[:, 0])
@@ -68,7 +78,9 @@ def test_teacher_log_prob_against_numpy():
     a = jnp.array([0.2, -0.9, 0.5])
     loc, scale = map(np.asarray, policy.gaussian(tparams, obs, jnp.zeros(2)))
     u = np.arctanh(np.asarray(a))
-    ref = np.sum(-0.5 * ((u - loc) / scale) ** 2 - np.log(scale) - 0.5 * np.log(2 * np.pi) - np.log(1 - np.asarray(a) ** 2))
+    ref = np.sum(
+        -0.5 * ((u - loc) / scale) ** 2 - np.log(scale) - 0.5 * np.log(2 * np.pi) - np.log(1 - np.asarray(a) ** 2)
+    )
     np.testing.assert_allclose(policy.teacher_log_prob(tparams, obs, a), ref, rtol=1e-4)
 
 
@@ -83,13 +95,15 @@ def _grads(params, hp, teacher_log_prob, with_infonce=True):
     decoder, _ = networks(LOSS)
     ft, pt = _batches()
     return jax.value_and_grad(losses.finetune_loss, has_aux=True)(
-        params, decoder, LOSS, teacher_log_prob, ft, pt, hp, KEY, with_infonce)
+        params, decoder, LOSS, teacher_log_prob, ft, pt, hp, KEY, with_infonce
+    )
 
 
 def _norm(tree):
     return float(sum(jnp.sum(jnp.abs(x)) for x in jax.tree_util.tree_leaves(tree)))
 
 
+@pytest.mark.slow
 def test_gradients_reach_both_networks(params):
     teacher = lambda obs, a: -jnp.sum((a - jnp.tanh(obs[:3])) ** 2)  # noqa: E731
     (_, parts), g = _grads(params, hparams(beta=0.5, lam=0.5), teacher)
@@ -120,8 +134,9 @@ def test_copy_teacher_entropy_over_beta(params):
     decoder, _ = networks(fixed)
 
     def loss(cfg, beta, copy):
-        return losses.finetune_loss(params, decoder, cfg, teacher, (x, obs), (x, y),
-                             hparams(beta=beta, lam=0.0, copy_teacher=copy), KEY)[0]
+        return losses.finetune_loss(
+            params, decoder, cfg, teacher, (x, obs), (x, y), hparams(beta=beta, lam=0.0, copy_teacher=copy), KEY
+        )[0]
 
     _, log_std = decoder.apply(params["decoder"], x)
     h = float(jnp.mean(gaussian_entropy(log_std)))
@@ -144,8 +159,15 @@ def test_beta_zero_leaves_teacher_out_exactly(params):
 
 # -- fine-tuning ------------------------------------------------------------------------
 
-SMOKE = FinetuneConfig(n_sessions=2, samples_per_session=200, episode_length=50, epochs=20, max_steps=60,
-                       batch_size=32, loss=LossConfig(hidden=(32, 32), n_negatives=10))
+SMOKE = FinetuneConfig(
+    n_sessions=2,
+    samples_per_session=200,
+    episode_length=50,
+    epochs=20,
+    max_steps=60,
+    batch_size=32,
+    loss=LossConfig(hidden=(32, 32), n_negatives=10),
+)
 
 
 @pytest.fixture(scope="module")
@@ -155,69 +177,99 @@ def setup():
     ps = pretraining_set.build(KEY, data, split, n_augment=200)
     norm = ps.normalizer
     pre, _ = jax.jit(make_pretrain(PretrainConfig(epochs=4, loss=SMOKE.loss)))(
-        KEY, norm(ps.train_x), ps.train_y, norm(ps.val_x), ps.val_y)
+        KEY, norm(ps.train_x), ps.train_y, norm(ps.val_x), ps.val_y
+    )
     tparams, meta = users.load()
     policy = users.Policy(users.make_networks(meta["obs_size"], meta["hidden"]))
     start = Start(pre, norm(ps.train_x), ps.train_y)
     ft = functools.partial(make_finetune(SMOKE, (policy, tparams)), start=start)
     bank = emg.feature_bank(data.people[split.target], normalize=norm)
-    batched = jax.jit(jax.vmap(ft, in_axes=(0, SimUser(0, 0, 0, None), 0)))
+    batched = jax.jit(jax.vmap(ft, in_axes=batch_axes(0, None)[:3]))
     return ft, batched, bank
 
 
 def _users(bank, b, k=None, alpha=None):
     n = len(b)
-    return SimUser(jnp.asarray(k if k is not None else [0.0] * n, jnp.float32), jnp.asarray(b, jnp.float32),
-                   jnp.asarray(alpha if alpha is not None else [1.0] * n, jnp.float32), bank)
+    return SimUser(
+        bank=bank,
+        b=jnp.asarray(b, jnp.float32),
+        k=jnp.asarray(k if k is not None else [0.0] * n, jnp.float32),
+        alpha=jnp.asarray(alpha if alpha is not None else [1.0] * n, jnp.float32),
+    )
 
 
+@pytest.mark.slow
 def test_vmap_over_users_equals_separate_calls(setup):
     ft, batched, bank = setup
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(3))
     u = _users(bank, [0.0, 0.5, 1.0], [0.0, 0.5, 0.0], [1.0, 3.0, 1.0])
-    hp = hparams(jnp.array([0.5, 0.0, 0.5]), jnp.array([0.5, 0.5, 0.0]), jnp.array([0.0, 0.0, 1.0]),
-                 jnp.full(3, 1e-3))
+    hp = hparams(
+        beta=jnp.array([0.5, 0.0, 0.5]),
+        lam=jnp.array([0.5, 0.5, 0.0]),
+        copy_teacher=jnp.array([0.0, 0.0, 1.0]),
+        lr=jnp.full(3, 1e-3),
+    )
     out = batched(keys, u, hp)
     single = jax.jit(ft)
     for i in range(3):
-        one = single(keys[i], SimUser(u.k[i], u.b[i], u.alpha[i], bank), jax.tree_util.tree_map(lambda v: v[i], hp))
+        one = single(
+            keys[i],
+            SimUser(bank=bank, b=u.b[i], k=u.k[i], alpha=u.alpha[i]),
+            jax.tree_util.tree_map(lambda v: v[i], hp),
+        )
         for name in ("mae", "reward", "loss", "teacher_mae"):
             np.testing.assert_allclose(out[name][i], one[name], rtol=2e-4, atol=2e-5, err_msg=name)
     assert out["mae"].shape == (3, SMOKE.n_sessions + 1)
 
 
+@pytest.mark.slow
 def test_copy_teacher_program_without_infonce_gives_the_same_numbers(setup):
     ft, batched, bank = setup
     tparams, meta = users.load()
     policy = users.Policy(users.make_networks(meta["obs_size"], meta["hidden"]))
-    copy_only = functools.partial(make_finetune(dataclasses.replace(SMOKE, finetune_infonce=False), (policy, tparams)),
-                                  start=ft.keywords["start"])
-    batched_copy = jax.jit(jax.vmap(copy_only, in_axes=(0, SimUser(0, 0, 0, None), 0)))
+    copy_only = functools.partial(
+        make_finetune(dataclasses.replace(SMOKE, finetune_infonce=False), (policy, tparams)), start=ft.keywords["start"]
+    )
+    batched_copy = jax.jit(jax.vmap(copy_only, in_axes=batch_axes(0, None)[:3]))
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(2))
-    u, hp = _users(bank, [0.0, 1.0]), hparams(jnp.full(2, 0.5), jnp.full(2, 0.5), jnp.ones(2), jnp.full(2, 1e-3))
+    u, hp = (
+        _users(bank, [0.0, 1.0]),
+        hparams(beta=jnp.full(2, 0.5), lam=jnp.full(2, 0.5), copy_teacher=jnp.ones(2), lr=jnp.full(2, 1e-3)),
+    )
     want, got = batched(keys, u, hp), batched_copy(keys, u, hp)
     for name in ("mae", "reward", "teacher_mae", "loss", "kl", "pt_loss", "pt_mi"):
         np.testing.assert_allclose(got[name], want[name], rtol=1e-4, atol=1e-5, err_msg=name)
     assert np.all(np.isnan(got["mi"][:, :-1])) and np.all(np.isfinite(want["mi"]))  # not computed
 
 
+@pytest.mark.slow
 def test_finetuning_lowers_mae_for_misspecified_user(setup):
     _, batched, bank = setup
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(4))
-    out = batched(keys, _users(bank, [1.0] * 4), hparams(jnp.full(4, 0.5), jnp.full(4, 0.5), jnp.zeros(4),
-                                                        jnp.full(4, 1e-3)))
+    out = batched(
+        keys,
+        _users(bank, [1.0] * 4),
+        hparams(beta=jnp.full(4, 0.5), lam=jnp.full(4, 0.5), copy_teacher=jnp.zeros(4), lr=jnp.full(4, 1e-3)),
+    )
     pretrained_mae = np.asarray(out["mae"][:, 0]).mean()  # session 0: the pre-trained decoder
     final_mae = np.asarray(out["mae"][:, -1]).mean()  # the validation rollout
     assert final_mae < pretrained_mae - 0.01, (pretrained_mae, final_mae)
     assert not np.any(out["diverged"])
 
 
+@pytest.mark.slow
 def test_diverged_cell_is_flagged_and_isolated(setup):
     _, batched, bank = setup
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(2))
     u = _users(bank, [0.5, 0.5])
-    good = batched(keys, u, hparams(jnp.full(2, 0.5), jnp.full(2, 0.5), jnp.zeros(2), jnp.full(2, 1e-3)))
-    mixed = batched(keys, u, hparams(jnp.full(2, 0.5), jnp.full(2, 0.5), jnp.zeros(2), jnp.array([1e-3, 1e38])))
+    good = batched(
+        keys, u, hparams(beta=jnp.full(2, 0.5), lam=jnp.full(2, 0.5), copy_teacher=jnp.zeros(2), lr=jnp.full(2, 1e-3))
+    )
+    mixed = batched(
+        keys,
+        u,
+        hparams(beta=jnp.full(2, 0.5), lam=jnp.full(2, 0.5), copy_teacher=jnp.zeros(2), lr=jnp.array([1e-3, 1e38])),
+    )
     assert bool(mixed["diverged"][1, -1]) and not bool(mixed["diverged"][0, -1])
     flag = np.asarray(mixed["diverged"])
     for name, v in mixed.items():
@@ -226,26 +278,34 @@ def test_diverged_cell_is_flagged_and_isolated(setup):
         np.testing.assert_allclose(v[0], good[name][0], rtol=1e-5, atol=1e-6, err_msg=name)
 
 
+@pytest.mark.slow
 def test_values_outside_the_drift_ranges_are_used_as_given_without_drift(setup):
     """b = 2 and alpha = 5 lie outside noise_range / alpha_range; with zero drift they stay as
     given in every session (they were clipped to 1 and 3 after session 0)."""
     _, batched, bank = setup
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(2))
-    out = batched(keys, _users(bank, [2.0, 0.5], alpha=[5.0, 1.0]),
-                  hparams(jnp.full(2, 0.5), jnp.full(2, 0.5), jnp.zeros(2), jnp.full(2, 1e-3)))
+    out = batched(
+        keys,
+        _users(bank, [2.0, 0.5], alpha=[5.0, 1.0]),
+        hparams(beta=jnp.full(2, 0.5), lam=jnp.full(2, 0.5), copy_teacher=jnp.zeros(2), lr=jnp.full(2, 1e-3)),
+    )
     np.testing.assert_array_equal(out["b"], [[2.0] * 3, [0.5] * 3])
     np.testing.assert_array_equal(out["alpha"], [[5.0] * 3, [1.0] * 3])
     # the Adam updates applied: max_steps (60) after each session, none after the validation
     np.testing.assert_array_equal(out["steps"], [[60, 60, 0]] * 2)
 
 
+@pytest.mark.slow
 def test_divergence_beyond_the_bounds_is_flagged(setup):
     """lr = 1e6 keeps every value finite but the decoder broken (the red team's loss 2.9e20, MAE
     1.69): the rule's bounds flag it; the other cell is untouched."""
     _, batched, bank = setup
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(2))
-    out = batched(keys, _users(bank, [0.5, 0.5]), hparams(jnp.full(2, 0.5), jnp.full(2, 0.5), jnp.zeros(2),
-                                                          jnp.array([1e-3, 1e6])))
+    out = batched(
+        keys,
+        _users(bank, [0.5, 0.5]),
+        hparams(beta=jnp.full(2, 0.5), lam=jnp.full(2, 0.5), copy_teacher=jnp.zeros(2), lr=jnp.array([1e-3, 1e6])),
+    )
     assert bool(out["diverged"][1, -1]) and not bool(out["diverged"][0, -1])
 
 
@@ -257,7 +317,8 @@ def test_session_schedule():
     cfg = FinetuneConfig()
     assert cfg.schedule == "upsampled" and cfg.session_steps(65_179) == [2000] * 5
     assert dataclasses.replace(cfg, n_sessions=1, samples_per_session=10_000, max_steps=10_000).session_steps(
-        65_179) == [5100]
+        65_179
+    ) == [5100]
     assert dataclasses.replace(cfg, max_steps=10**6).session_steps(100) == [20 * 8, 20 * 16, 20 * 24, 20 * 32, 20 * 40]
     assert dataclasses.replace(cfg, schedule="epochs").session_steps(65_179) == [140, 260, 380, 500, 640]
     assert dataclasses.replace(cfg, aggregate=False).session_sizes() == [2000] * 5

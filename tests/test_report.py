@@ -16,9 +16,18 @@ def fake_results(path, cells, sessions=2, partial=False):
     rows = []
     for ci, c in enumerate(cells):
         for s in list(range(sessions)) + ["val"]:
-            rows.append({**c, "cell": ci, "session": s, "method": "copy_teacher" if c["copy_teacher"] else "lift",
-                         "mae": rng.uniform(0.1, 0.4), "reward": -rng.uniform(0.05, 0.2),
-                         "teacher_mae": 0.2, "diverged": False})
+            rows.append(
+                {
+                    **c,
+                    "cell": ci,
+                    "session": s,
+                    "method": "copy_teacher" if c["copy_teacher"] else "lift",
+                    "mae": rng.uniform(0.1, 0.4),
+                    "reward": -rng.uniform(0.05, 0.2),
+                    "teacher_mae": 0.2,
+                    "diverged": False,
+                }
+            )
     path.mkdir(parents=True, exist_ok=True)
     pd.DataFrame(rows[: len(rows) // 2] if partial else rows).to_csv(path / "results.csv", index=False)
     (path / "cells.json").write_text(json.dumps(cells))
@@ -36,13 +45,34 @@ def test_report_user_adaptation(tmp_path, capsys):
     cells = grid(noise=[0.0, 1.0], noise_slope=[0.0, 0.5], alpha=[1.0, 3.0], seed=[0, 1], copy_teacher=[False, True])
     fake_results(tmp_path / "ua", cells)
     um = tmp_path / "um.json"
-    um.write_text(json.dumps({"rows": [{"b": b, "k": k, "return": -5.0 - b, "action_magnitude": 0.3 + b,
-                                        "teacher_mae": 0.1 * b, "success_rate": 1.0}
-                                       for b in (0, 0.5) for k in (0, 0.5)]}))
+    um.write_text(
+        json.dumps(
+            {
+                "rows": [
+                    {
+                        "b": b,
+                        "k": k,
+                        "return": -5.0 - b,
+                        "action_magnitude": 0.3 + b,
+                        "teacher_mae": 0.1 * b,
+                        "success_rate": 1.0,
+                    }
+                    for b in (0, 0.5)
+                    for k in (0, 0.5)
+                ]
+            }
+        )
+    )
     assert main(["report", str(tmp_path / "ua"), "--user-model", str(um)]) == 0
     out = tmp_path / "ua" / "report"
-    figs = ["mae_heatmaps_alpha1.png", "reward_heatmaps_alpha1.png", "mae_heatmaps_alpha3.png",
-            "reward_heatmaps_alpha3.png", "sessions.png", "user_model.png"]
+    figs = [
+        "mae_heatmaps_alpha1.png",
+        "reward_heatmaps_alpha1.png",
+        "mae_heatmaps_alpha3.png",
+        "reward_heatmaps_alpha3.png",
+        "sessions.png",
+        "user_model.png",
+    ]
     md = (out / "report.md").read_text()
     for f in figs:
         assert (out / f).read_bytes()[:4] == PNG and (out / f).stat().st_size > 10_000, f
@@ -57,8 +87,18 @@ def test_numbers_against_hand_computation():
     rows = []
     for b, seed, copy, lift in [(0.0, 0, 0.30, 0.28), (0.0, 1, 0.30, 0.31), (1.0, 0, 0.40, 0.30), (1.0, 1, 0.50, 0.40)]:
         for method, mae in (("copy_teacher", copy), ("lift", lift)):
-            rows.append({"noise": b, "noise_slope": 0.0, "alpha": 1.0, "seed": seed, "method": method,
-                         "session": "val", "mae": mae, "reward": -mae})
+            rows.append(
+                {
+                    "noise": b,
+                    "noise_slope": 0.0,
+                    "alpha": 1.0,
+                    "seed": seed,
+                    "method": method,
+                    "session": "val",
+                    "mae": mae,
+                    "reward": -mae,
+                }
+            )
     df = pd.DataFrame(rows)
     gain = numbers.gain_by(df, "noise")
     np.testing.assert_allclose(gain["mean"], [0.005, 0.10])
@@ -89,8 +129,15 @@ def test_report_against_the_papers_cells(tmp_path, capsys):
     cells = grid(noise=[0.0, 1.0], noise_slope=[0.0, 0.5], seed=[0, 1, 2], copy_teacher=[False, True])
     fake_results(tmp_path / "ua", cells, sessions=1)
     paper = tmp_path / "paper.csv"
-    pd.DataFrame({"noise_b": [0.0, 0.0, 1.0, 1.0], "slope_k": [0.0, 0.5, 0.0, 0.5], "copy_teacher_mae": [0.1] * 4,
-                  "lift_mae": [0.05] * 4, "improvement": [0.05] * 4}).to_csv(paper, index=False)
+    pd.DataFrame(
+        {
+            "noise_b": [0.0, 0.0, 1.0, 1.0],
+            "slope_k": [0.0, 0.5, 0.0, 0.5],
+            "copy_teacher_mae": [0.1] * 4,
+            "lift_mae": [0.05] * 4,
+            "improvement": [0.05] * 4,
+        }
+    ).to_csv(paper, index=False)
     assert main(["report", str(tmp_path / "ua"), "--paper", str(paper)]) == 0
     printed = capsys.readouterr().out
     assert "Against the paper: cells" in printed and "mean absolute differences" in printed
@@ -101,7 +148,9 @@ def test_report_against_the_papers_cells(tmp_path, capsys):
     val = df[df["session"] == "val"]
     ours = val[(val["noise"] == 1.0) & (val["noise_slope"] == 0.5)].groupby("method")["mae"].mean()
     row = both[(both["noise"] == 1.0) & (both["noise_slope"] == 0.5)].iloc[0]
-    assert abs(row["copy_teacher"] - ours["copy_teacher"]) < 1e-12 and abs(row["d_lift"] - (ours["lift"] - 0.05)) < 1e-12
+    assert (
+        abs(row["copy_teacher"] - ours["copy_teacher"]) < 1e-12 and abs(row["d_lift"] - (ours["lift"] - 0.05)) < 1e-12
+    )
     summary = numbers.paper_summary(both)
     assert abs(summary["mad_copy_teacher"][0] - (both["copy_teacher"] - 0.1).abs().mean()) < 1e-12
     rows = numbers.paper_rows(df, both)

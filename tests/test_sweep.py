@@ -48,8 +48,14 @@ def tiny(tmp_path_factory):
 
 
 def run_cli(*args, env=None, **kw):
-    return subprocess.run([sys.executable, "-m", "liftjax.cli", *args], cwd=ROOT, capture_output=True,
-                          text=True, env={**os.environ, **(env or {})}, **kw)
+    return subprocess.run(
+        [sys.executable, "-m", "liftjax.cli", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env={**os.environ, **(env or {})},
+        **kw,
+    )
 
 
 def test_parse_wandb_format_and_aliases():
@@ -69,16 +75,19 @@ def test_shipped_sweeps():
     assert {c["copy_teacher"] for c in cells} == {False, True} and {c["alpha"] for c in cells} == {1.0, 3.0}
 
 
-@pytest.mark.parametrize("text, message", [
-    ("parameters: {noize: {values: [1]}}", "unknown parameter 'noize'; did you mean 'noise'"),
-    ("parameters: {mi: {parameters: {beta2: {value: 1}}}}", "did you mean 'mi.beta_2'"),
-    ("parameters: {noise: {values: []}}", "noise: 'values' is empty"),
-    ("parameters: {noise: {values: [fast]}}", "noise: expected a number, got 'fast'"),
-    ("parameters: {n_sessions: {value: 2.5}}", "n_sessions: expected an integer"),
-    ("method: random\nparameters: {}", "only 'grid'"),
-    ("parameters: {noise: {distribution: uniform}}", "only grid 'values'"),
-    ("parameters: [1, 2", "not valid YAML"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("parameters: {noize: {values: [1]}}", "unknown parameter 'noize'; did you mean 'noise'"),
+        ("parameters: {mi: {parameters: {beta2: {value: 1}}}}", "did you mean 'mi.beta_2'"),
+        ("parameters: {noise: {values: []}}", "noise: 'values' is empty"),
+        ("parameters: {noise: {values: [fast]}}", "noise: expected a number, got 'fast'"),
+        ("parameters: {n_sessions: {value: 2.5}}", "n_sessions: expected an integer"),
+        ("method: random\nparameters: {}", "only 'grid'"),
+        ("parameters: {noise: {distribution: uniform}}", "only grid 'values'"),
+        ("parameters: [1, 2", "not valid YAML"),
+    ],
+)
 def test_bad_sweep_files(text, message):
     with pytest.raises(UserError, match=message):
         sweepfile.cells(sweepfile.parse(text)[0])
@@ -106,11 +115,11 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
 
 
 def test_feature_export_is_a_valid_data_path(tmp_path):
-    from liftjax import config, emg
-    from liftjax.sweep import programs
+    from liftjax import emg
+    from liftjax.sweep import programs, schema
 
     path = emg.dataset.export(emg.load(None), tmp_path / "features.npz")
-    programs.validate(config.resolve({"data": str(path)}))  # no error: the sweep would run on it
+    programs.validate(schema.resolve({"data": str(path)}))  # no error: the sweep would run on it
 
 
 def test_data_export_makes_its_folder_and_names_an_unwritable_path(tmp_path, capsys):
@@ -154,19 +163,24 @@ REAL_DATA = ROOT.parent / "shared" / "data" / "MyoArmbandDataset"
 
 
 def test_original_preset_sets_each_key_and_given_keys_win():
-    from liftjax import config
+    from liftjax.sweep import schema
 
-    cell = config.resolve({"preset": "original"})
-    assert {k: cell[k] for k in config.PRESETS["original"]} == {
-        "sample_intent": False, "episode_length": 50, "pretrain_kl_weight": 0.1, "copy_teacher_entropy": "over_beta",
-        "alpha_apply_range": [0.0, 3.0], "schedule": "upsampled"}
-    default = config.resolve({})
-    assert all(default[k] != v for k, v in config.PRESETS["original"].items() if k != "schedule")
-    assert config.resolve({"preset": "original", "sample_intent": True})["sample_intent"] is True
-    assert config.loss_config(cell).pt_weights == (1.0, 0.1, 1.0)
-    assert config.finetune_config(cell).alpha_apply_range == (0.0, 3.0)
+    cell = schema.resolve({"preset": "original"})
+    assert {k: cell[k] for k in schema.PRESETS["original"]} == {
+        "sample_intent": False,
+        "episode_length": 50,
+        "pretrain_kl_weight": 0.1,
+        "copy_teacher_entropy": "over_beta",
+        "alpha_apply_range": [0.0, 3.0],
+        "schedule": "upsampled",
+    }
+    default = schema.resolve({})
+    assert all(default[k] != v for k, v in schema.PRESETS["original"].items() if k != "schedule")
+    assert schema.resolve({"preset": "original", "sample_intent": True})["sample_intent"] is True
+    assert schema.loss_config(cell).pt_weights == (1.0, 0.1, 1.0)
+    assert schema.finetune_config(cell).alpha_apply_range == (0.0, 3.0)
     with pytest.raises(UserError, match="preset: 'paper' is not one of liftjax, original"):
-        config.resolve({"preset": "paper"})
+        schema.resolve({"preset": "paper"})
     axes, _ = sweepfile.parse("parameters: {pretrain: {parameters: {beta_2: {value: 0.1}}}}")
     assert axes == {"pretrain_kl_weight": [0.1]}
 
@@ -175,18 +189,20 @@ def test_original_preset_sets_each_key_and_given_keys_win():
 def test_shipped_paper_sweeps_train_the_originals_steps(capsys):
     """With the real data, user_adaptation trains 2000 steps after each of its 5 sessions and
     teacher_importance 20 epochs over the upsampled set in its one session."""
-    for name, steps in (("user_adaptation", [2000] * 5), ("user_adaptation_sampled", [2000] * 5),
-                        ("teacher_importance", [5100])):
+    for name, steps in (
+        ("user_adaptation", [2000] * 5),
+        ("user_adaptation_sampled", [2000] * 5),
+        ("teacher_importance", [5100]),
+    ):
         assert main(["sweep", str(ROOT / "sweeps" / f"{name}.yaml"), f"data={REAL_DATA}", "--dry-run", "--json"]) == 0
         plan = json.loads(capsys.readouterr().out)
         assert all(p["steps_per_session"] == steps and p["pretraining_rows"] == 65_179 for p in plan["programs"]), name
 
 
 def test_paper_sized_copy_teacher_cells_get_their_own_program():
-    from liftjax import config
-    from liftjax.sweep import programs
+    from liftjax.sweep import programs, schema
 
-    cells = [config.resolve({"copy_teacher": m, "seed": s}) for s in (0, 1) for m in (False, True)]
+    cells = [schema.resolve({"copy_teacher": m, "seed": s}) for s in (0, 1) for m in (False, True)]
     assert [(p.method, p.cells) for p in programs.plan(cells)] == [("lift", [0, 2]), ("copy_teacher", [1, 3])]
     small = [dict(c, max_steps=1) for c in cells]
     assert [(p.method, p.cells) for p in programs.plan(small)] == [("both", [0, 1, 2, 3])]
@@ -201,12 +217,25 @@ def reference(tiny, tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_results_and_run_json(reference):
     df = pd.read_csv(reference / "results.csv")
     assert len(df) == 4 * 3  # cells x (2 sessions + val)
     assert set(df["session"].astype(str)) == {"0", "1", "val"}
-    for col in ("seed", "noise", "method", "mae", "reward", "teacher_mae", "loss", "mi", "kl", "sl", "diverged",
-                "steps"):
+    for col in (
+        "seed",
+        "noise",
+        "method",
+        "mae",
+        "reward",
+        "teacher_mae",
+        "loss",
+        "mi",
+        "kl",
+        "sl",
+        "diverged",
+        "steps",
+    ):
         assert col in df.columns, col
     # the Adam updates each session applied, counted by the optimiser: max_steps (8) binds
     assert (df["steps"] == df["session"].astype(str).map(lambda s: 0 if s == "val" else 8)).all()
@@ -216,6 +245,7 @@ def test_results_and_run_json(reference):
     assert (reference / "sweep.yaml").read_text() == TINY
 
 
+@pytest.mark.slow
 def test_compile_cache_reused_and_a_corrupt_entry_recompiled(tiny, reference, tmp_path):
     """A second run with the same cache loads its compiled program (no new entry); with that entry
     corrupt it compiles again, with JAX's warning. The results never change. (The reference run
@@ -225,11 +255,22 @@ def test_compile_cache_reused_and_a_corrupt_entry_recompiled(tiny, reference, tm
     cache = tmp_path / "xla"
     entries = lambda: {p.name: p.stat().st_size for p in cache.glob("jit_finetune*")}  # noqa: E731
     for run in ("first", "second", "corrupt"):
-        r = run_cli("--compile-cache", str(cache), "sweep", str(tiny), "--out", str(tmp_path / run), "--chunk", "1",
-                    "--reuse-pretrained", str(reference))
+        r = run_cli(
+            "--compile-cache",
+            str(cache),
+            "sweep",
+            str(tiny),
+            "--out",
+            str(tmp_path / run),
+            "--chunk",
+            "1",
+            "--reuse-pretrained",
+            str(reference),
+        )
         assert r.returncode == 0, r.stderr
-        pd.testing.assert_frame_equal(pd.read_csv(tmp_path / run / "results.csv"),
-                                      pd.read_csv(reference / "results.csv"))
+        pd.testing.assert_frame_equal(
+            pd.read_csv(tmp_path / run / "results.csv"), pd.read_csv(reference / "results.csv")
+        )
         if run == "first":
             stored = entries()
             assert len(stored) == 1
@@ -241,10 +282,15 @@ def test_compile_cache_reused_and_a_corrupt_entry_recompiled(tiny, reference, tm
             assert "Error reading persistent compilation cache entry for 'jit_finetune'" in r.stderr
 
 
+@pytest.mark.slow
 def test_kill_and_resume_loses_nothing(tiny, reference, tmp_path):
     out = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "liftjax.cli", "sweep", str(tiny), "--out", str(out),
-                             "--chunk", "1"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "liftjax.cli", "sweep", str(tiny), "--out", str(out), "--chunk", "1"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.time() + 600
     while not (out / "chunks" / "p0_c1" / "meta.json").exists() and proc.poll() is None and time.time() < deadline:
         time.sleep(0.2)
@@ -259,6 +305,7 @@ def test_kill_and_resume_loses_nothing(tiny, reference, tmp_path):
     assert sum(c.get("resumed", False) for c in run["timings"]["programs"][0]["chunks"]) == len(done)
 
 
+@pytest.mark.slow
 def test_damaged_chunk_is_computed_again(tiny, reference, tmp_path):
     """A chunk whose arrays are damaged (or whose meta.json is cut short) is computed again on
     resume, and the finished results are the uninterrupted run's; results.csv is never cut."""
@@ -274,6 +321,7 @@ def test_damaged_chunk_is_computed_again(tiny, reference, tmp_path):
     pd.testing.assert_frame_equal(pd.read_csv(run / "results.csv"), pd.read_csv(reference / "results.csv"))
 
 
+@pytest.mark.slow
 def test_reuse_pretrained_from_another_run(tiny, reference, tmp_path):
     out = tmp_path / "reused"
     r = run_cli("sweep", str(tiny), "--out", str(out), "--chunk", "4", "--reuse-pretrained", str(reference))
@@ -284,6 +332,7 @@ def test_reuse_pretrained_from_another_run(tiny, reference, tmp_path):
     assert run["timings"]["programs"][0]["pretrained"]["cache"].startswith(str(reference))
 
 
+@pytest.mark.slow
 def test_other_sweep_into_same_dir_refused(reference, tmp_path):
     other = tmp_path / "other.yaml"
     other.write_text(TINY.replace("[0.0, 1.0]", "[0.5]"))
@@ -291,13 +340,22 @@ def test_other_sweep_into_same_dir_refused(reference, tmp_path):
     assert r.returncode == 2 and "different sweep" in r.stderr
 
 
+@pytest.mark.slow
 def test_sharded_over_4_devices_matches_one(tiny, tmp_path):
     """The 4-device run also takes --deterministic, which keeps the user's XLA_FLAGS (the device count)."""
     outs = {}
     for n in (1, 4):
         outs[n] = tmp_path / f"dev{n}"
-        r = run_cli(*(["--deterministic"] if n == 4 else []), "sweep", str(tiny), "--out", str(outs[n]), "--chunk", "4",
-                    env={"XLA_FLAGS": f"--xla_force_host_platform_device_count={n}"})
+        r = run_cli(
+            *(["--deterministic"] if n == 4 else []),
+            "sweep",
+            str(tiny),
+            "--out",
+            str(outs[n]),
+            "--chunk",
+            "4",
+            env={"XLA_FLAGS": f"--xla_force_host_platform_device_count={n}"},
+        )
         assert r.returncode == 0, r.stderr
     run1, run4 = (json.loads((outs[n] / "run.json").read_text()) for n in (1, 4))
     assert len(run4["devices"]) == 4 and run4["deterministic"] and not run1["deterministic"]
@@ -313,3 +371,40 @@ def test_dry_run_says_why_the_synthetic_stand_in_trains_fewer_steps(capsys):
     assert main(["sweep", str(ROOT / "sweeps" / "user_adaptation.yaml"), "--dry-run", "--json"]) == 0
     plan = json.loads(capsys.readouterr().out)
     assert all(p["steps_per_session"] == [1160] * 5 and "synthetic stand-in" in p["note"] for p in plan["programs"])
+
+
+def test_docs_key_table_is_the_schema():
+    """docs/sweeps.md's key table lists every key of the schema, with its default, whether it is
+    traced, and its help, in the schema's order."""
+    from liftjax.sweep import schema
+
+    text = (ROOT / "docs" / "sweeps.md").read_text()
+    rows = [line for line in text.splitlines() if line.startswith("| `")]
+    table = {row.split("|")[1].strip(" `"): [c.strip() for c in row.split("|")[1:-1]] for row in rows}
+    assert list(table)[: len(schema.KEYS)] == list(schema.KEYS)
+    for name, k in schema.KEYS.items():
+        _, _, default, traced, meaning = table[name]
+        assert (default, traced == "yes", meaning) == (f"`{k.default!r}`", name in schema.TRACED, k.help), name
+
+
+def test_a_traced_hyperparameter_is_its_field():
+    """What docs/sweeps.md's "Adding a hyperparameter" promises: a `key` field on HParams is a
+    sweep key (default, kind, bounds, help) and a per-cell float32 array under vmap, with nothing
+    else written for it."""
+    import jax
+    from flax import struct
+
+    from liftjax.keys import key
+    from liftjax.lift.finetune import HParams, batch_axes
+    from liftjax.sweep import schema
+
+    @struct.dataclass
+    class Extended(HParams):
+        gamma: jax.Array = key(0.25, "weight of a new term", low=0.0)
+
+    spec = schema._keys(Extended)["gamma"]
+    assert (spec.default, spec.kind, spec.bounds, spec.help) == (0.25, float, (0.0, None), "weight of a new term")
+    cells = [{**schema.resolve({"beta": b}), "gamma": g} for b, g in ((0.1, 0.5), (0.2, 1.5))]
+    hp = schema.traced(Extended, cells)
+    doubled = jax.vmap(lambda h: 2 * h.gamma + h.beta, in_axes=(batch_axes(0, None)[2],))(hp)
+    assert doubled.tolist() == pytest.approx([1.1, 3.2])

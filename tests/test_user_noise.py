@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from liftjax.envs import noise_std
 
@@ -25,6 +26,7 @@ def test_noise_law():
     np.testing.assert_allclose(noise_std(a, jnp.array([1.2, 1.2])), [1.2, 1.8, 2.0], atol=1e-6)
 
 
+@pytest.mark.slow
 def test_sample_std_matches_sigma(user_env):
     """Decoded minus intended action has the law's std (small actions: clipping is rare)."""
     n = 4000
@@ -48,6 +50,7 @@ def test_sample_std_matches_sigma(user_env):
     assert not np.allclose(decoded, a)
 
 
+@pytest.mark.slow
 def test_reset_with_traced_types(user_env):
     zs = jnp.array([[0.0, 0.0], [1.0, 0.5]])
     s = jax.jit(jax.vmap(user_env.env.reset_with))(jax.random.split(KEY, 2), zs, zs * 0)

@@ -28,14 +28,23 @@ def shipped():
 
 @pytest.fixture(scope="module")
 def short_training():
-    cfg = sac.SACConfig(total_env_steps=6000, n_envs=16, updates_per_step=16, random_steps=1000,
-                        hidden=(64, 64), replay_size=20000, batch_size=128, episode_length=50,
-                        z_range=(0.0, 0.0))
+    cfg = sac.SACConfig(
+        total_env_steps=6000,
+        n_envs=16,
+        updates_per_step=16,
+        random_steps=1000,
+        hidden=(64, 64),
+        replay_size=20000,
+        batch_size=128,
+        episode_length=50,
+        z_range=(0.0, 0.0),
+    )
     train, init = sac.make_train(cfg)
     ts, metrics = jax.jit(train)(KEY)
     return cfg, init(KEY), ts
 
 
+@pytest.mark.slow
 def test_short_training_improves_return(short_training):
     cfg, ts0, ts = short_training
     policy = Policy(make_networks(18, cfg.hidden))
@@ -58,8 +67,9 @@ def test_checkpoint_round_trip_exact(short_training, tmp_path):
 
 def test_bad_checkpoints(short_training, tmp_path):
     cfg, _, ts = short_training
-    good = checkpoint.save(tmp_path / "good", ts.policy(), {"robot": "gripper", "obs_size": 18,
-                                                             "hidden": list(cfg.hidden)})
+    good = checkpoint.save(
+        tmp_path / "good", ts.policy(), {"robot": "gripper", "obs_size": 18, "hidden": list(cfg.hidden)}
+    )
     with pytest.raises(UserError, match="teacher checkpoint not found: .*missing"):
         checkpoint.load(tmp_path / "missing")
     with pytest.raises(UserError, match="trained for robot 'gripper', not 'arm'"):
@@ -90,6 +100,7 @@ def test_cli_missing_checkpoint_exit_2(tmp_path, capsys):
     assert "none" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_log_prob_and_variance_scaling():
     policy = Policy(make_networks(18, (64, 64)), d_min=0.0, d_max=0.15)
     params = checkpoint.template({"obs_size": 18, "hidden": [64, 64]})  # untrained, unit normaliser
@@ -123,12 +134,15 @@ def test_normaliser_leaves_out_dimensions_training_never_varied(shipped):
     for value in (4e-4, -3e-3, 0.5):
         odd = obs.at[fingers].set(value)
         np.testing.assert_array_equal(policy.teacher_mode(params, odd), policy.teacher_mode(params, obs))
-        np.testing.assert_array_equal(policy.teacher_log_prob(params, odd, jnp.full(3, 0.1)),
-                                      policy.teacher_log_prob(params, obs, jnp.full(3, 0.1)))
+        np.testing.assert_array_equal(
+            policy.teacher_log_prob(params, odd, jnp.full(3, 0.1)),
+            policy.teacher_log_prob(params, obs, jnp.full(3, 0.1)),
+        )
     # a varying dimension still moves it
     assert not np.allclose(policy.teacher_mode(params, obs.at[13].add(0.05)), policy.teacher_mode(params, obs))
 
 
+@pytest.mark.slow
 def test_shipped_teacher_quality(shipped):
     """The bar: success >= 0.95 and final distance < 0.02 m over 50-step episodes, the teacher
     acting with its mode (deterministic evaluation, as the LIFT prior's decoded action)."""
@@ -139,6 +153,7 @@ def test_shipped_teacher_quality(shipped):
     assert float(m["final_distance"]) < 0.02
 
 
+@pytest.mark.slow
 def test_user_teacher_mae_grows_with_b(shipped):
     params, meta, policy = shipped
     env = envs.UserNoise(envs.make("FetchReach", robot=meta["robot"], episode_length=50))

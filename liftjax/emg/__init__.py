@@ -15,5 +15,17 @@ def load(path: str | Path | None = None) -> EMGData:
     return synthetic.load() if path is None else dataset.load(path)
 
 
-__all__ = ["CLASS_ACTIONS", "EMGData", "FeatureBank", "Normalizer", "Person", "PretrainingSet",
-           "Split", "augment", "feature_bank", "load", "simulate", "stack_banks"]
+__all__ = [
+    "CLASS_ACTIONS",
+    "EMGData",
+    "FeatureBank",
+    "Normalizer",
+    "Person",
+    "PretrainingSet",
+    "Split",
+    "augment",
+    "feature_bank",
+    "load",
+    "simulate",
+    "stack_banks",
+]

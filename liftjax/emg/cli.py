@@ -11,12 +11,12 @@ def register(sub) -> None:
     p = sub.add_parser("data", help="EMG datasets (Myo Armband Dataset or the synthetic stand-in)")
     dsub = p.add_subparsers(dest="data_command", metavar="ACTION", required=True)
     info = dsub.add_parser("info", help="people, windows per class and totals of a dataset")
-    info.add_argument("--data", default=None,
-                      help="MyoArmbandDataset folder (default: the synthetic dataset)")
+    info.add_argument("--data", default=None, help="MyoArmbandDataset folder (default: the synthetic dataset)")
     info.add_argument("--json", action="store_true", help="print JSON")
     info.set_defaults(func=_info)
-    exp = dsub.add_parser("export", help="save a dataset's MAV features and labels to one .npz "
-                                         "(accepted wherever --data or data: is)")
+    exp = dsub.add_parser(
+        "export", help="save a dataset's MAV features and labels to one .npz (accepted wherever --data or data: is)"
+    )
     exp.add_argument("--data", required=True, help="MyoArmbandDataset folder")
     exp.add_argument("--out", required=True, help=".npz file to write")
     exp.set_defaults(func=_export)

@@ -22,8 +22,15 @@ WINDOW = 200  # samples (1 s at 200 Hz)
 HOP = 50  # samples: windows overlap by 150
 RECORDING_STRENGTH = 0.8
 SUBSETS = {"pretrain": "PreTrainingDataset", "eval": "EvaluationDataset"}
-CLASS_NAMES = ("neutral", "radial deviation", "wrist flexion", "ulnar deviation",
-               "wrist extension", "hand close", "hand open")
+CLASS_NAMES = (
+    "neutral",
+    "radial deviation",
+    "wrist flexion",
+    "ulnar deviation",
+    "wrist extension",
+    "hand close",
+    "hand open",
+)
 # Class -> unit 3-DOF direction: radial/ulnar deviation = +-x, flexion/extension = +-y,
 # hand close/open = +-z.
 CLASS_DIRECTIONS = np.array(
@@ -60,16 +67,25 @@ class EMGData:
     def select(self, names: list[str]) -> list[Person]:
         missing = [n for n in names if n not in self.people]
         if missing:
-            raise UserError(f"person {missing[0]!r} not found in {self.source}; "
-                            f"known: {', '.join(sorted(self.people))}")
+            raise UserError(
+                f"person {missing[0]!r} not found in {self.source}; known: {', '.join(sorted(self.people))}"
+            )
         return [self.people[n] for n in names]
 
     def info(self) -> dict:
-        people = {n: {"windows_per_class": p.windows_per_class(), "windows": len(p.labels)}
-                  for n, p in self.people.items()}
-        return {"source": self.source, "synthetic": self.synthetic, "people": people,
-                "total_windows": sum(v["windows"] for v in people.values()),
-                "window": WINDOW, "hop": HOP, "feature": "MAV", "channels": N_CHANNELS}
+        people = {
+            n: {"windows_per_class": p.windows_per_class(), "windows": len(p.labels)} for n, p in self.people.items()
+        }
+        return {
+            "source": self.source,
+            "synthetic": self.synthetic,
+            "people": people,
+            "total_windows": sum(v["windows"] for v in people.values()),
+            "window": WINDOW,
+            "hop": HOP,
+            "feature": "MAV",
+            "channels": N_CHANNELS,
+        }
 
 
 def read_recording(path: Path) -> np.ndarray:
@@ -79,8 +95,10 @@ def read_recording(path: Path) -> np.ndarray:
         raise UserError(f"{path}: size {size} bytes is not a multiple of 16 (8 int16 channels)")
     raw = np.fromfile(path, dtype="<i2").reshape(-1, N_CHANNELS)
     if raw.size and (raw.min() < -128 or raw.max() > 127):
-        raise UserError(f"{path}: values from {raw.min()} to {raw.max()}, outside the Myo armband's [-128, 127]: "
-                        "not a Myo Armband Dataset recording (damaged?)")
+        raise UserError(
+            f"{path}: values from {raw.min()} to {raw.max()}, outside the Myo armband's [-128, 127]: "
+            "not a Myo Armband Dataset recording (damaged?)"
+        )
     return (raw.astype(np.float32) + 128.0) / 255.0 * 2.0 - 1.0  # [-128, 127] -> [-1, 1]
 
 
@@ -135,8 +153,13 @@ def list_people(root: Path) -> list[str]:
     root = Path(root)
     if not root.is_dir():
         raise UserError(f"EMG dataset folder not found: {root}")
-    names = [f"{key}/{d.name}" for key, sub in SUBSETS.items() if (root / sub).is_dir()
-             for d in sorted((root / sub).iterdir(), key=_natural) if d.is_dir()]
+    names = [
+        f"{key}/{d.name}"
+        for key, sub in SUBSETS.items()
+        if (root / sub).is_dir()
+        for d in sorted((root / sub).iterdir(), key=_natural)
+        if d.is_dir()
+    ]
     if not names:
         raise UserError(f"{root}: no PreTrainingDataset/ or EvaluationDataset/ people found")
     return names
@@ -172,10 +195,14 @@ def export(data: EMGData, path: str | Path) -> Path:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(
-            path, names=np.array(names), source=np.array(data.source), synthetic=np.array(data.synthetic),
+            path,
+            names=np.array(names),
+            source=np.array(data.source),
+            synthetic=np.array(data.synthetic),
             lengths=np.array([len(data.people[n].labels) for n in names]),
             features=np.concatenate([data.people[n].features for n in names]),
-            labels=np.concatenate([data.people[n].labels for n in names]))
+            labels=np.concatenate([data.people[n].labels for n in names]),
+        )
     except OSError as e:
         blocker = next((p for p in path.parents if p.exists()), None)
         reason = f"{blocker} is not a folder" if blocker is not None and not blocker.is_dir() else e.strerror or e

@@ -55,8 +55,7 @@ class PretrainingSet:
     synthetic: bool
 
     def counts(self) -> dict:
-        return {"train": len(self.train_x), "validation": len(self.val_x),
-                "total": len(self.train_x) + len(self.val_x)}
+        return {"train": len(self.train_x), "validation": len(self.val_x), "total": len(self.train_x) + len(self.val_x)}
 
 
 def default_split(data: EMGData, target: str | None = None, validation: list[str] | None = None) -> Split:
@@ -66,9 +65,11 @@ def default_split(data: EMGData, target: str | None = None, validation: list[str
     names = list(data.people)
     evals = [n for n in names if n.startswith("eval/")]
     if not evals and (target is None or validation is None):
-        raise UserError(f"{data.source} has no evaluation people (EvaluationDataset/), where the target and "
-                        "validation people come from; add it, or name `target` and `validation` from: "
-                        f"{', '.join(names)}")
+        raise UserError(
+            f"{data.source} has no evaluation people (EvaluationDataset/), where the target and "
+            "validation people come from; add it, or name `target` and `validation` from: "
+            f"{', '.join(names)}"
+        )
     target = target or evals[0]
     data.select([target])
     if validation is None:
@@ -82,8 +83,7 @@ def default_split(data: EMGData, target: str | None = None, validation: list[str
 
 def _person_samples(key, person, n_augment):
     x, y = augment(key, feature_bank(person), n_augment) if n_augment else (np.zeros((0, 8)), np.zeros((0, 3)))
-    return (np.concatenate([person.features, np.asarray(x)]),
-            np.concatenate([person.actions, np.asarray(y)]))
+    return (np.concatenate([person.features, np.asarray(x)]), np.concatenate([person.actions, np.asarray(y)]))
 
 
 def build(key: jax.Array, data: EMGData, split: Split, n_augment: int = N_AUGMENT) -> PretrainingSet:
@@ -91,8 +91,10 @@ def build(key: jax.Array, data: EMGData, split: Split, n_augment: int = N_AUGMEN
 
     def gather(names):
         parts = [_person_samples(keys[n], data.people[n], n_augment) for n in names]
-        return (np.concatenate([p[0] for p in parts]).astype(np.float32),
-                np.concatenate([p[1] for p in parts]).astype(np.float32))
+        return (
+            np.concatenate([p[0] for p in parts]).astype(np.float32),
+            np.concatenate([p[1] for p in parts]).astype(np.float32),
+        )
 
     train_x, train_y = gather(split.train)
     val_x, val_y = gather(split.validation)

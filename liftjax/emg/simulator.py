@@ -58,8 +58,9 @@ def neighbour_weights(actions: jax.Array, k: int = K_NEAREST, eps: float = EPSIL
     return classes, w / w.sum(-1, keepdims=True)
 
 
-def simulate(key: jax.Array, bank: FeatureBank, actions: jax.Array, k: int = K_NEAREST,
-             eps: float = EPSILON) -> jax.Array:
+def simulate(
+    key: jax.Array, bank: FeatureBank, actions: jax.Array, k: int = K_NEAREST, eps: float = EPSILON
+) -> jax.Array:
     """EMG features (n, 8) for intended actions (n, 3) of the person in `bank`."""
     classes, w = neighbour_weights(actions, k, eps)
     u = jax.random.uniform(key, classes.shape)

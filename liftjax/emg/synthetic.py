@@ -3,8 +3,9 @@
 Each synthetic person mixes the 3 DOF into the 8 channels with non-negative weights (one
 muscle pattern per movement direction): a pattern shared by everyone, perturbed per person
 (log-normal gains, std 0.4 in log space: inter-user variability that fine-tuning can correct),
-on top of a resting level, with multiplicative log-normal noise per window: MAV magnitudes like the real armband's (rest ~0.01, active
-~0.05-0.35). Window counts per class match a MAD pre-training person (4 repetitions of ~17).
+on top of a resting level, with multiplicative log-normal noise per window: MAV magnitudes like
+the real armband's (rest ~0.01, active ~0.05-0.35). Window counts per class match a MAD
+pre-training person (4 repetitions of ~17).
 """
 
 from __future__ import annotations

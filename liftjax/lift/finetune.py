@@ -5,8 +5,8 @@ pure, jit-able and vmap-able over every argument:
 
 - `user` (`SimUser`): beliefs k, b, expertise alpha, and the target person's feature bank
   (normalised) from which the EMG simulator draws.
-- `hparams`: beta, lam, copy_teacher (0 = LIFT, 1 = copy-the-teacher) and lr, all arrays,
-  so both methods and every beta/lambda share one compiled program.
+- `hparams` (`HParams`): beta, lam, copy_teacher (0 = LIFT, 1 = copy-the-teacher) and lr, all
+  arrays, so both methods and every beta/lambda share one compiled program.
 - `start` (`Start`): the pre-trained parameters and the labelled pre-training set, shared by
   all cells (vmap with in_axes None). They are arguments, not constants, so a program can be
   compiled from their shapes while the pre-training still runs.
@@ -61,6 +61,7 @@ import optax
 from flax import struct
 
 from liftjax import emg, envs
+from liftjax.keys import key, specs
 from liftjax.lift import optim
 from liftjax.lift.losses import LossConfig, finetune_loss
 from liftjax.lift.pretrain import decode, networks
@@ -76,30 +77,40 @@ LOSS_KEYS = ("loss", "mi", "kl", "teacher_nll", "pt_loss", "pt_mi", "pt_kl", "sl
 
 @dataclasses.dataclass(frozen=True)
 class FinetuneConfig:
-    robot: str = "gripper"
-    n_sessions: int = 5
-    samples_per_session: int = 2000
-    episode_length: int = 100
-    schedule: str = "upsampled"  # or "epochs" (see the module docstring)
-    epochs: int = 20
-    max_steps: int = 2000
-    train_ratio: float = 0.8
-    batch_size: int = 256
-    grad_clip: float | None = 2.0
-    aggregate: bool = True
-    sample_intent: bool = True  # users sample their intended action (False: its mode)
-    noise_drift: tuple = (0.0, 0.0)  # (offset, std) added to b between sessions
-    alpha_drift: tuple = (0.0, 0.0)  # (offset, std) added to alpha between sessions
-    noise_range: tuple = (0.0, 1.0)
-    alpha_range: tuple = (1.0, 3.0)
-    alpha_apply_range: tuple = (0.0, 0.15)  # (d_min, d_max) m: rho rises from 1 to alpha between them
+    robot: str = key("gripper", "FetchReach robot: gripper or arm", choices=("gripper", "arm"))
+    n_sessions: int = key(5, "interactive sessions", low=1)
+    samples_per_session: int = key(2000, "env steps collected per session", low=1)
+    episode_length: int = key(100, "FetchReach episode length during sessions", low=1)
+    schedule: str = key(
+        "upsampled",
+        "gradient steps per session: upsampled (the original's: the samples upsampled "
+        "to the pre-training set's size, epochs passes over that, capped at max_steps) or epochs "
+        "(epochs passes over the samples' train_ratio share, capped at max_steps)",
+        choices=("upsampled", "epochs"),
+    )
+    epochs: int = key(20, "passes per session over the training rows (see schedule)", low=1)
+    max_steps: int = key(2000, "cap on gradient steps per session", low=1)
+    train_ratio: float = key(0.8, "share of the samples trained on", low=1e-9, high=1.0)
+    batch_size: int = key(256, "fine-tuning batch size (and the labelled batch beside it)", low=1)
+    grad_clip: float | None = key(2.0, "global-norm gradient clip", low=0.0)
+    aggregate: bool = key(True, "aggregate sessions (false: keep only the latest)")
+    sample_intent: bool = key(True, "users sample intended actions (false: the policy mode)")
+    noise_drift: tuple = key((0.0, 0.0), "(offset, std) Gaussian drift of b between sessions")
+    alpha_drift: tuple = key((0.0, 0.0), "(offset, std) Gaussian drift of alpha between sessions")
+    noise_range: tuple = key((0.0, 1.0), "bounds b drifts within")
+    alpha_range: tuple = key((1.0, 3.0), "bounds alpha drifts within")
+    alpha_apply_range: tuple = key(
+        (0.0, 0.15), "distances to the goal (m, per dimension) over which the user's std scale rises from 1 to alpha"
+    )
     finetune_infonce: bool = True  # False: copy-the-teacher only, the fine-tuning InfoNCE left out
     loss: LossConfig = LossConfig()
 
     def __post_init__(self):
         if self.samples_per_session % self.episode_length:
-            raise ValueError(f"samples_per_session ({self.samples_per_session}) must be a multiple "
-                             f"of episode_length ({self.episode_length})")
+            raise ValueError(
+                f"samples_per_session ({self.samples_per_session}) must be a multiple "
+                f"of episode_length ({self.episode_length})"
+            )
 
     def session_sizes(self) -> list[int]:
         """Samples available to the training after each session's rollout."""
@@ -114,8 +125,9 @@ class FinetuneConfig:
 
     def session_steps(self, pt_rows: int) -> list[int]:
         """Adam steps after each session's rollout."""
-        return [min(self.max_steps, self.epochs * math.ceil(rows / self.batch_size))
-                for rows in self.session_rows(pt_rows)]
+        return [
+            min(self.max_steps, self.epochs * math.ceil(rows / self.batch_size)) for rows in self.session_rows(pt_rows)
+        ]
 
 
 @struct.dataclass
@@ -129,17 +141,40 @@ class Start:
 
 @struct.dataclass
 class SimUser:
-    """One simulated user (add a leading axis for a batch)."""
+    """One simulated user (a leading axis on every field for a batch): the target person's
+    normalised feature bank, which the EMG simulator draws from, and the traced user type."""
 
-    k: jax.Array
-    b: jax.Array
-    alpha: jax.Array
     bank: emg.FeatureBank
+    b: jax.Array = key(0.0, "user's believed decoder noise bias b", name="noise")
+    k: jax.Array = key(0.0, "user's believed decoder noise slope k", name="noise_slope")
+    alpha: jax.Array = key(
+        1.0, "user expertise: std scale at the far end of alpha_apply_range (1 = teacher-like)", low=1e-9
+    )
 
 
-def hparams(beta=0.5, lam=0.5, copy_teacher=0.0, lr=1e-3) -> dict:
-    return {"beta": jnp.asarray(beta, jnp.float32), "lam": jnp.asarray(lam, jnp.float32),
-            "copy_teacher": jnp.asarray(copy_teacher, jnp.float32), "lr": jnp.asarray(lr, jnp.float32)}
+@struct.dataclass
+class HParams:
+    """The traced hyperparameters of a cell (arrays, a leading axis for a batch): every value of
+    them shares one compiled program. Adding one: a field here (its sweep key follows) and the
+    loss term that reads it (docs/sweeps.md, "Adding a hyperparameter")."""
+
+    beta: jax.Array = key(0.5, "teacher-term weight beta", low=0.0)
+    lam: jax.Array = key(0.5, "pre-training loss weight lambda", low=0.0)
+    copy_teacher: jax.Array = key(False, "method: false = LIFT, true = copy-the-teacher baseline")
+    lr: jax.Array = key(1e-3, "fine-tuning learning rate", low=0.0)
+
+
+def hparams(**values) -> HParams:
+    """HParams as float32 arrays: the given values (scalars or arrays), the others at their defaults."""
+    return jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float32), HParams(**values))
+
+
+def batch_axes(cell, shared) -> tuple:
+    """The batched finetune's argument tree (keys, users, hparams, start) with `cell` on every
+    per-cell leaf and `shared` on the rest (the feature bank, the start): the vmap's in_axes
+    (0, None) and the engine's shardings (the cells axis, replicated) alike."""
+    user = SimUser(bank=shared, **{f.name: cell for f, _ in specs(SimUser)})
+    return cell, user, cell, shared
 
 
 def _stats_finite(stats: dict) -> jax.Array:
@@ -174,19 +209,25 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
             k_act, k_emg = jax.random.split(key)
             obs = state.obs
             intended = jax.vmap(lambda kk, o: policy.user_action(kk, teacher_params, o, utype, cfg.sample_intent))(
-                jax.random.split(k_act, n_envs), obs)
+                jax.random.split(k_act, n_envs), obs
+            )
             x = emg.simulate(k_emg, user.bank, intended)
             decoded = decode(decoder, params, x)
-            teacher_gap = jax.vmap(lambda o: jnp.abs(policy.teacher_mode(teacher_params, o)
-                                                     - policy.user_mode(teacher_params, o, utype)))(obs)
+            teacher_gap = jax.vmap(
+                lambda o: jnp.abs(policy.teacher_mode(teacher_params, o) - policy.user_mode(teacher_params, o, utype))
+            )(obs)
             nxt = jax.vmap(env.step)(state, decoded)
             return nxt, (obs, x, intended, decoded, teacher_gap, nxt.reward)
 
         _, (obs, x, intended, decoded, teacher_gap, reward) = jax.lax.scan(
-            step, state, jax.random.split(k_run, cfg.episode_length))
+            step, state, jax.random.split(k_run, cfg.episode_length)
+        )
         flat = lambda v: v.reshape((-1,) + v.shape[2:])  # noqa: E731
-        stats = {"mae": jnp.mean(jnp.abs(decoded - intended)), "reward": jnp.mean(reward),
-                 "teacher_mae": jnp.mean(teacher_gap)}
+        stats = {
+            "mae": jnp.mean(jnp.abs(decoded - intended)),
+            "reward": jnp.mean(reward),
+            "teacher_mae": jnp.mean(teacher_gap),
+        }
         return (flat(obs), flat(x), flat(intended)), stats
 
     def train_session(key, params, buf_x, buf_obs, n_valid, n_train, n_steps, hp, pt_x, pt_y):
@@ -203,8 +244,9 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
             pt_rows = jax.random.randint(k_pt, (cfg.batch_size,), 0, pt_x.shape[0])
             ft, pt = (buf_x[rows], buf_obs[rows]), (pt_x[pt_rows], pt_y[pt_rows])
             (loss, parts), grads = jax.value_and_grad(finetune_loss, has_aux=True)(
-                params, decoder, cfg.loss, teacher_log_prob, ft, pt, hp, k_loss, cfg.finetune_infonce)
-            params, opt_state, finite = optim.apply(tx, params, opt_state, grads, loss, hp["lr"])
+                params, decoder, cfg.loss, teacher_log_prob, ft, pt, hp, k_loss, cfg.finetune_infonce
+            )
+            params, opt_state, finite = optim.apply(tx, params, opt_state, grads, loss, hp.lr)
             ok = {k: jnp.isfinite(v) for k, v in parts.items()}
             sums = {k: sums[k] + jnp.where(ok[k], parts[k], 0.0) for k in sums}
             counts = {k: counts[k] + ok[k] for k in counts}
@@ -212,9 +254,11 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
 
         zeros = {k: jnp.zeros(()) for k in LOSS_KEYS}
         params, opt_state, diverged, sums, counts = jax.lax.fori_loop(
-            0, n_steps, step, (params, tx.init(params), jnp.zeros((), bool), zeros, dict(zeros)))
-        losses = {k: jnp.where(counts[k] > 0, sums[k] / jnp.maximum(counts[k], 1), jnp.nan)
-                  for k in LOSS_KEYS}  # mean over the finite steps
+            0, n_steps, step, (params, tx.init(params), jnp.zeros((), bool), zeros, dict(zeros))
+        )
+        losses = {
+            k: jnp.where(counts[k] > 0, sums[k] / jnp.maximum(counts[k], 1), jnp.nan) for k in LOSS_KEYS
+        }  # mean over the finite steps
         applied = optax.tree_utils.tree_get(opt_state, "count")  # Adam's count: the steps not skipped
         return params, {**losses, "steps": applied}, diverged
 
@@ -224,12 +268,15 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
     share = (lambda n: n) if cfg.schedule == "upsampled" else (lambda n: max(1, int(cfg.train_ratio * n)))  # noqa: E731
 
     def schedule(pt_rows: int) -> dict:
-        return {"n_valid": rounds, "n_train": [share(n) for n in rounds],
-                "n_steps": cfg.session_steps(pt_rows) + [0],
-                "start": [s * cfg.samples_per_session if cfg.aggregate else 0 for s in range(cfg.n_sessions + 1)],
-                "validation": [0] * cfg.n_sessions + [1]}
+        return {
+            "n_valid": rounds,
+            "n_train": [share(n) for n in rounds],
+            "n_steps": cfg.session_steps(pt_rows) + [0],
+            "start": [s * cfg.samples_per_session if cfg.aggregate else 0 for s in range(cfg.n_sessions + 1)],
+            "validation": [0] * cfg.n_sessions + [1],
+        }
 
-    def finetune(key, user: SimUser, hp: dict, start: Start) -> dict:
+    def finetune(key, user: SimUser, hp: HParams, start: Start) -> dict:
         pt_x, pt_y = jnp.asarray(start.pt_x), jnp.asarray(start.pt_y)
         keys = jax.random.split(key, cfg.n_sessions + 1)
         # (rollout, training, b drift, alpha drift) keys per round; the validation rolls out with its own key
@@ -244,8 +291,9 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
             # the validation round writes past the last session's samples (capacity clamps it); nothing reads them
             buf_x = jax.lax.dynamic_update_slice(buf_x, x, (xs["start"], 0))
             buf_obs = jax.lax.dynamic_update_slice(buf_obs, obs, (xs["start"], 0))
-            params, losses, div = train_session(k_train, params, buf_x, buf_obs, xs["n_valid"], xs["n_train"],
-                                                xs["n_steps"], hp, pt_x, pt_y)
+            params, losses, div = train_session(
+                k_train, params, buf_x, buf_obs, xs["n_valid"], xs["n_train"], xs["n_steps"], hp, pt_x, pt_y
+            )
             diverged = diverged | div | (losses["loss"] > MAX_LOSS)
             losses = {k: jnp.where(xs["validation"] > 0, 0, v) for k, v in losses.items()}
             out = {**stats, **losses, "diverged": diverged, "b": b, "alpha": alpha}
@@ -253,8 +301,14 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
             alpha = _drift(k_drift_a, alpha, cfg.alpha_drift, cfg.alpha_range)
             return (params, buf_x, buf_obs, diverged, b, alpha), out
 
-        init = (start.params, jnp.zeros((capacity, 8)), jnp.zeros((capacity, envs.fetch_reach.OBS_SIZE)),
-                jnp.zeros((), bool), jnp.asarray(user.b, jnp.float32), jnp.asarray(user.alpha, jnp.float32))
+        init = (
+            start.params,
+            jnp.zeros((capacity, 8)),
+            jnp.zeros((capacity, envs.fetch_reach.OBS_SIZE)),
+            jnp.zeros((), bool),
+            jnp.asarray(user.b, jnp.float32),
+            jnp.asarray(user.alpha, jnp.float32),
+        )
         xs = {"keys": round_keys, **{k: jnp.asarray(v, jnp.int32) for k, v in schedule(pt_x.shape[0]).items()}}
         return jax.lax.scan(session, init, xs)[1]
 

@@ -27,32 +27,47 @@ import jax
 import jax.numpy as jnp
 import jax.scipy.stats.norm as jnorm
 
-from liftjax.lift import critic_kernel, critic_mgpu
-from liftjax.lift.networks import critic_pair_logits, gaussian_entropy
+from liftjax.keys import key
+from liftjax.lift import critic
+from liftjax.lift.networks import gaussian_entropy
 
 ENTROPY_WEIGHT = 0.01
 LABEL_SIGMA = 0.2
-# critic_kernel: mgpu runs the Mosaic GPU kernel with its faster measured tuning (lift/critic_mgpu.py)
-MGPU_TUNING = critic_kernel.Tuning(rows=8, backend="mgpu", warpgroups=2)
 
 
 @dataclasses.dataclass(frozen=True)
 class LossConfig:
-    hidden: tuple = (256, 256, 256)
-    n_negatives: int = 50
-    entropy_weight: float = ENTROPY_WEIGHT
+    hidden: tuple = key((256, 256, 256), "hidden sizes of decoder and critic")
+    n_negatives: int = key(50, "InfoNCE negatives per row", low=1)
+    entropy_weight: float = key(ENTROPY_WEIGHT, "entropy bonus weight in the teacher term", low=0.0)
     label_sigma: float = LABEL_SIGMA
-    pt_weights: tuple = (1.0, 1.0, 1.0)  # pre-training (MI, prior, likelihood) weights
-    matmul_dtype: str = "float32"  # or "bfloat16" for the critic's matmuls
-    critic_kernel: str = "xla"  # "fused": the Pallas Triton kernel of lift/critic_kernel.py; "mgpu": lift/critic_mgpu.py
-    copy_teacher_entropy: str = "fixed"  # or "over_beta" (the original's entropy_weight / beta)
+    pt_weights: tuple = key(
+        (1.0, 1.0, 1.0),
+        "pre-training (MI, prior, likelihood) weights",
+        names=("pretrain_mi_weight", "pretrain_kl_weight", "pretrain_sl_weight"),
+        helps=tuple(
+            f"weight of the {t} term in the pre-training loss (also inside the lambda term)"
+            for t in ("InfoNCE", "label-prior (KL)", "label-likelihood")
+        ),
+    )
+    matmul_dtype: str = key("float32", "critic matmul dtype: float32 or bfloat16", choices=("float32", "bfloat16"))
+    critic_kernel: str = key(
+        "xla",
+        "InfoNCE critic: xla, fused (Pallas Triton kernel; interpret mode off the GPU) or "
+        "mgpu (Pallas Mosaic GPU kernel: GPU only, bfloat16, hidden [256,256,256]; pre-training "
+        "uses xla)",
+        choices=critic.KERNELS,
+    )
+    copy_teacher_entropy: str = key(
+        "fixed",
+        "copy-the-teacher's entropy weight: fixed (entropy_weight) or over_beta "
+        "(entropy_weight / beta, the original's; 0 at beta = 0)",
+        choices=("fixed", "over_beta"),
+    )
+    kl_approx: str = key("logp", "teacher-term estimator: logp (single-sample -log pi, the paper's)", choices=("logp",))
 
     def __post_init__(self):
-        if self.critic_kernel in ("fused", "mgpu"):
-            critic_kernel.check_shapes(self.hidden)
-        if self.critic_kernel == "mgpu":
-            critic_mgpu.check(self.hidden, self.n_negatives, self.matmul_dtype)
-            critic_mgpu.require_gpu()
+        critic.check(self.critic_kernel, self.hidden, self.n_negatives, self.matmul_dtype)
 
 
 def sample_actions(decoder, params, x, key):
@@ -62,12 +77,8 @@ def sample_actions(decoder, params, x, key):
 
 
 def infonce(critic_params, cfg: LossConfig, x, z, x_neg):
-    """Mean cross-entropy of the positive (column 0) among 1 + N critic logits."""
-    if cfg.critic_kernel in ("fused", "mgpu"):
-        tuning = MGPU_TUNING if cfg.critic_kernel == "mgpu" else critic_kernel.Tuning()
-        return critic_kernel.infonce(critic_params, cfg.hidden, x, z, x_neg, jnp.dtype(cfg.matmul_dtype), tuning)
-    logits = critic_pair_logits(critic_params, cfg.hidden, x, z, x_neg, jnp.dtype(cfg.matmul_dtype))
-    return -jnp.mean(jax.nn.log_softmax(logits, axis=-1)[:, 0])
+    """Mean cross-entropy of the positive (column 0) among 1 + N critic logits (lift/critic/)."""
+    return critic.infonce(critic_params, cfg.critic_kernel, cfg.hidden, x, z, x_neg, cfg.matmul_dtype)
 
 
 def critic_flops(cfg: LossConfig, batch: int, batches: int = 2) -> float:
@@ -96,10 +107,11 @@ def pretrain_loss(params, decoder, cfg: LossConfig, x, y, x_neg, key):
     return w_mi * mi + w_kl * kl + w_sl * sl, {"mi": mi, "kl": kl, "sl": sl}
 
 
-def finetune_loss(params, decoder, cfg: LossConfig, teacher_log_prob: Callable, ft, pt, hp, key,
-                  with_infonce: bool = True):
+def finetune_loss(
+    params, decoder, cfg: LossConfig, teacher_log_prob: Callable, ft, pt, hp, key, with_infonce: bool = True
+):
     """L_ft + lambda * L_pt for a fine-tuning batch ft = (x (B, 8), obs (B, 16)) and a labelled
-    batch pt = (x (B, 8), y (B, 3)); hp holds beta, lam and copy_teacher (0/1) as arrays.
+    batch pt = (x (B, 8), y (B, 3)); hp (finetune.HParams) holds beta, lam and copy_teacher (0/1) as arrays.
     with_infonce=False (copy-the-teacher only, which weighs it by 0) leaves out the fine-tuning
     batch's InfoNCE: the same loss and gradients, without its cost; its `mi` part is NaN."""
     k_neg, k_ft, k_pt = jax.random.split(key, 3)
@@ -110,12 +122,15 @@ def finetune_loss(params, decoder, cfg: LossConfig, teacher_log_prob: Callable, 
     z, log_std = sample_actions(decoder, params["decoder"], ft[0], k_ft)
     teacher_nll = -jnp.mean(jax.vmap(teacher_log_prob)(ft[1], z))
     entropy = jnp.mean(gaussian_entropy(log_std))
-    copy = hp["copy_teacher"]
+    copy = hp.copy_teacher
     w_mi = 1.0 - copy
-    w_teacher = copy + (1.0 - copy) * hp["beta"]
-    beta_on = hp["beta"] > 0
-    w_copy = (cfg.entropy_weight / jnp.where(beta_on, hp["beta"], 1.0) * beta_on
-              if cfg.copy_teacher_entropy == "over_beta" else cfg.entropy_weight)
+    w_teacher = copy + (1.0 - copy) * hp.beta
+    beta_on = hp.beta > 0
+    w_copy = (
+        cfg.entropy_weight / jnp.where(beta_on, hp.beta, 1.0) * beta_on
+        if cfg.copy_teacher_entropy == "over_beta"
+        else cfg.entropy_weight
+    )
     w_entropy = jnp.where(copy > 0, w_copy, cfg.entropy_weight * beta_on)
     ft_total = w_teacher * teacher_nll - w_entropy * entropy
     if with_infonce:
@@ -123,8 +138,15 @@ def finetune_loss(params, decoder, cfg: LossConfig, teacher_log_prob: Callable, 
         ft_total = ft_total + w_mi * mi
     else:
         mi = jnp.full((), jnp.nan)
-    total = ft_total + hp["lam"] * pt_total
-    parts = {"loss": total, "mi": mi, "kl": w_teacher * teacher_nll - w_entropy * entropy,
-             "teacher_nll": teacher_nll, "pt_loss": pt_total, "pt_mi": pt_parts["mi"],
-             "pt_kl": pt_parts["kl"], "sl": pt_parts["sl"]}
+    total = ft_total + hp.lam * pt_total
+    parts = {
+        "loss": total,
+        "mi": mi,
+        "kl": w_teacher * teacher_nll - w_entropy * entropy,
+        "teacher_nll": teacher_nll,
+        "pt_loss": pt_total,
+        "pt_mi": pt_parts["mi"],
+        "pt_kl": pt_parts["kl"],
+        "sl": pt_parts["sl"],
+    }
     return total, parts

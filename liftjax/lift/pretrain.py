@@ -13,6 +13,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
+from liftjax.keys import key
 from liftjax.lift import optim
 from liftjax.lift.losses import LossConfig, pretrain_loss
 from liftjax.lift.networks import Critic, Decoder
@@ -20,9 +21,9 @@ from liftjax.lift.networks import Critic, Decoder
 
 @dataclasses.dataclass(frozen=True)
 class PretrainConfig:
-    epochs: int = 50
-    learning_rate: float = 3e-4
-    batch_size: int = 128
+    epochs: int = key(50, "pre-training epochs", name="pretrain_epochs", low=1)
+    learning_rate: float = key(3e-4, "pre-training learning rate", name="pretrain_lr", low=0.0)
+    batch_size: int = key(128, "pre-training batch size", name="pretrain_batch_size", low=1)
     grad_clip: float | None = 2.0
     loss: LossConfig = LossConfig()
 
@@ -35,8 +36,10 @@ def networks(loss: LossConfig):
 def init_params(key, loss: LossConfig, n_features: int = 8) -> dict:
     decoder, critic = networks(loss)
     kd, kc = jax.random.split(key)
-    return {"decoder": decoder.init(kd, jnp.zeros((1, n_features))),
-            "critic": critic.init(kc, jnp.zeros((1, n_features)), jnp.zeros((1, 3)))}
+    return {
+        "decoder": decoder.init(kd, jnp.zeros((1, n_features))),
+        "critic": critic.init(kc, jnp.zeros((1, n_features)), jnp.zeros((1, 3))),
+    }
 
 
 def decode(decoder, params, x):
@@ -54,7 +57,8 @@ def make_pretrain(cfg: PretrainConfig):
         x, y = batch
         x_neg = x[jax.random.randint(k_neg, (cfg.loss.n_negatives,), 0, x.shape[0])]
         (loss, parts), grads = jax.value_and_grad(pretrain_loss, has_aux=True)(
-            params, decoder, cfg.loss, x, y, x_neg, k_loss)
+            params, decoder, cfg.loss, x, y, x_neg, k_loss
+        )
         params, opt_state, _ = optim.apply(tx, params, opt_state, grads, loss, cfg.learning_rate)
         return (params, opt_state, key), dict(parts, loss=loss)
 
@@ -68,8 +72,9 @@ def make_pretrain(cfg: PretrainConfig):
             k_perm, k_steps = jax.random.split(key)
             idx = jax.random.permutation(k_perm, train_x.shape[0])[: n_batches * cfg.batch_size]
             idx = idx.reshape(n_batches, cfg.batch_size)
-            (params, opt_state, _), parts = jax.lax.scan(step, (params, opt_state, k_steps),
-                                                         (train_x[idx], train_y[idx]))
+            (params, opt_state, _), parts = jax.lax.scan(
+                step, (params, opt_state, k_steps), (train_x[idx], train_y[idx])
+            )
             mae = jnp.mean(jnp.abs(decode(decoder, params, val_x) - val_y))
             better = mae < best_mae
             best = jax.tree_util.tree_map(lambda n, o: jnp.where(better, n, o), params, best)

@@ -35,16 +35,25 @@ def run(data: emg.EMGData, split, ps, cfg: PretrainConfig, seed: int, n_augment:
     key_train = _keys(seed)[1]
     norm = ps.normalizer
     t0 = time.perf_counter()
-    params, history = jax.block_until_ready(jax.jit(make_pretrain(cfg))(
-        key_train, norm(ps.train_x), ps.train_y, norm(ps.val_x), ps.val_y))
+    params, history = jax.block_until_ready(
+        jax.jit(make_pretrain(cfg))(key_train, norm(ps.train_x), ps.train_y, norm(ps.val_x), ps.val_y)
+    )
     seconds = time.perf_counter() - t0
     meta = {
-        "data": data.source, "synthetic": data.synthetic, "seed": seed,
-        "split": dataclasses.asdict(split), "counts": ps.counts(), "n_augment": n_augment,
-        "loss": _loss_meta(cfg.loss), "epochs": cfg.epochs, "learning_rate": cfg.learning_rate,
-        "batch_size": cfg.batch_size, "best_val_mae": float(history["best_val_mae"]),
+        "data": data.source,
+        "synthetic": data.synthetic,
+        "seed": seed,
+        "split": dataclasses.asdict(split),
+        "counts": ps.counts(),
+        "n_augment": n_augment,
+        "loss": _loss_meta(cfg.loss),
+        "epochs": cfg.epochs,
+        "learning_rate": cfg.learning_rate,
+        "batch_size": cfg.batch_size,
+        "best_val_mae": float(history["best_val_mae"]),
         "val_mae": np.asarray(history["val_mae"]).round(5).tolist(),
-        "seconds": seconds, "device": jax.devices()[0].device_kind,
+        "seconds": seconds,
+        "device": jax.devices()[0].device_kind,
     }
     return Pretrained(params, norm, meta)
 
@@ -72,15 +81,20 @@ def load(path, loss: LossConfig | None = None) -> Pretrained:
     """A pre-trained checkpoint; with `loss`, its network sizes must match."""
 
     def template(meta):
-        lc = LossConfig(**{**meta["loss"], "hidden": tuple(meta["loss"]["hidden"]),
-                           "pt_weights": tuple(meta["loss"]["pt_weights"])})
-        return {"params": init_params(jax.random.PRNGKey(0), lc),
-                "normalizer": {"mean": np.zeros(8, np.float32), "std": np.zeros(8, np.float32)}}
+        lc = LossConfig(
+            **{**meta["loss"], "hidden": tuple(meta["loss"]["hidden"]), "pt_weights": tuple(meta["loss"]["pt_weights"])}
+        )
+        return {
+            "params": init_params(jax.random.PRNGKey(0), lc),
+            "normalizer": {"mean": np.zeros(8, np.float32), "std": np.zeros(8, np.float32)},
+        }
 
     def check(meta):
         if loss is not None and list(meta["loss"]["hidden"]) != list(loss.hidden):
-            raise UserError(f"pre-trained checkpoint {path} has hidden sizes {meta['loss']['hidden']}, "
-                            f"the config asks for {list(loss.hidden)}")
+            raise UserError(
+                f"pre-trained checkpoint {path} has hidden sizes {meta['loss']['hidden']}, "
+                f"the config asks for {list(loss.hidden)}"
+            )
 
     tree, meta = checkpoints.read(path, "pre-trained", ("loss", "data"), template, check)
     norm = emg.Normalizer(np.asarray(tree["normalizer"]["mean"]), np.asarray(tree["normalizer"]["std"]))

@@ -23,22 +23,48 @@ def _tables(df: pd.DataFrame, noise_varies: bool, beta_varies: bool) -> list[tup
     """(title, text, table) for the numbers that apply to this sweep (liftjax.report.numbers)."""
     out = []
     if noise_varies and numbers.paired(df, "mae") is not None:
-        out += [("LIFT's gain by believed noise b",
-                 "Validation MAE of copy-the-teacher minus LIFT's, per b over slopes, α and seeds (positive: "
-                 "LIFT better); lift_better is the share of those pairs where LIFT is better.",
-                 numbers.gain_by(df, "noise")),
-                ("LIFT's gain by expertise α", "The same per α, over b, k and seeds (paper Fig. 6).",
-                 numbers.gain_by(df, "alpha")),
-                ("Best cell per α", "The (b, k) cell of the largest seed-mean gain; relative = gain / "
-                 "copy-the-teacher's MAE; ci95 over seeds (paper Fig. 3's best case).", numbers.best_cells(df)),
-                ("Reward gap", "LIFT minus copy-the-teacher validation reward, m per step, over every user type "
-                 "and seed (paper Fig. 7).", numbers.reward_gap(df))]
-    out.append(("MAE by session", "Mean intent MAE per method and session; session 0 is the pre-trained "
-                "decoder's rollout, val the one after the last training (paper Fig. 8).",
-                numbers.by_session(df, "mae")))
+        out += [
+            (
+                "LIFT's gain by believed noise b",
+                "Validation MAE of copy-the-teacher minus LIFT's, per b over slopes, α and seeds (positive: "
+                "LIFT better); lift_better is the share of those pairs where LIFT is better.",
+                numbers.gain_by(df, "noise"),
+            ),
+            (
+                "LIFT's gain by expertise α",
+                "The same per α, over b, k and seeds (paper Fig. 6).",
+                numbers.gain_by(df, "alpha"),
+            ),
+            (
+                "Best cell per α",
+                "The (b, k) cell of the largest seed-mean gain; relative = gain / "
+                "copy-the-teacher's MAE; ci95 over seeds (paper Fig. 3's best case).",
+                numbers.best_cells(df),
+            ),
+            (
+                "Reward gap",
+                "LIFT minus copy-the-teacher validation reward, m per step, over every user type "
+                "and seed (paper Fig. 7).",
+                numbers.reward_gap(df),
+            ),
+        ]
+    out.append(
+        (
+            "MAE by session",
+            "Mean intent MAE per method and session; session 0 is the pre-trained "
+            "decoder's rollout, val the one after the last training (paper Fig. 8).",
+            numbers.by_session(df, "mae"),
+        )
+    )
     if beta_varies and (table := numbers.mae_by_beta(df)) is not None:
-        out.append(("Validation MAE by β", "LIFT's validation MAE per β (mean and sd over λ and seeds), beside the "
-                    "pre-trained decoder's session-0 MAE (paper Fig. 2).", table))
+        out.append(
+            (
+                "Validation MAE by β",
+                "LIFT's validation MAE per β (mean and sd over λ and seeds), beside the "
+                "pre-trained decoder's session-0 MAE (paper Fig. 2).",
+                table,
+            )
+        )
     return out
 
 
@@ -73,8 +99,9 @@ def _read_user_model(path) -> list[dict]:
         if not all({"b", "k"} <= set(r) for r in rows):
             raise KeyError("b, k")
     except (OSError, ValueError, KeyError, TypeError) as e:
-        raise UserError(f"--user-model {path}: not a `liftjax teacher eval --table --json` file "
-                        f"({type(e).__name__}: {e})") from e
+        raise UserError(
+            f"--user-model {path}: not a `liftjax teacher eval --table --json` file ({type(e).__name__}: {e})"
+        ) from e
     return rows
 
 
@@ -82,21 +109,41 @@ def _paper_tables(df: pd.DataFrame, paper_path) -> list[tuple[str, str, pd.DataF
     paper = numbers.read_paper(paper_path)
     cells = numbers.paper_cells(df, paper)
     if cells is None:
-        return [("Against the paper", f"No α = 1 cell of both methods matches a cell of {paper_path}.",
-                 pd.DataFrame())]
-    cols = ["noise", "noise_slope", "copy_teacher", "copy_teacher_mae", "d_copy_teacher", "lift", "lift_mae",
-            "d_lift", "gain", "gain_ci95", "improvement", "d_gain", "seeds"]
-    return [("Against the paper: cells", f"Validation MAE per (b, k) at α = 1, seed means (ours) beside the "
-             f"paper's ({paper_path}: copy_teacher_mae, lift_mae, improvement); d_* = ours - paper's; "
-             "gain_ci95 over seeds.", cells[cols].set_index(["noise", "noise_slope"])),
-            ("Against the paper: rows", "Means over k per b; gain_ci95 over seeds.",
-             numbers.paper_rows(df, cells)),
-            ("Against the paper: mean absolute differences", "Over the cells compared.",
-             numbers.paper_summary(cells))]
+        return [("Against the paper", f"No α = 1 cell of both methods matches a cell of {paper_path}.", pd.DataFrame())]
+    cols = [
+        "noise",
+        "noise_slope",
+        "copy_teacher",
+        "copy_teacher_mae",
+        "d_copy_teacher",
+        "lift",
+        "lift_mae",
+        "d_lift",
+        "gain",
+        "gain_ci95",
+        "improvement",
+        "d_gain",
+        "seeds",
+    ]
+    return [
+        (
+            "Against the paper: cells",
+            f"Validation MAE per (b, k) at α = 1, seed means (ours) beside the "
+            f"paper's ({paper_path}: copy_teacher_mae, lift_mae, improvement); d_* = ours - paper's; "
+            "gain_ci95 over seeds.",
+            cells[cols].set_index(["noise", "noise_slope"]),
+        ),
+        ("Against the paper: rows", "Means over k per b; gain_ci95 over seeds.", numbers.paper_rows(df, cells)),
+        ("Against the paper: mean absolute differences", "Over the cells compared.", numbers.paper_summary(cells)),
+    ]
 
 
-def build(results_dir: str | Path, out: str | Path | None = None, user_model: str | Path | None = None,
-          paper: str | Path | None = None) -> Path:
+def build(
+    results_dir: str | Path,
+    out: str | Path | None = None,
+    user_model: str | Path | None = None,
+    paper: str | Path | None = None,
+) -> Path:
     """Writes figures, report.md and report.html of a sweep directory into `out` (default
     RESULTS/report); `paper`: a CSV of the paper's cells (numbers.PAPER_COLUMNS) to compare with."""
     rdir = Path(results_dir)
@@ -128,37 +175,62 @@ def build(results_dir: str | Path, out: str | Path | None = None, user_model: st
                 f = f"{metric}_heatmaps_alpha{alpha:g}.png"
                 figures.method_heatmaps(df, metric, alpha, out / f)
                 files.append(f)
-            sections.append((f"User adaptation, α = {alpha:g}",
-                             "Validation-rollout intent MAE and reward over believed noise b × slope k for "
-                             "copy-the-teacher, LIFT and LIFT's improvement (paper Fig. 3, 6 and 7); "
-                             "seed means ± 95% t-interval.", files))
+            sections.append(
+                (
+                    f"User adaptation, α = {alpha:g}",
+                    "Validation-rollout intent MAE and reward over believed noise b × slope k for "
+                    "copy-the-teacher, LIFT and LIFT's improvement (paper Fig. 3, 6 and 7); "
+                    "seed means ± 95% t-interval.",
+                    files,
+                )
+            )
         figures.sessions_plot(df, out / "sessions.png")
-        sections.append(("Over sessions", "MAE and reward per session for each b, averaged over seeds, slopes "
-                         "and α (paper Fig. 8).", ["sessions.png"]))
+        sections.append(
+            (
+                "Over sessions",
+                "MAE and reward per session for each b, averaged over seeds, slopes and α (paper Fig. 8).",
+                ["sessions.png"],
+            )
+        )
     if varies("beta") and varies("lam"):
         figures.beta_lambda_heatmap(df, out / "beta_lambda.png")
-        sections.append(("Teacher importance", "Validation MAE of LIFT over β × λ (paper Fig. 2).",
-                         ["beta_lambda.png"]))
+        sections.append(
+            ("Teacher importance", "Validation MAE of LIFT over β × λ (paper Fig. 2).", ["beta_lambda.png"])
+        )
     tables = _tables(df, varies("noise"), varies("beta"))
     tables += paper_tables
     if user_rows is not None:
         figures.user_model_plots(user_rows, out / "user_model.png")
-        sections.append(("User model", "The simulated users over believed b × k (paper Fig. 4 and 5), from "
-                         "`liftjax teacher eval --table --json`.", ["user_model.png"]))
+        sections.append(
+            (
+                "User model",
+                "The simulated users over believed b × k (paper Fig. 4 and 5), from "
+                "`liftjax teacher eval --table --json`.",
+                ["user_model.png"],
+            )
+        )
     val = figures.validation(df)
     summary = val.groupby("method")[["mae", "reward", "teacher_mae"]].mean().round(4)
-    status = (f"{done} of {total} cells finished" + ("" if done == total else
-              f" — **partial results**: {total - done} cells are missing; figures show what has finished"))
+    status = f"{done} of {total} cells finished" + (
+        ""
+        if done == total
+        else f" — **partial results**: {total - done} cells are missing; figures show what has finished"
+    )
     if incomplete:
         status += f". {incomplete} incomplete rows of results.csv (a cut-off write) were left out"
     if diverged:
-        status += (f". **{len(diverged)} diverged** (non-finite values, intent MAE above 1 or a mean training loss "
-                   f"above 1e6; cells {', '.join(map(str, diverged[:10]))}{' ...' if len(diverged) > 10 else ''}): "
-                   "left out of every table and figure")
+        status += (
+            f". **{len(diverged)} diverged** (non-finite values, intent MAE above 1 or a mean training loss "
+            f"above 1e6; cells {', '.join(map(str, diverged[:10]))}{' ...' if len(diverged) > 10 else ''}): "
+            "left out of every table and figure"
+        )
     md = [f"# liftjax report: {rdir}", "", status, ""]
     if run:
-        md += [f"Sweep file `{run.get('source')}`, device {run.get('device_kind')}, "
-               f"{run.get('timings', {}).get('total_s', float('nan')):.1f} s.", ""]
+        md += [
+            f"Sweep file `{run.get('source')}`, device {run.get('device_kind')}, "
+            f"{run.get('timings', {}).get('total_s', float('nan')):.1f} s.",
+            "",
+        ]
     if not sections:
         md += ["No figure applies: the sweep varies neither noise (with both methods) nor β × λ.", ""]
     md += ["## Validation means by method", "", summary.to_markdown(), ""]
@@ -167,14 +239,20 @@ def build(results_dir: str | Path, out: str | Path | None = None, user_model: st
     for title, text, table in tables:
         md += [f"## {title}", "", text, "", table.round(4).to_markdown(), ""]
     (out / "report.md").write_text("\n".join(md))
-    body = [f"<h1>liftjax report: {html.escape(str(rdir))}</h1>", f"<p>{html.escape(status.replace('**', ''))}</p>",
-            "<h2>Validation means by method</h2>", summary.to_html()]
+    body = [
+        f"<h1>liftjax report: {html.escape(str(rdir))}</h1>",
+        f"<p>{html.escape(status.replace('**', ''))}</p>",
+        "<h2>Validation means by method</h2>",
+        summary.to_html(),
+    ]
     for title, text, files in sections:
-        body += [f"<h2>{html.escape(title)}</h2>", f"<p>{html.escape(text)}</p>"] + \
-                [f'<img src="{f}" alt="{f}" style="max-width:100%">' for f in files]
+        body += [f"<h2>{html.escape(title)}</h2>", f"<p>{html.escape(text)}</p>"] + [
+            f'<img src="{f}" alt="{f}" style="max-width:100%">' for f in files
+        ]
     for title, text, table in tables:
         body += [f"<h2>{html.escape(title)}</h2>", f"<p>{html.escape(text)}</p>", table.round(4).to_html()]
-    (out / "report.html").write_text("<!doctype html><html><head><meta charset='utf-8'><title>liftjax report"
-                                     "</title></head><body>" + "\n".join(body) + "</body></html>\n")
+    (out / "report.html").write_text(
+        "<!doctype html><html><head><meta charset='utf-8'><title>liftjax report"
+        "</title></head><body>" + "\n".join(body) + "</body></html>\n"
+    )
     return out
-

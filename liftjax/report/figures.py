@@ -6,13 +6,15 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib import patheffects  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from matplotlib import patheffects  # noqa: E402
 from scipy import stats  # noqa: E402
 
-METRICS = {"mae": ("intent MAE", "MAE of decoded vs intended action (action units)"),
-           "reward": ("reward", "mean reward per step (−m to goal)")}
+METRICS = {
+    "mae": ("intent MAE", "MAE of decoded vs intended action (action units)"),
+    "reward": ("reward", "mean reward per step (−m to goal)"),
+}
 
 
 def validation(df: pd.DataFrame) -> pd.DataFrame:
@@ -43,8 +45,15 @@ def _heatmap(ax, table: pd.DataFrame, rows: str, cols: str, title: str, cbar: st
     for i in range(piv.shape[0]):
         for j in range(piv.shape[1]):
             if np.isfinite(piv.values[i, j]):
-                ax.text(j, i, f"{piv.values[i, j]:.3f}\n±{ci.values[i, j]:.3f}", ha="center", va="center",
-                        fontsize=7, path_effects=[patheffects.withStroke(linewidth=2, foreground="white")])
+                ax.text(
+                    j,
+                    i,
+                    f"{piv.values[i, j]:.3f}\n±{ci.values[i, j]:.3f}",
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    path_effects=[patheffects.withStroke(linewidth=2, foreground="white")],
+                )
     ax.set_title(title, fontsize=10)
     plt.colorbar(im, ax=ax, label=cbar, shrink=0.85)
 
@@ -56,15 +65,30 @@ def method_heatmaps(df: pd.DataFrame, metric: str, alpha: float, path) -> None:
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
     tables = {m: summarise(val[val["method"] == m], ["noise", "noise_slope"], metric) for m in ("copy_teacher", "lift")}
     for ax, m, title in zip(axes, ("copy_teacher", "lift"), ("copy-the-teacher", "LIFT")):
-        _heatmap(ax, tables[m], "noise", "noise_slope", f"{title}: {name} (α = {alpha:g})", unit,
-                 "viridis_r" if metric == "mae" else "viridis")
+        _heatmap(
+            ax,
+            tables[m],
+            "noise",
+            "noise_slope",
+            f"{title}: {name} (α = {alpha:g})",
+            unit,
+            "viridis_r" if metric == "mae" else "viridis",
+        )
     # improvement per seed pair: baseline - LIFT for MAE (positive = LIFT better), LIFT - baseline for reward
     key = ["noise", "noise_slope", "seed"]
     paired = val.pivot_table(index=key, columns="method", values=metric).dropna().reset_index()
     sign = 1.0 if metric == "mae" else -1.0
     paired["gain"] = sign * (paired["copy_teacher"] - paired["lift"])
-    _heatmap(axes[2], summarise(paired, ["noise", "noise_slope"], "gain"), "noise", "noise_slope",
-             f"improvement of LIFT (α = {alpha:g})", f"{name} gain (positive = LIFT better)", "RdBu", center=True)
+    _heatmap(
+        axes[2],
+        summarise(paired, ["noise", "noise_slope"], "gain"),
+        "noise",
+        "noise_slope",
+        f"improvement of LIFT (α = {alpha:g})",
+        f"{name} gain (positive = LIFT better)",
+        "RdBu",
+        center=True,
+    )
     for ax in axes:
         ax.set_xlabel("noise slope k")
         ax.set_ylabel("noise bias b")
@@ -85,8 +109,17 @@ def sessions_plot(df: pd.DataFrame, path) -> None:
             for method, style in (("lift", "-"), ("copy_teacher", "--")):
                 t = summarise(sub[sub["method"] == method], ["session_n"], metric)
                 if len(t):
-                    ax.errorbar(t["session_n"], t["mean"], yerr=t["ci95"], ls=style, color=color, marker="o",
-                                ms=3, capsize=2, label=f"b={b:g} {'LIFT' if method == 'lift' else 'copy'}")
+                    ax.errorbar(
+                        t["session_n"],
+                        t["mean"],
+                        yerr=t["ci95"],
+                        ls=style,
+                        color=color,
+                        marker="o",
+                        ms=3,
+                        capsize=2,
+                        label=f"b={b:g} {'LIFT' if method == 'lift' else 'copy'}",
+                    )
         ax.set_xticks(range(n_sess + 1), [str(i) for i in range(n_sess)] + ["val"])
         ax.set_xlabel("session (rollout before that session's training; val = after the last)")
         ax.set_ylabel(METRICS[metric][1])
@@ -101,8 +134,15 @@ def beta_lambda_heatmap(df: pd.DataFrame, path) -> None:
     """Validation MAE over teacher weight beta x pre-training weight lambda (Fig. 2)."""
     val = validation(df)[lambda v: v["method"] == "lift"]
     fig, ax = plt.subplots(figsize=(7, 5))
-    _heatmap(ax, summarise(val, ["beta", "lam"], "mae"), "beta", "lam", "LIFT intent MAE over β × λ",
-             METRICS["mae"][1], "viridis_r")
+    _heatmap(
+        ax,
+        summarise(val, ["beta", "lam"], "mae"),
+        "beta",
+        "lam",
+        "LIFT intent MAE over β × λ",
+        METRICS["mae"][1],
+        "viridis_r",
+    )
     ax.set_xlabel("pre-training weight λ")
     ax.set_ylabel("teacher weight β")
     fig.tight_layout()
@@ -114,9 +154,14 @@ def user_model_plots(rows: list[dict], path) -> None:
     """Reward, action magnitude and user-teacher MAE over believed b x k (Fig. 4/5)."""
     t = pd.DataFrame(rows)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
-    for ax, (col, title, unit) in zip(axes, [("return", "return under true noise", "episode return (−m·steps)"),
-                                             ("action_magnitude", "mean action magnitude", "mean |a| (action units)"),
-                                             ("teacher_mae", "MAE of user vs teacher modes", "MAE (action units)")]):
+    for ax, (col, title, unit) in zip(
+        axes,
+        [
+            ("return", "return under true noise", "episode return (−m·steps)"),
+            ("action_magnitude", "mean action magnitude", "mean |a| (action units)"),
+            ("teacher_mae", "MAE of user vs teacher modes", "MAE (action units)"),
+        ],
+    ):
         tab = t.rename(columns={col: "mean"}).assign(ci95=0.0)
         _heatmap(ax, tab, "b", "k", title, unit, "viridis")
         ax.set_xlabel("believed noise slope k")

@@ -49,15 +49,19 @@ def gain_by(df: pd.DataFrame, by: str) -> pd.DataFrame | None:
     return out
 
 
+def _cell_means(mae: pd.DataFrame, by: list[str]) -> pd.DataFrame:
+    """Per cell of `by`: both methods' mean MAE and the gain's mean, interval and count (of seeds)."""
+    means = {"copy_teacher": ("copy_teacher", "mean"), "lift": ("lift", "mean"), "gain": ("gain", "mean")}
+    return mae.groupby(by).agg(**means, ci95=("gain", ci95), n=("gain", "count")).reset_index()
+
+
 def best_cells(df: pd.DataFrame) -> pd.DataFrame | None:
     """Per alpha, the (b, k) cell with the largest seed-mean gain: both MAEs, the gain, its share
     of copy-the-teacher's MAE and its interval over seeds."""
     mae = paired(df, "mae")
     if mae is None:
         return None
-    cells = mae.groupby(["alpha", "noise", "noise_slope"]).agg(
-        copy_teacher=("copy_teacher", "mean"), lift=("lift", "mean"), gain=("gain", "mean"),
-        ci95=("gain", ci95), n=("gain", "count")).reset_index()
+    cells = _cell_means(mae, ["alpha", "noise", "noise_slope"])
     best = cells.loc[cells.groupby("alpha")["gain"].idxmax()]
     return best.assign(relative=best["gain"] / best["copy_teacher"]).set_index("alpha")
 
@@ -97,39 +101,62 @@ def paper_cells(df: pd.DataFrame, paper: pd.DataFrame, alpha: float = 1.0) -> pd
     mae = paired(df, "mae")
     if mae is None or not (mae["alpha"] == alpha).any():
         return None
-    ours = mae[mae["alpha"] == alpha].groupby(["noise", "noise_slope"]).agg(
-        copy_teacher=("copy_teacher", "mean"), lift=("lift", "mean"), gain=("gain", "mean"),
-        gain_ci95=("gain", ci95), seeds=("gain", "count")).reset_index()
+    ours = _cell_means(mae[mae["alpha"] == alpha], ["noise", "noise_slope"]).rename(
+        columns={"ci95": "gain_ci95", "n": "seeds"}
+    )
     both = ours.merge(paper, on=["noise", "noise_slope"], how="inner")
     if both.empty:
         return None
-    return both.assign(d_copy_teacher=both["copy_teacher"] - both["copy_teacher_mae"],
-                       d_lift=both["lift"] - both["lift_mae"], d_gain=both["gain"] - both["improvement"])
+    return both.assign(
+        d_copy_teacher=both["copy_teacher"] - both["copy_teacher_mae"],
+        d_lift=both["lift"] - both["lift_mae"],
+        d_gain=both["gain"] - both["improvement"],
+    )
 
 
 def paper_rows(df: pd.DataFrame, cells: pd.DataFrame, alpha: float = 1.0) -> pd.DataFrame:
     """Row means by b of paper_cells: ours (the gain with its interval over seeds) beside the paper's."""
-    rows = cells.groupby("noise").agg(copy_teacher=("copy_teacher", "mean"),
-                                      paper_copy_teacher=("copy_teacher_mae", "mean"), lift=("lift", "mean"),
-                                      paper_lift=("lift_mae", "mean"), paper_gain=("improvement", "mean"))
+    rows = cells.groupby("noise").agg(
+        copy_teacher=("copy_teacher", "mean"),
+        paper_copy_teacher=("copy_teacher_mae", "mean"),
+        lift=("lift", "mean"),
+        paper_lift=("lift_mae", "mean"),
+        paper_gain=("improvement", "mean"),
+    )
     sub = df[df["alpha"] == alpha]
     sub = sub[sub.set_index(["noise", "noise_slope"]).index.isin(cells.set_index(["noise", "noise_slope"]).index)]
     gain = gain_by(sub, "noise")
     rows = rows.assign(gain=gain["mean"], gain_ci95=gain["ci95"], seeds=gain["n"])
     return rows.assign(d_gain=rows["gain"] - rows["paper_gain"])[
-        ["copy_teacher", "paper_copy_teacher", "lift", "paper_lift", "gain", "gain_ci95", "paper_gain", "d_gain", "seeds"]]
+        [
+            "copy_teacher",
+            "paper_copy_teacher",
+            "lift",
+            "paper_lift",
+            "gain",
+            "gain_ci95",
+            "paper_gain",
+            "d_gain",
+            "seeds",
+        ]
+    ]
 
 
 def paper_summary(cells: pd.DataFrame) -> pd.DataFrame:
     """Mean absolute differences from the paper's cells (baseline, LIFT, gain) over the cells compared."""
-    return pd.DataFrame({"cells": [len(cells)], "mad_copy_teacher": [cells["d_copy_teacher"].abs().mean()],
-                         "mad_lift": [cells["d_lift"].abs().mean()], "mad_gain": [cells["d_gain"].abs().mean()]})
+    return pd.DataFrame(
+        {
+            "cells": [len(cells)],
+            "mad_copy_teacher": [cells["d_copy_teacher"].abs().mean()],
+            "mad_lift": [cells["d_lift"].abs().mean()],
+            "mad_gain": [cells["d_gain"].abs().mean()],
+        }
+    )
 
 
 def by_session(df: pd.DataFrame, metric: str) -> pd.DataFrame:
     """Mean `metric` per method and session (0 is the pre-trained decoder's rollout)."""
-    table = df.assign(session=df["session"].astype(str)).pivot_table(index="method", columns="session",
-                                                                     values=metric)
+    table = df.assign(session=df["session"].astype(str)).pivot_table(index="method", columns="session", values=metric)
     order = sorted((c for c in table.columns if c != "val"), key=int) + ["val"] * ("val" in table.columns)
     return table[order]
 

@@ -9,16 +9,23 @@ from liftjax.sweep import engine, sweepfile
 
 
 def register(sub) -> None:
-    p = sub.add_parser("sweep", help="run a W&B-format grid sweep file, vmapped over cells",
-                       description="Run every cell of a grid sweep file. Cells that share shapes run "
-                                   "as one compiled program, vmapped and sharded over local devices.")
+    p = sub.add_parser(
+        "sweep",
+        help="run a W&B-format grid sweep file, vmapped over cells",
+        description="Run every cell of a grid sweep file. Cells that share shapes run "
+        "as one compiled program, vmapped and sharded over local devices.",
+    )
     p.add_argument("file", help="sweep YAML (W&B grid format)")
     p.add_argument("overrides", nargs="*", metavar="key=value", help="fix a parameter to one value")
     p.add_argument("--out", default=None, help="output directory (default: runs/<file stem>)")
     p.add_argument("--chunk", type=int, default=None, help="cells per vmapped chunk (default: sized to memory)")
     p.add_argument("--serial", action="store_true", help="run cells one at a time through the same code")
-    p.add_argument("--reuse-pretrained", metavar="DIR", default=None,
-                   help="another sweep's output dir whose cached pre-training to use when it matches")
+    p.add_argument(
+        "--reuse-pretrained",
+        metavar="DIR",
+        default=None,
+        help="another sweep's output dir whose cached pre-training to use when it matches",
+    )
     p.add_argument("--dry-run", action="store_true", help="print cells and programs; run nothing")
     p.add_argument("--json", action="store_true", help="with --dry-run: JSON output")
     p.set_defaults(func=_main)
@@ -39,9 +46,11 @@ def _main(args) -> int:
         else:
             print(f"{plan['cells']} cells in {len(plan['programs'])} program(s) on {', '.join(plan['devices'])}")
             for p in plan["programs"]:
-                print(f"  program {p['program']}: {p['cells']} cells, vmapped over {p['vmapped_axes']}, "
-                      f"{p['sessions']} sessions x {p['samples_per_session']} samples, "
-                      f"steps {p['steps_per_session']}")
+                print(
+                    f"  program {p['program']}: {p['cells']} cells, vmapped over {p['vmapped_axes']}, "
+                    f"{p['sessions']} sessions x {p['samples_per_session']} samples, "
+                    f"steps {p['steps_per_session']}"
+                )
                 if p["note"]:
                     print(f"    note: {p['note']}")
             for n in notes:

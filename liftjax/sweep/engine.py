@@ -27,10 +27,10 @@ import pandas as pd
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm import tqdm
 
-from liftjax import checkpoints, compile_cache, config, determinism
+from liftjax import checkpoints, compile_cache, determinism
 from liftjax.errors import UserError
-from liftjax.lift.finetune import SimUser
-from liftjax.sweep import programs
+from liftjax.lift.finetune import batch_axes
+from liftjax.sweep import programs, schema
 
 BYTES_PER_FLOAT = 4
 
@@ -57,8 +57,10 @@ def chunk_size(cells: list[dict], n_devices: int, forced: int | None) -> int:
     per_cell = max(cell_bytes(c) for c in cells)
     budget = device_bytes() // 2
     if per_cell > budget:
-        raise UserError(f"one cell needs about {per_cell / 2**30:.1f} GiB, more than half of a device's "
-                        f"{budget * 2 / 2**30:.1f} GiB even at chunk 1: lower batch_size, n_negatives or hidden")
+        raise UserError(
+            f"one cell needs about {per_cell / 2**30:.1f} GiB, more than half of a device's "
+            f"{budget * 2 / 2**30:.1f} GiB even at chunk 1: lower batch_size, n_negatives or hidden"
+        )
     if forced:
         size = forced
     else:  # as few chunks as fit, of equal size, so the last one is not mostly padding
@@ -92,9 +94,13 @@ class Sweep:
 
     def dry_run(self) -> dict:
         progs = self.programs()
-        return {"cells": len(self.cells), "axes": {k: v for k, v in self.axes.items()},
-                "programs": [p.describe(self.cells) for p in progs], "notes": self.notes,
-                "devices": [str(d) for d in jax.devices()]}
+        return {
+            "cells": len(self.cells),
+            "axes": {k: v for k, v in self.axes.items()},
+            "programs": [p.describe(self.cells) for p in progs],
+            "notes": self.notes,
+            "devices": [str(d) for d in jax.devices()],
+        }
 
 
 def _identity(sweep: Sweep) -> str:
@@ -109,8 +115,10 @@ def _lock(out: Path):
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
         handle.close()
-        raise UserError(f"{out}: another liftjax sweep is running into this folder; wait for it to finish "
-                        "(or stop it), then rerun to resume") from None
+        raise UserError(
+            f"{out}: another liftjax sweep is running into this folder; wait for it to finish "
+            "(or stop it), then rerun to resume"
+        ) from None
     return handle
 
 
@@ -121,8 +129,7 @@ def _claim(out: Path, sweep: Sweep) -> None:
         raise UserError(f"--out {out} is a file, not a folder; choose another --out (nothing was written)")
     if ident.is_file():
         if ident.read_text() != _identity(sweep):
-            raise UserError(f"{out} holds results of a different sweep; choose another --out "
-                            "(nothing was written)")
+            raise UserError(f"{out} holds results of a different sweep; choose another --out (nothing was written)")
         return
     if out.exists() and any(out.iterdir()):
         raise UserError(f"{out} exists and is not a liftjax sweep directory; choose another --out")
@@ -140,28 +147,38 @@ def _rows(sweep: Sweep, cell_ids: list[int], metrics: dict) -> list[dict]:
     n_sess = next(iter(metrics.values())).shape[1]
     for j, ci in enumerate(cell_ids):
         cell = sweep.cells[ci]
-        base = {"cell": ci, "method": "copy_teacher" if cell["copy_teacher"] else "lift",
-                **{k: cell[k] for k in config.TRACED}, **{k: json.dumps(cell[k]) if isinstance(cell[k], list)
-                                                          else cell[k] for k in swept if k not in config.TRACED}}
+        base = {
+            "cell": ci,
+            "method": "copy_teacher" if cell["copy_teacher"] else "lift",
+            **{k: cell[k] for k in schema.TRACED},
+            **{
+                k: json.dumps(cell[k]) if isinstance(cell[k], list) else cell[k]
+                for k in swept
+                if k not in schema.TRACED
+            },
+        }
         for s in range(n_sess):
             row = dict(base, session="val" if s == n_sess - 1 else s)
             for name, v in metrics.items():
                 row[name if name not in ("b", "alpha") else f"{name}_actual"] = (
-                    bool(v[j, s]) if name == "diverged" else int(v[j, s]) if name == "steps" else float(v[j, s]))
+                    bool(v[j, s]) if name == "diverged" else int(v[j, s]) if name == "steps" else float(v[j, s])
+                )
             rows.append(row)
     return rows
 
 
 def _write_results(out: Path, rows: list[dict]) -> None:
-    df = pd.DataFrame(rows).sort_values(["cell", "session"], key=lambda s: s.map(
-        lambda v: 10**6 if v == "val" else v) if s.name == "session" else s, kind="stable")
+    df = pd.DataFrame(rows).sort_values(
+        ["cell", "session"],
+        key=lambda s: s.map(lambda v: 10**6 if v == "val" else v) if s.name == "session" else s,
+        kind="stable",
+    )
     atomic_write(out / "results.csv", lambda p: df.to_csv(p, index=False))
     try:
         import pyarrow  # noqa: F401
     except ImportError:
         return
-    atomic_write(out / "results.parquet",
-                 lambda p: df.astype({"session": str}).to_parquet(p, index=False))
+    atomic_write(out / "results.parquet", lambda p: df.astype({"session": str}).to_parquet(p, index=False))
 
 
 def _background(fn, *args) -> Future:
@@ -182,13 +199,18 @@ def _compile(prepared: programs.Prepared, static: dict, size: int, shardings):
     """(compiled batched finetune for chunks of `size` cells, its compile seconds)."""
     t0 = time.perf_counter()
     keys, user, hp = programs.cell_inputs([static] * size, prepared.bank)
-    compiled = jax.jit(prepared.batched, in_shardings=shardings).lower(
-        keys, user, hp, prepared.start_shape).compile()
+    compiled = jax.jit(prepared.batched, in_shardings=shardings).lower(keys, user, hp, prepared.start_shape).compile()
     return compiled, time.perf_counter() - t0
 
 
-def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False, log=None,
-        reuse_pretrained: Path | None = None) -> dict:
+def run(
+    sweep: Sweep,
+    out: Path,
+    chunk: int | None = None,
+    serial: bool = False,
+    log=None,
+    reuse_pretrained: Path | None = None,
+) -> dict:
     """Runs (or resumes) a sweep into `out`. Every program with chunks left is compiled in the
     background from the start, while the pre-training and the earlier programs run."""
     out = Path(out)
@@ -207,32 +229,28 @@ def run(sweep: Sweep, out: Path, chunk: int | None = None, serial: bool = False,
 
 
 def _execute(sweep: Sweep, out: Path, progs: list, sizes: dict, serial: bool, log, reuse_pretrained) -> dict:
-    """run's work once the folder is claimed and locked: compile, pre-train, resume, execute, write."""
-    devices = np.array(jax.local_devices()[:1] if serial else jax.local_devices())
-    mesh = Mesh(devices, ("cells",))
-    shard, rep = NamedSharding(mesh, PartitionSpec("cells")), NamedSharding(mesh, PartitionSpec())
-    shardings = (shard, SimUser(shard, shard, shard, rep), shard, rep)  # keys, users, hparams, start
-    chunks = {p.index: [p.cells[i:i + sizes[p.index]] for i in range(0, len(p.cells), sizes[p.index])]
-              for p in progs}
-    ckpt = lambda p, c: out / "chunks" / f"p{p}_c{c}"  # noqa: E731
+    """run's work once the folder is claimed and locked, in named steps: place the cells on the
+    devices, find the saved chunks, compile in the background, then each chunk (pre-training
+    first where its program needs it), results.csv after each, run.json at the end."""
+    shardings = _shardings(serial)
+    chunks = {p.index: [p.cells[i : i + sizes[p.index]] for i in range(0, len(p.cells), sizes[p.index])] for p in progs}
     log = log or (lambda msg: tqdm.write(msg))
-    saved = {(p.index, c): _saved_chunk(ckpt(p.index, c), ids, log)
-             for p in progs for c, ids in enumerate(chunks[p.index])}
-    todo = [p for p in progs if any(saved[p.index, c] is None for c in range(len(chunks[p.index])))]
-    prog_ts = {p.index: {"program": p.index, "method": p.method, "cells": len(p.cells), "chunk": sizes[p.index],
-                         "chunks": []} for p in progs}
+    saved = {
+        (p.index, c): _saved_chunk(_chunk_path(out, p.index, c), ids, log)
+        for p in progs
+        for c, ids in enumerate(chunks[p.index])
+    }
+    prog_ts = {
+        p.index: {"program": p.index, "method": p.method, "cells": len(p.cells), "chunk": sizes[p.index], "chunks": []}
+        for p in progs
+    }
     timings = {"programs": list(prog_ts.values()), "started": time.time()}
     t_start = time.perf_counter()
-    prepared, compiles = {}, {}
-    for p in todo:
-        t0 = time.perf_counter()
-        prepared[p.index] = programs.prepare(p)
-        compiles[p.index] = _background(_compile, prepared[p.index], p.static, sizes[p.index], shardings)
-        prog_ts[p.index]["prepare_s"] = time.perf_counter() - t0
+    todo = [p for p in progs if any(saved[p.index, c] is None for c in range(len(chunks[p.index])))]
+    prepared, compiles = _start_compiles(todo, sizes, shardings, prog_ts)
     starts: dict[str, tuple] = {}  # pre-training hash -> (Start on the devices, meta)
     # rows by chunk, the saved ones from the start: results.csv never holds fewer cells than before
     rows = {key: _rows(sweep, chunks[key[0]][key[1]], m) for key, m in saved.items() if m is not None}
-    done_cells = 0
     bar = tqdm(total=len(sweep.cells), unit="cell", desc="sweep", dynamic_ncols=True)
     for prog in progs:
         prog_t = prog_ts[prog.index]
@@ -241,47 +259,129 @@ def _execute(sweep: Sweep, out: Path, progs: list, sizes: dict, serial: bool, lo
                 metrics = saved[prog.index, c]
                 prog_t["chunks"].append({"chunk": c, "resumed": True})
             else:
-                name = programs.pretrain_hash(prog.static)
-                if name not in starts:
-                    t0 = time.perf_counter()
-                    start, meta = programs.pretrained_start(prog.static, out, log, reuse_pretrained)
-                    starts[name] = (jax.device_put(start, rep), meta)
-                    prog_t["pretrain_s"] = time.perf_counter() - t0
-                start, prog_t["pretrained"] = starts[name]
-                if "compile_s" not in prog_t:
-                    prog_t["teacher"] = {k: prepared[prog.index].teacher_meta.get(k)
-                                         for k in ("robot", "hidden", "training")}
-                    t0 = time.perf_counter()
-                    compiled, prog_t["compile_s"] = compiles[prog.index].result()
-                    prog_t["compile_wait_s"] = time.perf_counter() - t0
-                padded = ids + [ids[-1]] * (sizes[prog.index] - len(ids))
-                inputs = jax.device_put(programs.cell_inputs([sweep.cells[i] for i in padded],
-                                                             prepared[prog.index].bank), shardings[:3])
-                t0 = time.perf_counter()
-                res = jax.block_until_ready(compiled(*inputs, start))
-                seconds = time.perf_counter() - t0
-                metrics = {k: np.asarray(v)[: len(ids)] for k, v in jax.device_get(res).items()}
-                _save_chunk(ckpt(prog.index, c), ids, metrics)
-                prog_t["chunks"].append({"chunk": c, "cells": len(ids), "seconds": seconds})
-                rate = len(ids) / seconds * 3600
-                log(f"program {prog.index} ({prog.method}) chunk {c + 1}/{len(chunks[prog.index])}: "
-                    f"{len(ids)} cells in {seconds:.1f} s ({rate:,.0f} cells/h); "
-                    f"mean val MAE {metrics['mae'][:, -1].mean():.4f}")
+                start = _pretrained(prog, out, log, reuse_pretrained, starts, shardings[-1], prog_t)
+                compiled = _compiled(prepared[prog.index], compiles[prog.index], prog_t)
+                metrics = _run_chunk(
+                    sweep,
+                    prog,
+                    c,
+                    ids,
+                    sizes[prog.index],
+                    compiled,
+                    prepared[prog.index],
+                    start,
+                    shardings,
+                    out,
+                    log,
+                    len(chunks[prog.index]),
+                    prog_t,
+                )
             rows[prog.index, c] = _rows(sweep, ids, metrics)
             _write_results(out, [r for key in sorted(rows) for r in rows[key]])
-            done_cells += len(ids)
             bar.update(len(ids))
-            elapsed = time.perf_counter() - t_start
-            bar.set_postfix_str(f"{done_cells / max(elapsed, 1e-9) * 3600:,.0f} cells/h")
+            bar.set_postfix_str(f"{bar.n / max(time.perf_counter() - t_start, 1e-9) * 3600:,.0f} cells/h")
     bar.close()
     timings["total_s"] = time.perf_counter() - t_start
-    info = {"source": sweep.source, "cells": len(sweep.cells), "axes": sweep.axes, "notes": sweep.notes,
-            "resolved_cells": sweep.cells, "serial": serial, "versions": checkpoints.versions(),
-            "python": platform.python_version(), "devices": [str(d) for d in jax.devices()],
-            "device_kind": jax.devices()[0].device_kind, "compile_cache": compile_cache.in_use(),
-            "deterministic": determinism.in_use(), "timings": timings}
+    info = _run_info(sweep, serial, timings)
     atomic_write(out / "run.json", lambda p: p.write_text(json.dumps(info, indent=2, default=str) + "\n"))
     return info
+
+
+def _shardings(serial: bool) -> tuple:
+    """The batched finetune's argument shardings: cells split over the local devices (one device
+    when serial), the feature bank and the start replicated."""
+    devices = np.array(jax.local_devices()[:1] if serial else jax.local_devices())
+    mesh = Mesh(devices, ("cells",))
+    return batch_axes(NamedSharding(mesh, PartitionSpec("cells")), NamedSharding(mesh, PartitionSpec()))
+
+
+def _chunk_path(out: Path, prog: int, chunk: int) -> Path:
+    return out / "chunks" / f"p{prog}_c{chunk}"
+
+
+def _start_compiles(todo: list, sizes: dict, shardings, prog_ts: dict) -> tuple[dict, dict]:
+    """Each program's host-side preparation, then its compile in the background."""
+    prepared, compiles = {}, {}
+    for p in todo:
+        t0 = time.perf_counter()
+        prepared[p.index] = programs.prepare(p)
+        compiles[p.index] = _background(_compile, prepared[p.index], p.static, sizes[p.index], shardings)
+        prog_ts[p.index]["prepare_s"] = time.perf_counter() - t0
+    return prepared, compiles
+
+
+def _pretrained(prog, out: Path, log, reuse, starts: dict, replicated, prog_t: dict):
+    """The program's Start on the devices: pre-trained (or loaded) once per pre-training hash."""
+    name = programs.pretrain_hash(prog.static)
+    if name not in starts:
+        t0 = time.perf_counter()
+        start, meta = programs.pretrained_start(prog.static, out, log, reuse)
+        starts[name] = (jax.device_put(start, replicated), meta)
+        prog_t["pretrain_s"] = time.perf_counter() - t0
+    start, prog_t["pretrained"] = starts[name]
+    return start
+
+
+def _compiled(prepared: programs.Prepared, compiling: Future, prog_t: dict):
+    """The program's compiled function, waiting for its background compile the first time."""
+    if "compile_s" not in prog_t:
+        prog_t["teacher"] = {k: prepared.teacher_meta.get(k) for k in ("robot", "hidden", "training")}
+        t0 = time.perf_counter()
+        compiled, prog_t["compile_s"] = compiling.result()
+        prog_t["compile_wait_s"] = time.perf_counter() - t0
+        return compiled
+    return compiling.result()[0]
+
+
+def _run_chunk(
+    sweep: Sweep,
+    prog,
+    c: int,
+    ids: list[int],
+    size: int,
+    compiled,
+    prepared: programs.Prepared,
+    start,
+    shardings,
+    out: Path,
+    log,
+    n_chunks: int,
+    prog_t: dict,
+) -> dict:
+    """One chunk's cells (padded to the compiled size with its last cell) on the devices; its
+    metrics checkpointed before they are returned."""
+    padded = ids + [ids[-1]] * (size - len(ids))
+    inputs = jax.device_put(programs.cell_inputs([sweep.cells[i] for i in padded], prepared.bank), shardings[:3])
+    t0 = time.perf_counter()
+    res = jax.block_until_ready(compiled(*inputs, start))
+    seconds = time.perf_counter() - t0
+    metrics = {k: np.asarray(v)[: len(ids)] for k, v in jax.device_get(res).items()}
+    _save_chunk(_chunk_path(out, prog.index, c), ids, metrics)
+    prog_t["chunks"].append({"chunk": c, "cells": len(ids), "seconds": seconds})
+    log(
+        f"program {prog.index} ({prog.method}) chunk {c + 1}/{n_chunks}: {len(ids)} cells in {seconds:.1f} s "
+        f"({len(ids) / seconds * 3600:,.0f} cells/h); mean val MAE {metrics['mae'][:, -1].mean():.4f}"
+    )
+    return metrics
+
+
+def _run_info(sweep: Sweep, serial: bool, timings: dict) -> dict:
+    """run.json: the sweep, the machine and versions, and the timings."""
+    return {
+        "source": sweep.source,
+        "cells": len(sweep.cells),
+        "axes": sweep.axes,
+        "notes": sweep.notes,
+        "resolved_cells": sweep.cells,
+        "serial": serial,
+        "versions": checkpoints.versions(),
+        "python": platform.python_version(),
+        "devices": [str(d) for d in jax.devices()],
+        "device_kind": jax.devices()[0].device_kind,
+        "compile_cache": compile_cache.in_use(),
+        "deterministic": determinism.in_use(),
+        "timings": timings,
+    }
 
 
 def _save_chunk(path: Path, ids: list[int], metrics: dict) -> None:
@@ -300,8 +400,10 @@ def _saved_chunk(path: Path, ids: list[int], log) -> dict | None:
         log(f"{e}: computing it again")
         return None
     if meta["cells"] != ids:
-        raise UserError(f"{path}: chunk holds cells {meta['cells'][:3]}..., expected {ids[:3]}...; "
-                        "rerun with the same --chunk as before, or another --out")
+        raise UserError(
+            f"{path}: chunk holds cells {meta['cells'][:3]}..., expected {ids[:3]}...; "
+            "rerun with the same --chunk as before, or another --out"
+        )
     try:
         with ocp.StandardCheckpointer() as ckpt:
             tree = ckpt.restore(path / checkpoints.PARAMS)

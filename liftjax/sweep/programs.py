@@ -1,6 +1,6 @@
 """One compiled program of a sweep: everything its cells share, and its batched finetune.
 
-Cells that agree on every static key (liftjax.config) form one program. Where that program's
+Cells that agree on every static key (liftjax.sweep.schema) form one program. Where that program's
 copy-the-teacher cells would spend at least SPLIT_FLOPS on the fine-tuning InfoNCE, which that
 method weighs by 0, they get a program of their own that leaves it out (same numbers, half the
 critic work per step); below that, a second compile costs more than it saves.
@@ -24,19 +24,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from liftjax import config, emg, users
+from liftjax import emg, users
 from liftjax.emg import pretraining_set
 from liftjax.errors import UserError
 from liftjax.lift import pretrained
-from liftjax.lift.finetune import SimUser, Start, hparams, make_finetune
+from liftjax.lift.finetune import HParams, SimUser, Start, batch_axes, make_finetune
 from liftjax.lift.losses import critic_flops
 from liftjax.lift.pretrain import init_params
-
+from liftjax.sweep import schema
 
 # Critic FLOPs copy-the-teacher cells must save before they get their own program: about what a
-# 2-core CPU computes in the ~15 s a second compile of a sweep program costs there (trace, lower and
-# compile: benchmarks/results/compile_time_smoke-cpu.json; on a GPU host
-# that compile overlaps the first program's run, and any grid this large gains).
+# 2-core CPU computes in the time a second compile of a sweep program costs there (docs/performance.md);
+# on a GPU host that compile overlaps the first program's run, and any grid this large gains.
 SPLIT_FLOPS = 1e12
 
 
@@ -48,36 +47,52 @@ class Program:
     method: str  # "lift", "copy_teacher" (the fine-tuning InfoNCE left out) or "both"
 
     def describe(self, all_cells: list[dict]) -> dict:
-        swept = {k for k in config.TRACED if len({repr(all_cells[i][k]) for i in self.cells}) > 1}
+        swept = {k for k in schema.TRACED if len({repr(all_cells[i][k]) for i in self.cells}) > 1}
         rows = pretrain_rows(self.static)
-        steps = config.finetune_config(self.static).session_steps(rows)
+        steps = schema.finetune_config(self.static).session_steps(rows)
         note = None
         if self.static["schedule"] == "upsampled" and min(steps) < self.static["max_steps"]:
-            note = (f"sessions train {steps} steps, below max_steps {self.static['max_steps']}: {self.static['epochs']} "
-                    f"epochs over the pre-training set's {rows:,} rows ({self.static['data'] or 'the synthetic stand-in'}) "
-                    "reach no further (the real Myo Armband data's pre-training set is larger: docs/sweeps.md)")
-        return {"note": note, "program": self.index, "cells": len(self.cells), "vmapped_axes": sorted(swept),
-                "method": self.method,
-                "sessions": self.static["n_sessions"], "samples_per_session": self.static["samples_per_session"],
-                "steps_per_session": steps, "pretraining_rows": rows, "schedule": self.static["schedule"],
-                "hidden": self.static["hidden"], "robot": self.static["robot"],
-                "data": self.static["data"] or "synthetic"}
+            note = (
+                f"sessions train {steps} steps, below max_steps {self.static['max_steps']}: {self.static['epochs']} "
+                f"epochs over the pre-training set's {rows:,} rows ({self.static['data'] or 'the synthetic stand-in'}) "
+                "reach no further (the real Myo Armband data's pre-training set is larger: docs/sweeps.md)"
+            )
+        return {
+            "note": note,
+            "program": self.index,
+            "cells": len(self.cells),
+            "vmapped_axes": sorted(swept),
+            "method": self.method,
+            "sessions": self.static["n_sessions"],
+            "samples_per_session": self.static["samples_per_session"],
+            "steps_per_session": steps,
+            "pretraining_rows": rows,
+            "schedule": self.static["schedule"],
+            "hidden": self.static["hidden"],
+            "robot": self.static["robot"],
+            "data": self.static["data"] or "synthetic",
+        }
 
 
 def _saved_flops(cells: list[dict]) -> float:
     """Critic FLOPs the copy-the-teacher cells spend on the fine-tuning InfoNCE."""
-    return sum(critic_flops(config.loss_config(c), c["batch_size"], 1)
-               * sum(config.finetune_config(c).session_steps(pretrain_rows(c))) for c in cells if c["copy_teacher"])
+    return sum(
+        critic_flops(schema.loss_config(c), c["batch_size"], 1)
+        * sum(schema.finetune_config(c).session_steps(pretrain_rows(c)))
+        for c in cells
+        if c["copy_teacher"]
+    )
 
 
 def plan(cells: list[dict]) -> list[Program]:
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(cells):
-        groups.setdefault(config.static_key(c), []).append(i)
+        groups.setdefault(schema.static_key(c), []).append(i)
     progs: list[tuple[list[int], str]] = []
     for idx in groups.values():
-        by_method = {m: [i for i in idx if cells[i]["copy_teacher"] == (m == "copy_teacher")]
-                     for m in ("lift", "copy_teacher")}
+        by_method = {
+            m: [i for i in idx if cells[i]["copy_teacher"] == (m == "copy_teacher")] for m in ("lift", "copy_teacher")
+        }
         if all(by_method.values()) and _saved_flops([cells[i] for i in idx]) < SPLIT_FLOPS:
             progs.append((idx, "both"))
         else:
@@ -86,14 +101,14 @@ def plan(cells: list[dict]) -> list[Program]:
 
 
 def pretrain_hash(cell: dict) -> str:
-    cell = config.pretrain_cell(cell)
-    blob = json.dumps({k: cell[k] for k in config.PRETRAIN_KEYS}, sort_keys=True)
+    cell = schema.pretrain_cell(cell)
+    blob = json.dumps({k: cell[k] for k in schema.PRETRAIN_KEYS}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
 def validate(static: dict) -> None:
     """Fails (UserError) before anything is written if the config, data or teacher is bad."""
-    config.finetune_config(static)
+    schema.finetune_config(static)
     if static["data"] is not None:
         emg.dataset.check(static["data"])
     users.load(static["teacher"], robot=static["robot"])  # meta, arrays (their shapes and finiteness), robot
@@ -106,8 +121,10 @@ def validate_cells(cells: list[dict]) -> None:
         for value, drift, bounds in (("noise", "noise_drift", "noise_range"), ("alpha", "alpha_drift", "alpha_range")):
             lo, hi = c[bounds]
             if any(c[drift]) and not lo <= c[value] <= hi:
-                raise UserError(f"cell {i}: {value} = {c[value]} lies outside {bounds} [{lo}, {hi}], within which "
-                                f"{drift} {c[drift]} keeps it; widen {bounds} or set {value} inside it")
+                raise UserError(
+                    f"cell {i}: {value} = {c[value]} lies outside {bounds} [{lo}, {hi}], within which "
+                    f"{drift} {c[drift]} keeps it; widen {bounds} or set {value} inside it"
+                )
 
 
 @dataclasses.dataclass
@@ -128,8 +145,7 @@ def _pretraining_set(data_path, target, validation, seed, n_augment):
 
 def _training_data(static: dict):
     validation = None if static["validation"] is None else tuple(static["validation"])
-    return _pretraining_set(static["data"], static["target"], validation,
-                            static["pretrain_seed"], static["n_augment"])
+    return _pretraining_set(static["data"], static["target"], validation, static["pretrain_seed"], static["n_augment"])
 
 
 def pretrain_rows(static: dict) -> int:
@@ -144,14 +160,13 @@ def prepare(prog: Program) -> Prepared:
     data, split, ps = _training_data(static)
     teacher_params, teacher_meta = users.load(static["teacher"], robot=static["robot"])
     policy = users.Policy(users.make_networks(teacher_meta["obs_size"], teacher_meta["hidden"]))
-    cfg = dataclasses.replace(config.finetune_config(static), finetune_infonce=prog.method != "copy_teacher")
+    cfg = dataclasses.replace(schema.finetune_config(static), finetune_infonce=prog.method != "copy_teacher")
     finetune = make_finetune(cfg, (policy, teacher_params))
     bank = emg.feature_bank(data.people[split.target], normalize=ps.normalizer)
-    batched = jax.vmap(finetune, in_axes=(0, SimUser(0, 0, 0, None), 0, None))
-    params = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), config.loss_config(static)))
+    batched = jax.vmap(finetune, in_axes=batch_axes(0, None))
+    params = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), schema.loss_config(static)))
     f32 = lambda n: jax.ShapeDtypeStruct((ps.train_x.shape[0], n), jnp.float32)  # noqa: E731
-    return Prepared(batched, bank, Start(params, f32(ps.train_x.shape[1]), f32(ps.train_y.shape[1])),
-                    teacher_meta)
+    return Prepared(batched, bank, Start(params, f32(ps.train_x.shape[1]), f32(ps.train_y.shape[1])), teacher_meta)
 
 
 def pretrained_start(static: dict, out_dir: Path, log=print, reuse: Path | None = None) -> tuple[Start, dict]:
@@ -163,12 +178,13 @@ def pretrained_start(static: dict, out_dir: Path, log=print, reuse: Path | None 
     if reuse is not None and (Path(reuse) / "pretrained" / name / "meta.json").is_file():
         cache = Path(reuse) / "pretrained" / name
     if (cache / "meta.json").is_file():
-        pre = pretrained.load(cache, config.loss_config(static))
+        pre = pretrained.load(cache, schema.loss_config(static))
         log(f"pre-trained decoder loaded from {cache} (val MAE {pre.meta['best_val_mae']:.4f})")
     else:
         log(f"pre-training on {data.source} ({static['pretrain_epochs']} epochs)...")
-        pre = pretrained.run(data, split, ps, config.pretrain_config(static), static["pretrain_seed"],
-                             static["n_augment"])
+        pre = pretrained.run(
+            data, split, ps, schema.pretrain_config(static), static["pretrain_seed"], static["n_augment"]
+        )
         pretrained.save(cache, pre)
         log(f"pre-trained in {pre.meta['seconds']:.1f} s, val MAE {pre.meta['best_val_mae']:.4f} -> {cache}")
     norm = pre.normalizer
@@ -178,8 +194,5 @@ def pretrained_start(static: dict, out_dir: Path, log=print, reuse: Path | None 
 
 def cell_inputs(cells: list[dict], bank: emg.FeatureBank):
     """(keys, users, hparams) arrays for a list of cells (leading axis = cell)."""
-    col = lambda k, dtype=np.float32: jnp.asarray(np.array([c[k] for c in cells], dtype))  # noqa: E731
-    keys = jax.vmap(jax.random.PRNGKey)(col("seed", np.uint32))
-    user = SimUser(col("noise_slope"), col("noise"), col("alpha"), bank)
-    hp = hparams(col("beta"), col("lam"), col("copy_teacher"), col("lr"))
-    return keys, user, hp
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(np.array([c["seed"] for c in cells], np.uint32)))
+    return keys, schema.traced(SimUser, cells, bank=bank), schema.traced(HParams, cells)

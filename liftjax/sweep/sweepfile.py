@@ -8,7 +8,7 @@
           beta_2: {value: 0.5}
 
 Top-level `program:`, `metric:` (and W&B's name/project/entity/command/description) are read
-and ignored with a note. Parameter names are liftjax's own (see liftjax.config.SCHEMA) or the
+and ignored with a note. Parameter names are liftjax's own (see liftjax.schema.KEYS) or the
 original's, mapped by ALIASES.
 
 liftjax's one extension, `variants:`, runs the whole grid once per variant, each a mapping of
@@ -28,8 +28,8 @@ from pathlib import Path
 
 import yaml
 
-from liftjax import config
 from liftjax.errors import UserError
+from liftjax.sweep import schema
 
 # The original LIFT's names -> liftjax's (documented in docs/sweeps.md).
 ALIASES = {
@@ -75,11 +75,11 @@ class _UniqueKeyLoader(yaml.SafeLoader):
 
 
 def canonical(name: str) -> str:
-    if name in config.SCHEMA:
+    if name in schema.KEYS:
         return name
     if name in ALIASES:
         return ALIASES[name]
-    raise config.unknown_key(name, list(config.SCHEMA) + list(ALIASES))
+    raise schema.unknown_key(name, list(schema.KEYS) + list(ALIASES))
 
 
 def _flatten(params: dict, prefix: str, out: dict) -> None:
@@ -123,8 +123,9 @@ def parse(text: str, source: str = "sweep file") -> tuple[dict, list[str]]:
     notes = [f"{k}: read and ignored ({doc[k]!r})" for k in IGNORED if k in doc]
     unknown = [k for k in doc if k not in IGNORED + ("method", "parameters", VARIANTS)]
     if unknown:
-        raise UserError(f"{source}: unknown top-level key {unknown[0]!r} (expected method, parameters, "
-                        f"{', '.join(IGNORED)})")
+        raise UserError(
+            f"{source}: unknown top-level key {unknown[0]!r} (expected method, parameters, {', '.join(IGNORED)})"
+        )
     if doc.get("method", "grid") != "grid":
         raise UserError(f"{source}: method {doc['method']!r} is not supported; only 'grid'")
     axes: dict = {}
@@ -176,8 +177,11 @@ def cells(axes: dict) -> list[dict]:
     to the full config."""
     grid = {k: v for k, v in axes.items() if k != VARIANTS}
     keys = list(grid)
-    return [config.resolve({**dict(zip(keys, combo)), **fixed}) for fixed in (axes.get(VARIANTS) or {"": {}}).values()
-            for combo in itertools.product(*(grid[k] for k in keys))]
+    return [
+        schema.resolve({**dict(zip(keys, combo)), **fixed})
+        for fixed in (axes.get(VARIANTS) or {"": {}}).values()
+        for combo in itertools.product(*(grid[k] for k in keys))
+    ]
 
 
 def labels(axes: dict) -> dict:

@@ -20,8 +20,10 @@ def save(path: str | Path, params: PolicyParams, meta: dict) -> Path:
 
 def template(meta: dict) -> PolicyParams:
     nets = make_networks(meta["obs_size"], meta["hidden"])
-    return PolicyParams(running_statistics.init_state(specs.Array((meta["obs_size"],), jax.numpy.float32)),
-                        nets.policy_network.init(jax.random.PRNGKey(0)))
+    return PolicyParams(
+        running_statistics.init_state(specs.Array((meta["obs_size"],), jax.numpy.float32)),
+        nets.policy_network.init(jax.random.PRNGKey(0)),
+    )
 
 
 def load(path: str | Path | None = None, robot: str | None = None, obs_size: int = 18):
@@ -39,8 +41,11 @@ def load(path: str | Path | None = None, robot: str | None = None, obs_size: int
 
     params, meta = checkpoints.read(path, "teacher", ("obs_size", "hidden", "robot"), template, check)
     probe = Policy(make_networks(meta["obs_size"], meta["hidden"])).gaussian(
-        params, jax.numpy.asarray(params.normalizer.mean)[:-2], jax.numpy.zeros(2))
+        params, jax.numpy.asarray(params.normalizer.mean)[:-2], jax.numpy.zeros(2)
+    )
     if not all(bool(jax.numpy.all(jax.numpy.isfinite(v))) for v in probe):
-        raise UserError(f"teacher checkpoint {path}: its policy gives non-finite actions at the mean observation "
-                        "(damaged weights); restore it from a copy or train it again")
+        raise UserError(
+            f"teacher checkpoint {path}: its policy gives non-finite actions at the mean observation "
+            "(damaged weights); restore it from a copy or train it again"
+        )
     return params, meta

@@ -39,17 +39,25 @@ def train(cfg: SACConfig, out, seed: int = 0, n_seeds: int = 1) -> list[dict]:
     records = []
     for i, s in enumerate(seeds):
         record = {
-            "env_steps": frames, "grad_steps": int(m["reward"].shape[1] * cfg.updates_per_step),
-            "compile_s": compile_s, "train_s": train_s, "seeds_in_parallel": n_seeds,
+            "env_steps": frames,
+            "grad_steps": int(m["reward"].shape[1] * cfg.updates_per_step),
+            "compile_s": compile_s,
+            "train_s": train_s,
+            "seeds_in_parallel": n_seeds,
             "env_steps_per_s": frames * n_seeds / train_s,
-            "device": str(jax.devices()[0].device_kind), "seed": s,
+            "device": str(jax.devices()[0].device_kind),
+            "seed": s,
             "final_alpha": float(m["alpha"][i, -1]),
             "reward_first_tenth": float(m["reward"][i, :n].mean()),
             "reward_last_tenth": float(m["reward"][i, -n:].mean()),
         }
-        meta = {"robot": cfg.robot, "obs_size": 18, "hidden": list(cfg.hidden),
-                "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},
-                "training": record}
+        meta = {
+            "robot": cfg.robot,
+            "obs_size": 18,
+            "hidden": list(cfg.hidden),
+            "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},
+            "training": record,
+        }
         path = Path(out) if n_seeds == 1 else Path(out) / f"seed_{s}"
         checkpoint.save(path, jax.tree_util.tree_map(lambda v: v[i], ts.policy()), meta)
         records.append({"checkpoint": str(path), **record})
@@ -62,8 +70,10 @@ def eval_table(policy, params, env, key, episodes, alpha, true_noise, sample):
     users = UserType(jnp.asarray(k.ravel()), jnp.asarray(b.ravel()), jnp.full(b.size, alpha))
     fn = jax.jit(jax.vmap(lambda u, kk: evaluate(policy, params, env, kk, u, true_noise, episodes, sample)))
     out = jax.device_get(fn(users, jax.random.split(key, b.size)))
-    return [{"b": float(bb), "k": float(kk), **{m: float(v[i]) for m, v in out.items()}}
-            for i, (bb, kk) in enumerate(zip(b.ravel(), k.ravel()))]
+    return [
+        {"b": float(bb), "k": float(kk), **{m: float(v[i]) for m, v in out.items()}}
+        for i, (bb, kk) in enumerate(zip(b.ravel(), k.ravel()))
+    ]
 
 
 def register(sub) -> None:
@@ -81,8 +91,9 @@ def register(sub) -> None:
     t.set_defaults(func=_train)
     e = tsub.add_parser("eval", help="success, distance, return, action size and teacher MAE of a user")
     e.add_argument("--checkpoint", default=None, help="checkpoint dir (default: the shipped teacher)")
-    e.add_argument("--robot", choices=sorted(envs.fetch_reach.ROBOTS), default=None,
-                   help="robot (default: the checkpoint's)")
+    e.add_argument(
+        "--robot", choices=sorted(envs.fetch_reach.ROBOTS), default=None, help="robot (default: the checkpoint's)"
+    )
     e.add_argument("--episodes", type=int, default=1000)
     e.add_argument("--episode-length", type=int, default=50)
     e.add_argument("--k", type=float, default=0.0, help="believed noise slope")
@@ -98,8 +109,13 @@ def register(sub) -> None:
 
 
 def _train(args) -> int:
-    cfg = SACConfig(robot=args.robot, total_env_steps=args.steps, n_envs=args.envs,
-                    updates_per_step=max(1, round(args.utd * args.envs)), reward_scaling=args.reward_scaling)
+    cfg = SACConfig(
+        robot=args.robot,
+        total_env_steps=args.steps,
+        n_envs=args.envs,
+        updates_per_step=max(1, round(args.utd * args.envs)),
+        reward_scaling=args.reward_scaling,
+    )
     for record in train(cfg, args.out, args.seed, args.seeds):
         print(json.dumps(record))
     return 0
@@ -115,23 +131,35 @@ def _eval(args) -> int:
     sample = not args.mode
     if args.table:
         noise = jnp.array([args.noise_k or 0.0, args.noise_b or 0.0])
-        out = {"true_noise": noise.tolist(), "alpha": args.alpha,
-               "rows": eval_table(policy, params, env, key, args.episodes, args.alpha, noise, sample)}
+        out = {
+            "true_noise": noise.tolist(),
+            "alpha": args.alpha,
+            "rows": eval_table(policy, params, env, key, args.episodes, args.alpha, noise, sample),
+        }
     else:
         user = UserType(jnp.asarray(args.k), jnp.asarray(args.b), jnp.asarray(args.alpha))
-        noise = jnp.array([args.k if args.noise_k is None else args.noise_k,
-                           args.b if args.noise_b is None else args.noise_b])
+        noise = jnp.array(
+            [args.k if args.noise_k is None else args.noise_k, args.b if args.noise_b is None else args.noise_b]
+        )
         m = jax.jit(lambda kk: evaluate(policy, params, env, kk, user, noise, args.episodes, sample))(key)
-        out = {"k": args.k, "b": args.b, "alpha": args.alpha, "true_noise": noise.tolist(),
-               "episodes": args.episodes, "episode_length": args.episode_length,
-               **{n: float(v) for n, v in m.items()}}
+        out = {
+            "k": args.k,
+            "b": args.b,
+            "alpha": args.alpha,
+            "true_noise": noise.tolist(),
+            "episodes": args.episodes,
+            "episode_length": args.episode_length,
+            **{n: float(v) for n, v in m.items()},
+        }
     if args.json:
         print(json.dumps(out))
     elif args.table:
         print(f"{'b':>5} {'k':>5} {'return':>8} {'success':>8} {'|a|':>6} {'MAE(user,teacher)':>18}")
         for r in out["rows"]:
-            print(f"{r['b']:5.2f} {r['k']:5.2f} {r['return']:8.3f} {r['success_rate']:8.3f} "
-                  f"{r['action_magnitude']:6.3f} {r['teacher_mae']:18.3f}")
+            print(
+                f"{r['b']:5.2f} {r['k']:5.2f} {r['return']:8.3f} {r['success_rate']:8.3f} "
+                f"{r['action_magnitude']:6.3f} {r['teacher_mae']:18.3f}"
+            )
     else:
         for n, v in out.items():
             print(f"{n:>16}: {v}")

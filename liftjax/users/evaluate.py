@@ -12,8 +12,16 @@ from liftjax import envs
 from liftjax.users.policy import Policy, PolicyParams, UserType
 
 
-def rollout(policy: Policy, params: PolicyParams, env: envs.UserNoise, key: jax.Array, user: UserType,
-            true_noise: jax.Array, episodes: int, sample: bool = True):
+def rollout(
+    policy: Policy,
+    params: PolicyParams,
+    env: envs.UserNoise,
+    key: jax.Array,
+    user: UserType,
+    true_noise: jax.Array,
+    episodes: int,
+    sample: bool = True,
+):
     """(final state, per-step trajectory) of `episodes` parallel episodes of one user type under
     decoder noise (k, b): the user believes z = (user.k, user.b); the env applies `true_noise`.
     The trajectory holds, per step and episode, reward, magnitude (mean |a| of the intended
@@ -29,16 +37,20 @@ def rollout(policy: Policy, params: PolicyParams, env: envs.UserNoise, key: jax.
         user_mode = jax.vmap(lambda o: policy.user_mode(params, o, user))(obs)
         teacher_mode = jax.vmap(lambda o: policy.teacher_mode(params, o))(obs)
         nxt = jax.vmap(env.step)(state, act)
-        out = {"reward": nxt.reward, "magnitude": jnp.abs(act).mean(-1),
-               "mae": jnp.abs(user_mode - teacher_mode).mean(-1)}
+        out = {
+            "reward": nxt.reward,
+            "magnitude": jnp.abs(act).mean(-1),
+            "mae": jnp.abs(user_mode - teacher_mode).mean(-1),
+        }
         return nxt, out
 
     length = env.unwrapped.episode_length
     return jax.lax.scan(step, state, jax.random.split(k_run, length))
 
 
-def evaluate(policy: Policy, params: PolicyParams, env: envs.UserNoise, key: jax.Array,
-             user: UserType, true_noise: jax.Array, episodes: int, sample: bool = True) -> dict:
+def evaluate(
+    policy: Policy, params: PolicyParams, env, key, user: UserType, true_noise, episodes: int, sample=True
+) -> dict:
     """Metrics of `rollout`'s episodes. Returns means of: success_rate and final_distance (m) at
     the last step, return (sum of rewards), action_magnitude (mean |a| per dimension of the
     intended actions), and teacher_mae (mean |user mode - teacher mode| along the user's own

@@ -31,8 +31,12 @@ STD_FLOOR = 1e-3  # far below any input that varies in training (docs/user_model
 
 def make_networks(obs_size: int, hidden=HIDDEN) -> sac_networks.SACNetworks:
     return sac_networks.make_sac_networks(
-        obs_size, 3, preprocess_observations_fn=running_statistics.normalize,
-        hidden_layer_sizes=tuple(hidden), activation=linen.relu)
+        obs_size,
+        3,
+        preprocess_observations_fn=running_statistics.normalize,
+        hidden_layer_sizes=tuple(hidden),
+        activation=linen.relu,
+    )
 
 
 @struct.dataclass
@@ -67,7 +71,9 @@ class Policy:
     def gaussian(self, params: PolicyParams, obs: jax.Array, z: jax.Array):
         """(loc, scale) of the pre-tanh Normal for observation (16,) and belief z (2,)."""
         norm = params.normalizer
-        norm = norm.replace(std=jnp.where(norm.std < self.std_floor, jnp.inf, norm.std))  # left out: (x - mean) / inf = 0
+        norm = norm.replace(
+            std=jnp.where(norm.std < self.std_floor, jnp.inf, norm.std)
+        )  # left out: (x - mean) / inf = 0
         logits = self.networks.policy_network.apply(norm, params.policy, jnp.concatenate([obs, z]))
         loc, raw = jnp.split(logits, 2, axis=-1)
         return loc, jax.nn.softplus(raw) + MIN_STD

@@ -63,8 +63,9 @@ class TrainState:
 
 
 def make_env(cfg: SACConfig) -> envs.UserNoise:
-    return envs.UserNoise(envs.make("FetchReach", robot=cfg.robot, episode_length=cfg.episode_length),
-                          z_range=cfg.z_range)
+    return envs.UserNoise(
+        envs.make("FetchReach", robot=cfg.robot, episode_length=cfg.episode_length), z_range=cfg.z_range
+    )
 
 
 def make_train(cfg: SACConfig):
@@ -73,12 +74,17 @@ def make_train(cfg: SACConfig):
     nets = make_networks(obs_size, cfg.hidden)
     dist = nets.parametric_action_distribution
     alpha_loss, critic_loss, actor_loss = sac_losses.make_losses(
-        nets, reward_scaling=cfg.reward_scaling, discounting=cfg.discount, action_size=3)
+        nets, reward_scaling=cfg.reward_scaling, discounting=cfg.discount, action_size=3
+    )
     opt = optax.adam(cfg.learning_rate)
     dummy = Transition(
-        observation=jnp.zeros(obs_size), action=jnp.zeros(3), reward=jnp.zeros(()),
-        discount=jnp.zeros(()), next_observation=jnp.zeros(obs_size),
-        extras={"state_extras": {"truncation": jnp.zeros(())}, "policy_extras": {}})
+        observation=jnp.zeros(obs_size),
+        action=jnp.zeros(3),
+        reward=jnp.zeros(()),
+        discount=jnp.zeros(()),
+        next_observation=jnp.zeros(obs_size),
+        extras={"state_extras": {"truncation": jnp.zeros(())}, "policy_extras": {}},
+    )
     buffer = replay_buffers.UniformSamplingQueue(cfg.replay_size, dummy, cfg.batch_size)
     v_reset, v_step = jax.vmap(env.reset), jax.vmap(env.step)
 
@@ -88,8 +94,16 @@ def make_train(cfg: SACConfig):
         q_params = nets.q_network.init(kq)
         log_alpha = jnp.zeros(())  # temperature 1.0
         normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.float32))
-        return TrainState(policy_params, q_params, q_params, log_alpha, opt.init(policy_params),
-                          opt.init(q_params), opt.init(log_alpha), normalizer)
+        return TrainState(
+            policy_params,
+            q_params,
+            q_params,
+            log_alpha,
+            opt.init(policy_params),
+            opt.init(q_params),
+            opt.init(log_alpha),
+            normalizer,
+        )
 
     def sgd_step(ts: TrainState, batch: Transition, key):
         ka, kc, kp = jax.random.split(key, 3)
@@ -97,16 +111,24 @@ def make_train(cfg: SACConfig):
         upd, alpha_opt = opt.update(g, ts.alpha_opt)
         log_alpha = optax.apply_updates(ts.log_alpha, upd)
         alpha = jnp.exp(log_alpha)
-        c_loss, g = jax.value_and_grad(critic_loss)(ts.q_params, ts.policy_params, ts.normalizer,
-                                                    ts.target_q_params, alpha, batch, kc)
+        c_loss, g = jax.value_and_grad(critic_loss)(
+            ts.q_params, ts.policy_params, ts.normalizer, ts.target_q_params, alpha, batch, kc
+        )
         upd, q_opt = opt.update(g, ts.q_opt)
         q_params = optax.apply_updates(ts.q_params, upd)
         p_loss, g = jax.value_and_grad(actor_loss)(ts.policy_params, ts.normalizer, q_params, alpha, batch, kp)
         upd, policy_opt = opt.update(g, ts.policy_opt)
         policy_params = optax.apply_updates(ts.policy_params, upd)
         target = jax.tree_util.tree_map(lambda t, q: (1 - cfg.tau) * t + cfg.tau * q, ts.target_q_params, q_params)
-        ts = ts.replace(policy_params=policy_params, q_params=q_params, target_q_params=target,
-                        log_alpha=log_alpha, policy_opt=policy_opt, q_opt=q_opt, alpha_opt=alpha_opt)
+        ts = ts.replace(
+            policy_params=policy_params,
+            q_params=q_params,
+            target_q_params=target,
+            log_alpha=log_alpha,
+            policy_opt=policy_opt,
+            q_opt=q_opt,
+            alpha_opt=alpha_opt,
+        )
         return ts, {"alpha_loss": a_loss, "critic_loss": c_loss, "actor_loss": p_loss, "alpha": alpha}
 
     def env_step(ts: TrainState, env_state, key, random: bool):
@@ -117,13 +139,19 @@ def make_train(cfg: SACConfig):
             logits = nets.policy_network.apply(ts.normalizer, ts.policy_params, env_state.obs)
             action = dist.sample(logits, ka)
         nxt = v_step(env_state, action)
-        tr = Transition(observation=env_state.obs, action=action, reward=nxt.reward,
-                        discount=jnp.ones(cfg.n_envs), next_observation=nxt.obs,
-                        extras={"state_extras": {"truncation": nxt.info["truncation"]}, "policy_extras": {}})
+        tr = Transition(
+            observation=env_state.obs,
+            action=action,
+            reward=nxt.reward,
+            discount=jnp.ones(cfg.n_envs),
+            next_observation=nxt.obs,
+            extras={"state_extras": {"truncation": nxt.info["truncation"]}, "policy_extras": {}},
+        )
         fresh = v_reset(jax.random.split(kr, cfg.n_envs))
         done = nxt.done.astype(bool)
         reset = jax.tree_util.tree_map(
-            lambda f, n: jnp.where(done.reshape(done.shape + (1,) * (n.ndim - 1)), f, n), fresh, nxt)
+            lambda f, n: jnp.where(done.reshape(done.shape + (1,) * (n.ndim - 1)), f, n), fresh, nxt
+        )
         ts = ts.replace(normalizer=running_statistics.update(ts.normalizer, env_state.obs))
         return ts, reset, tr, nxt
 

@@ -1,4 +1,4 @@
-"""Fused InfoNCE critic: a Pallas kernel for the critic's pair grid and its backward.
+"""The fused InfoNCE critic: a Pallas kernel for the critic's pair grid and its backward.
 
 The InfoNCE loss evaluates the critic f(x, a) (an MLP of L SiLU layers of width H) on every
 (candidate x_ij, action a_i) pair: row i of a batch of B has the positive x_i in column 0 and
@@ -18,15 +18,13 @@ dW_l = sum over pairs h_{l-1}^T dz_l need 2 x H^2 f32 accumulators (512 KiB at H
 an SM's shared memory and registers hold, so the kernel writes h_{l-1} and dz_l in the matmul
 dtype and an XLA matmul reduces them over the pairs.
 
-Measured on one H100 (benchmarks/critic_kernel.py, 400 cells, bf16): 0.645 ms per cell-step
-against XLA's 0.265 ms, so `xla` stays the default. What bounds it, by reasoning rather than a
-profile: each row is a 64 x H tile whose forward and backward state (three to four 64 x 256 tensors)
-does not fit the registers of one program, the weight blocks are re-read for every row, and the
-h/dz traffic for the weight gradients (~134 MB per cell-step) alone is ~0.045 ms.
+It is slower than XLA on the GPU (docs/performance.md has the measurements and what bounds it:
+each row's forward and backward state does not fit one program's registers, the weight blocks are
+re-read for every row, and the h/dz pair tensors go through HBM), so `xla` stays the default.
 
 Matmuls take the matmul dtype (float32: TF32 on the GPU; bfloat16) and accumulate in float32.
 Off the GPU the kernels run in Pallas interpret mode (tests, CPU runs): same numbers, slow.
-`Tuning(backend="mgpu")` swaps in the Mosaic GPU kernel of lift/critic_mgpu.py (GPU only).
+`Tuning(backend="mgpu")` swaps in the Mosaic GPU kernel of lift/critic/mgpu.py (GPU only).
 """
 
 from __future__ import annotations
@@ -38,7 +36,8 @@ import jax
 import jax.numpy as jnp
 from jax.experimental import pallas as pl
 
-from liftjax.lift import critic_mgpu, networks
+from liftjax.lift import networks
+from liftjax.lift.critic import mgpu
 
 try:  # the Triton backend's compiler options (GPU builds)
     from jax.experimental.pallas import triton as plgpu
@@ -49,14 +48,13 @@ except ImportError:  # pragma: no cover
 @dataclasses.dataclass(frozen=True)
 class Tuning:
     """backend: "triton" (this module's kernels: any power-of-two width, float32 or bfloat16,
-    interpret mode off the GPU) or "mgpu" (lift/critic_mgpu.py: bfloat16, the 3 x 256 critic, at
+    interpret mode off the GPU) or "mgpu" (lift/critic/mgpu.py: bfloat16, the 3 x 256 critic, at
     most 63 negatives, an H100-class GPU only). rows: batch rows per program (looped on chip).
     Triton only: block, the column block of the hidden layers (the unit of every on-chip matmul);
     warps per program. Mosaic GPU only: chunk, the K-chunk of the streamed weights; slots of the
-    weight ring; warpgroups per program sharing the ring (2 is the faster on an H100: critic_mgpu);
+    weight ring; warpgroups per program sharing the ring (2 is the faster on an H100: docs/performance.md);
     store_h0=False: XLA recomputes h0 = silu(z0) from the first layer's vectors for dW1 instead of the
-    kernel storing it (one TMA store fewer a row; on an H200 at 400 cells 0.165 ms per cell-step
-    against 0.156 with the store: critic_kernel_v7-h0xla-gpu.json)."""
+    kernel storing it (one TMA store fewer a row; slower on an H200: docs/performance.md)."""
 
     rows: int = 8
     block: int = 64
@@ -70,8 +68,8 @@ class Tuning:
 
 def padded_candidates(n_negatives: int, backend: str = "triton") -> int:
     """JP: 1 + N rounded up to a power of two, at least 16 (the GPU's smallest matmul tile); the
-    Mosaic GPU kernel's tile is always critic_mgpu.JP."""
-    return critic_mgpu.JP if backend == "mgpu" else max(16, pl.next_power_of_2(n_negatives + 1))
+    Mosaic GPU kernel's tile is always mgpu.JP."""
+    return mgpu.JP if backend == "mgpu" else max(16, pl.next_power_of_2(n_negatives + 1))
 
 
 def check_shapes(hidden) -> None:
@@ -79,8 +77,7 @@ def check_shapes(hidden) -> None:
     hidden = tuple(hidden)
     h = hidden[0]
     if len(set(hidden)) != 1 or h < 16 or h & (h - 1):
-        raise ValueError(f"critic_kernel fused needs hidden layers of one power-of-two width >= 16, "
-                         f"got {list(hidden)}")
+        raise ValueError(f"critic_kernel fused needs hidden layers of one power-of-two width >= 16, got {list(hidden)}")
 
 
 def _silu(z):
@@ -100,8 +97,11 @@ def _row_forward(r, hxp_ref, ha_ref, hxn_ref, w_refs, b_refs, wout_ref, *, jp, n
         hd = [hc.astype(dtype) for hc in h]
         if store is not None:
             store(layer, hd)
-        z = [sum(jnp.dot(hd[k], w[cols[k], cols[c]], preferred_element_type=jnp.float32)
-                 for k in range(nb)) + b[cols[c]][None, :] for c in range(nb)]
+        z = [
+            sum(jnp.dot(hd[k], w[cols[k], cols[c]], preferred_element_type=jnp.float32) for k in range(nb))
+            + b[cols[c]][None, :]
+            for c in range(nb)
+        ]
         act = [_silu(zc) for zc in z]
         h = [a[0] for a in act]
         slopes.append([a[1].astype(dtype) for a in act])
@@ -112,16 +112,25 @@ def _row_forward(r, hxp_ref, ha_ref, hxn_ref, w_refs, b_refs, wout_ref, *, jp, n
 def _first_layer(r, hxp_ref, ha_ref, hxn_ref, *, jp, nb, hb):
     """z0 blocks (JP, hb) of row r: candidate 0 is the positive, the others the negatives."""
     first = jax.lax.broadcasted_iota(jnp.int32, (jp, 1), 0) == 0
-    return [jnp.where(first, hxp_ref[pl.ds(r, 1), pl.ds(c * hb, hb)], hxn_ref[:, pl.ds(c * hb, hb)])
-            + ha_ref[pl.ds(r, 1), pl.ds(c * hb, hb)] for c in range(nb)]
+    return [
+        jnp.where(first, hxp_ref[pl.ds(r, 1), pl.ds(c * hb, hb)], hxn_ref[:, pl.ds(c * hb, hb)])
+        + ha_ref[pl.ds(r, 1), pl.ds(c * hb, hb)]
+        for c in range(nb)
+    ]
 
 
 def _forward_kernel(hxp_ref, ha_ref, hxn_ref, *refs, n_layers, jp, nb, hb, rows, dtype):
-    w_refs, b_refs, wout_ref, logits_ref = refs[:n_layers - 1], refs[n_layers - 1:2 * n_layers - 2], refs[-2], refs[-1]
+    w_refs, b_refs, wout_ref, logits_ref = (
+        refs[: n_layers - 1],
+        refs[n_layers - 1 : 2 * n_layers - 2],
+        refs[-2],
+        refs[-1],
+    )
 
     def body(r, carry):
-        _, _, logits = _row_forward(r, hxp_ref, ha_ref, hxn_ref, w_refs, b_refs, wout_ref,
-                                    jp=jp, nb=nb, hb=hb, dtype=dtype)
+        _, _, logits = _row_forward(
+            r, hxp_ref, ha_ref, hxn_ref, w_refs, b_refs, wout_ref, jp=jp, nb=nb, hb=hb, dtype=dtype
+        )
         logits_ref[pl.ds(r, 1), :] = logits[None, :]
         return carry
 
@@ -130,10 +139,10 @@ def _forward_kernel(hxp_ref, ha_ref, hxn_ref, *refs, n_layers, jp, nb, hb, rows,
 
 def _grad_kernel(hxp_ref, ha_ref, hxn_ref, *refs, n_layers, n_valid, jp, nb, hb, rows, dtype):
     n_w = n_layers - 1
-    w_refs, b_refs, wout_ref = refs[:n_w], refs[n_w:2 * n_w], refs[2 * n_w]
-    out = refs[2 * n_w + 1:]
+    w_refs, b_refs, wout_ref = refs[:n_w], refs[n_w : 2 * n_w], refs[2 * n_w]
+    out = refs[2 * n_w + 1 :]
     loss_ref, dha_ref, dhxp_ref, dhxn_ref, dwout_ref = out[:5]
-    db_refs, store_refs = out[5:5 + n_w], out[5 + n_w:]  # store: (h_{l-1}, dz_l) per layer l >= 1
+    db_refs, store_refs = out[5 : 5 + n_w], out[5 + n_w :]  # store: (h_{l-1}, dz_l) per layer l >= 1
     cols = [pl.ds(c * hb, hb) for c in range(nb)]
     j = jax.lax.broadcasted_iota(jnp.int32, (jp, 1), 0)
     first, valid = j == 0, j < n_valid
@@ -148,8 +157,9 @@ def _grad_kernel(hxp_ref, ha_ref, hxn_ref, *refs, n_layers, n_valid, jp, nb, hb,
             for c in range(nb):
                 store_refs[2 * (layer - 1)][rows_out, cols[c]] = hd[c]
 
-        h, slopes, o = _row_forward(r, hxp_ref, ha_ref, hxn_ref, w_refs, b_refs, wout_ref,
-                                    jp=jp, nb=nb, hb=hb, dtype=dtype, store=store)
+        h, slopes, o = _row_forward(
+            r, hxp_ref, ha_ref, hxn_ref, w_refs, b_refs, wout_ref, jp=jp, nb=nb, hb=hb, dtype=dtype, store=store
+        )
         o = jnp.where(valid[:, 0], o, -jnp.inf)
         m = jnp.max(o)
         e = jnp.exp(o - m)
@@ -169,8 +179,11 @@ def _grad_kernel(hxp_ref, ha_ref, hxn_ref, *refs, n_layers, n_valid, jp, nb, hb,
                 below = slopes[layer - 2]
             else:  # silu'(z0) recomputed from the first layer's two loaded vectors
                 below = [_silu(zc)[1] for zc in _first_layer(r, hxp_ref, ha_ref, hxn_ref, jp=jp, nb=nb, hb=hb)]
-            dz = [sum(jnp.dot(dzd[c], w[cols[k], cols[c]].T, preferred_element_type=jnp.float32)
-                      for c in range(nb)) * below[k] for k in range(nb)]
+            dz = [
+                sum(jnp.dot(dzd[c], w[cols[k], cols[c]].T, preferred_element_type=jnp.float32) for c in range(nb))
+                * below[k]
+                for k in range(nb)
+            ]
         for c in range(nb):
             dha_ref[pl.ds(r, 1), cols[c]] = jnp.sum(dz[c], axis=0)[None, :]
             dhxp_ref[pl.ds(r, 1), cols[c]] = jnp.sum(jnp.where(first, dz[c], 0.0), axis=0)[None, :]
@@ -194,14 +207,26 @@ def _call(kernel_fn, inputs, outputs, n_layers, jp, tuning: Tuning, dtype, **kw)
     hb = min(tuning.block, h)
     out_shape, out_specs = outputs(rows)
     full2, full1 = pl.BlockSpec((h, h), lambda g: (0, 0)), pl.BlockSpec((h,), lambda g: (0,))
-    in_specs = ([pl.BlockSpec((rows, h), lambda g: (g, 0))] * 2 + [pl.BlockSpec((jp, h), lambda g: (0, 0))]
-                + [full2] * (n_layers - 1) + [full1] * (n_layers - 1) + [full1])
+    in_specs = (
+        [pl.BlockSpec((rows, h), lambda g: (g, 0))] * 2
+        + [pl.BlockSpec((jp, h), lambda g: (0, 0))]
+        + [full2] * (n_layers - 1)
+        + [full1] * (n_layers - 1)
+        + [full1]
+    )
     interpret = jax.default_backend() != "gpu"
     params = None if interpret or plgpu is None else plgpu.CompilerParams(num_warps=tuning.warps, num_stages=1)
     kernel = functools.partial(kernel_fn, n_layers=n_layers, jp=jp, nb=h // hb, hb=hb, rows=rows, dtype=dtype, **kw)
-    return pl.pallas_call(kernel, grid=(batch // rows,), in_specs=in_specs, out_shape=out_shape,
-                          out_specs=out_specs, interpret=interpret, compiler_params=params,
-                          name=kernel_fn.__name__.strip("_"))(*inputs)
+    return pl.pallas_call(
+        kernel,
+        grid=(batch // rows,),
+        in_specs=in_specs,
+        out_shape=out_shape,
+        out_specs=out_specs,
+        interpret=interpret,
+        compiler_params=params,
+        name=kernel_fn.__name__.strip("_"),
+    )(*inputs)
 
 
 def prepare(params: dict, hidden, x_pos, a, x_neg, dtype, backend: str = "triton"):
@@ -223,14 +248,16 @@ def critic_pair_logits(params: dict, hidden, x_pos, a, x_neg, dtype=jnp.float32,
     """Logits (B, 1 + N) as networks.critic_pair_logits, from the forward kernel."""
     check_shapes(hidden)
     hxp, ha, hxn, ws, bs, wout, bout = prepare(params, hidden, x_pos, a, x_neg, jnp.dtype(dtype))
-    return _logits(len(hidden), jnp.dtype(dtype), tuning, hxp, ha, hxn, ws, bs, wout)[:, :x_neg.shape[0] + 1] + bout
+    return _logits(len(hidden), jnp.dtype(dtype), tuning, hxp, ha, hxn, ws, bs, wout)[:, : x_neg.shape[0] + 1] + bout
 
 
 def _logits(n_layers, dtype, tuning, hxp, ha, hxn, ws, bs, wout):
     """(B, JP) logits without the output bias, from the forward kernel."""
     batch, jp = hxp.shape[0], hxn.shape[0]
-    outputs = lambda rows: (jax.ShapeDtypeStruct((batch, jp), jnp.float32),  # noqa: E731
-                            pl.BlockSpec((rows, jp), lambda g: (g, 0)))
+    outputs = lambda rows: (  # noqa: E731
+        jax.ShapeDtypeStruct((batch, jp), jnp.float32),
+        pl.BlockSpec((rows, jp), lambda g: (g, 0)),
+    )
     return _call(_forward_kernel, (hxp, ha, hxn, *ws, *bs, wout), outputs, n_layers, jp, tuning, dtype)
 
 
@@ -239,7 +266,7 @@ def infonce(params: dict, hidden, x_pos, a, x_neg, dtype=jnp.float32, tuning: Tu
     check_shapes(hidden)
     dtype = jnp.dtype(dtype)
     if tuning.backend == "mgpu":
-        critic_mgpu.check(hidden, x_neg.shape[0], dtype)
+        mgpu.check(hidden, x_neg.shape[0], dtype)
     hxp, ha, hxn, ws, bs, wout, _ = prepare(params, hidden, x_pos, a, x_neg, dtype, tuning.backend)
     return _fused_loss((len(hidden), x_neg.shape[0] + 1, dtype.name, tuning), hxp, ha, hxn, ws, bs, wout)
 
@@ -247,13 +274,23 @@ def infonce(params: dict, hidden, x_pos, a, x_neg, dtype=jnp.float32, tuning: Tu
 def _grad_outputs(n_layers, batch, jp, h, dtype, rows):
     """The grad kernel's (out_shape, out_specs) for programs of `rows` rows."""
     programs = batch // rows
-    shapes = ([(batch,), (batch, h), (batch, h), (programs, jp, h), (programs, h)]
-              + [(programs, h)] * (n_layers - 1) + [(batch * jp, h)] * (2 * (n_layers - 1)))
+    shapes = (
+        [(batch,), (batch, h), (batch, h), (programs, jp, h), (programs, h)]
+        + [(programs, h)] * (n_layers - 1)
+        + [(batch * jp, h)] * (2 * (n_layers - 1))
+    )
     dtypes = [jnp.float32] * (5 + n_layers - 1) + [dtype] * (2 * (n_layers - 1))
-    specs = ([pl.BlockSpec((rows,), lambda g: (g,)), pl.BlockSpec((rows, h), lambda g: (g, 0)),
-              pl.BlockSpec((rows, h), lambda g: (g, 0)), pl.BlockSpec((None, jp, h), lambda g: (g, 0, 0)),
-              pl.BlockSpec((None, h), lambda g: (g, 0))] + [pl.BlockSpec((None, h), lambda g: (g, 0))] * (n_layers - 1)
-             + [pl.BlockSpec((rows * jp, h), lambda g: (g, 0))] * (2 * (n_layers - 1)))
+    specs = (
+        [
+            pl.BlockSpec((rows,), lambda g: (g,)),
+            pl.BlockSpec((rows, h), lambda g: (g, 0)),
+            pl.BlockSpec((rows, h), lambda g: (g, 0)),
+            pl.BlockSpec((None, jp, h), lambda g: (g, 0, 0)),
+            pl.BlockSpec((None, h), lambda g: (g, 0)),
+        ]
+        + [pl.BlockSpec((None, h), lambda g: (g, 0))] * (n_layers - 1)
+        + [pl.BlockSpec((rows * jp, h), lambda g: (g, 0))] * (2 * (n_layers - 1))
+    )
     return [jax.ShapeDtypeStruct(s, d) for s, d in zip(shapes, dtypes)], specs
 
 
@@ -269,25 +306,36 @@ def _mgpu_grads(n_valid, tuning, hxp, ha, hxn, ws, bs, wout):
 
 
 def mgpu_pairs(n_valid, tuning: Tuning, hxp, ha, hxn, w_all, vecs):
-    """critic_mgpu.pair_grads with the tuning's rows, chunk, slots, warpgroups and store_h0."""
-    return critic_mgpu.pair_grads(hxp, ha, hxn, w_all, vecs, n_valid, rows=tuning.rows, kc=tuning.chunk,
-                                  slots=tuning.slots, wgs=tuning.warpgroups, store_h0=tuning.store_h0)
+    """mgpu.pair_grads with the tuning's rows, chunk, slots, warpgroups and store_h0."""
+    return mgpu.pair_grads(
+        hxp,
+        ha,
+        hxn,
+        w_all,
+        vecs,
+        n_valid,
+        rows=tuning.rows,
+        kc=tuning.chunk,
+        slots=tuning.slots,
+        wgs=tuning.warpgroups,
+        store_h0=tuning.store_h0,
+    )
 
 
 def mgpu_weights(ws, bs, wout):
     """The Mosaic GPU kernel's weights: w_all (4, H, H) = [W1, W2, W2^T, W1^T] (bfloat16:
-    critic_mgpu.check) and vecs (3, H) f32 = [b1, b2, wout]."""
+    mgpu.check) and vecs (3, H) f32 = [b1, b2, wout]."""
     return jnp.stack([ws[0], ws[1], ws[1].T, ws[0].T]), jnp.stack([bs[0], bs[1], wout])
 
 
 def mgpu_reduce(n_valid, pair, inputs=None):
-    """XLA's half of the Mosaic GPU path: from critic_mgpu.pair_grads' outputs (logits (B, JP) and
+    """XLA's half of the Mosaic GPU path: from mgpu.pair_grads' outputs (logits (B, JP) and
     the six (B * JP, H) bf16 pair tensors, h0 None if the kernel did not store it: then recomputed
     from `inputs` = the kernel's (hxp, ha, hxn)), the per-row losses (B,) and the gradients of their
     sum, as _fused_grads returns them."""
     logits, h0, h1, h2, dz1, dz2, dz0 = pair
     if h0 is None:
-        h0 = critic_mgpu.first_layer(*inputs)
+        h0 = mgpu.first_layer(*inputs)
     batch, jp = logits.shape
     o = logits[:, :n_valid]
     losses = jax.nn.logsumexp(o, axis=1) - o[:, 0]
@@ -296,9 +344,14 @@ def mgpu_reduce(n_valid, pair, inputs=None):
     dwout = jnp.einsum("bj,bjh->h", g, h2.reshape(*g.shape, -1), preferred_element_type=f32)
     dz0 = dz0.reshape(batch, jp, -1).astype(f32)
     positive = (jnp.arange(jp) == 0)[None, :, None]
-    grads = (dz0[:, 0], dz0.sum(1), jnp.where(positive, 0.0, dz0).sum(0),
-             (_pair_sum(h0, dz1, h0.dtype), _pair_sum(h1, dz2, h1.dtype)),
-             (dz1.astype(f32).sum(0), dz2.astype(f32).sum(0)), dwout)
+    grads = (
+        dz0[:, 0],
+        dz0.sum(1),
+        jnp.where(positive, 0.0, dz0).sum(0),
+        (_pair_sum(h0, dz1, h0.dtype), _pair_sum(h1, dz2, h1.dtype)),
+        (dz1.astype(f32).sum(0), dz2.astype(f32).sum(0)),
+        dwout,
+    )
     return losses, grads
 
 
@@ -311,11 +364,10 @@ def _fused_grads(static, hxp, ha, hxn, ws, bs, wout):
     batch, h = hxp.shape
     jp = hxn.shape[0]
     outputs = functools.partial(_grad_outputs, n_layers, batch, jp, h, dtype)
-    out = _call(_grad_kernel, (hxp, ha, hxn, *ws, *bs, wout), outputs, n_layers, jp, tuning, dtype,
-                n_valid=n_valid)
+    out = _call(_grad_kernel, (hxp, ha, hxn, *ws, *bs, wout), outputs, n_layers, jp, tuning, dtype, n_valid=n_valid)
     n_w = n_layers - 1
     losses, dha, dhxp, dhxn, dwout = out[:5]
-    dbs, stores = out[5:5 + n_w], out[5 + n_w:]
+    dbs, stores = out[5 : 5 + n_w], out[5 + n_w :]
     dws = tuple(_pair_sum(stores[2 * i], stores[2 * i + 1], ws[i].dtype) for i in range(n_w))
     grads = (dhxp, dha, dhxn.sum(0), dws, tuple(d.sum(0) for d in dbs), dwout.sum(0))
     return losses, grads

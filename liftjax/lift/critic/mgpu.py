@@ -1,6 +1,6 @@
 """The fused InfoNCE critic's forward+backward on Pallas Mosaic GPU (Hopper wgmma and TMA).
 
-The Mosaic GPU backend of lift/critic_kernel.py (`Tuning(backend="mgpu")`): bfloat16 matmuls
+The Mosaic GPU backend of the fused path (critic/fused.py, `Tuning(backend="mgpu")`): bfloat16 matmuls
 with float32 accumulation, the 3 x 256 critic, at most 63 negatives, an H100-class GPU.
 
 One program takes `rows` batch rows on `wgs` warpgroups (one row at a time each); each row is
@@ -13,24 +13,19 @@ under dh0's matmul) except between the first matmul and dh1's, when it holds sil
 The row's softmax goes through SMEM into a layout whose reductions stay within a warp, so the
 kernel has no cross-warp reductions (their shared scratch would race between warpgroups). To HBM
 go the logits and, in bfloat16, h0, h1, h2, dz1, dz2 and dz0 (B * JP, H); XLA reduces them
-(critic_kernel.mgpu_reduce). silu'(z1) waits for the backward in the side buffer, not in 64
+(fused.mgpu_reduce). silu'(z1) waits for the backward in the side buffer, not in 64
 registers a thread nor in HBM; hxn in bfloat16 rounds the first layer's negatives term once more.
 
-Off the GPU, `pair_grads(..., interpret=True)` runs the same kernel in Mosaic GPU's interpret mode
-(simulated SMEM, TMA, barriers and warpgroups, ~0.2 s a row, with its shared-memory race detector
-on): tests/test_critic_kernel.py checks it there against `reference`, and the whole mgpu path
-against XLA. The production path refuses to run it off the GPU (`require_gpu`).
+Off the GPU, `pair_grads(..., interpret=PARAMS)` runs the same kernel in Mosaic GPU's interpret
+mode (simulated SMEM, TMA, barriers and warpgroups, slow; PARAMS are interpret mode's parameters,
+e.g. its shared-memory race detector on): tests/test_critic_kernel.py checks it there against
+`reference`, and the whole mgpu path against XLA. The production path refuses to run it off the
+GPU (`require_gpu`).
 
 The row's maths go through its (JP, H) tile a (JP, PIECE) piece at a time, so few of their values
-are live beside the 128-register accumulator (ptxas: 164 bytes of spill stores, from 1176 when the
-maths took the whole tile).
-
-Measured on one H100 at 400 cells (critic_kernel_v9-gpu.json), per cell-step with wgs=2: 0.163 ms
-against XLA bf16's 0.265 ms (1.63x); the kernel alone 0.107 ms, 0.050 without its TMA stores
-(critic_knockouts_v9-gpu.json). docs/performance.md has every revision's timings, the knock-outs, the
-schedules tried and not merged, and what bounds the kernel: the pair tensors' round trip through
-HBM (the weight gradients' 512 KiB of float32 accumulators do not fit one SM), the SiLUs'
-arithmetic beside the 128-register accumulator, and the waits between the matmuls' chunks.
+are live beside the 128-register accumulator (ptxas spills far less than when the maths took the
+whole tile). docs/performance.md has its timings against XLA, the knock-outs, the schedules tried
+and not merged, and what bounds the kernel.
 """
 
 from __future__ import annotations
@@ -48,7 +43,8 @@ PIECE = 64  # columns of a row's tile that the kernel's maths take at a time
 
 
 def _sig(z):
-    """sigmoid(z) through tanh: one tanh.approx.f32 under approx_math, where 1 / (1 + exp(-z)) costs an IEEE division."""
+    """sigmoid(z) through tanh: one tanh.approx.f32 under approx_math, where 1 / (1 + exp(-z))
+    costs an IEEE division."""
     return 0.5 * jnp.tanh(0.5 * z) + 0.5
 
 
@@ -57,15 +53,19 @@ def _slope(z, s):
     return s * (1.0 + z * (1.0 - s))
 
 
-def _layout_ops(interpret: bool):
+def _layout_ops(interpret):
     """(load(ref, idx, layout), iota(shape, dim, layout)): plgpu's loads from SMEM and int32 iotas
     in a register layout. GPU interpret mode holds refs as plain arrays and registers without
     layouts, so there they are indexing and lax.broadcasted_iota."""
-    if interpret:
-        return (lambda ref, idx, layout: ref[idx],
-                lambda shape, dim, layout: lax.broadcasted_iota(jnp.int32, shape, dim))
-    return (lambda ref, idx, layout: plgpu.load(ref, idx, layout=layout),
-            lambda shape, dim, layout: plgpu.broadcasted_iota(jnp.int32, shape, dim, layout=layout))
+    if interpret is not None:
+        return (
+            lambda ref, idx, layout: ref[idx],
+            lambda shape, dim, layout: lax.broadcasted_iota(jnp.int32, shape, dim),
+        )
+    return (
+        lambda ref, idx, layout: plgpu.load(ref, idx, layout=layout),
+        lambda shape, dim, layout: plgpu.broadcasted_iota(jnp.int32, shape, dim, layout=layout),
+    )
 
 
 def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
@@ -73,16 +73,17 @@ def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
     (GMEM), then the scratch."""
     n_out = 7 if store_h0 else 6
     hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref = refs[:5]
-    logits_ref, *pair_refs = refs[5:5 + n_out]
+    logits_ref, *pair_refs = refs[5 : 5 + n_out]
     h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref = pair_refs if store_h0 else [None, *pair_refs]
-    ring, bufs, sides, rows_s, vec_s, rows_o, ring_bar, free_bar, init_bar, side_bar = refs[5 + n_out:]
+    ring, bufs, sides, rows_s, vec_s, rows_o, ring_bar, free_bar, init_bar, side_bar = refs[5 + n_out :]
     load_smem, iota = _layout_ops(interpret)
     n_chunk = H // kc
     steps = 4 * n_chunk  # chunk loads per row; slots divides it, so a step's slot is the same every row
     c = lax.axis_index("cells")
     hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref = (r.at[c] for r in (hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref))
     logits_ref, h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref = (
-        None if r is None else r.at[c] for r in (logits_ref, h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref))
+        None if r is None else r.at[c] for r in (logits_ref, h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref)
+    )
     w = lax.axis_index("wg") if wgs > 1 else 0  # this warpgroup takes rows w, w + wgs, ...
     buf, side, row_s = bufs.at[w], sides.at[w], rows_o.at[w]
     row0 = lax.axis_index("programs") * rows
@@ -123,6 +124,7 @@ def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
     def matmul(pass_idx, more_rows):
         """acc (JP, H) f32 = buf @ matrix pass_idx. Each slot is refilled `slots` steps ahead once every
         warpgroup's wgmma on it is done (warpgroup 0 issues the copies)."""
+
         def body(acc_ref):
             for k in range(n_chunk):
                 step = pass_idx * n_chunk + k
@@ -138,7 +140,9 @@ def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
                     if wgs > 1:
                         plgpu.barrier_wait(free_bar.at[slot])
                     load(step + slots)
+
             return acc_ref[...]
+
         return pl.run_scoped(body, plgpu.ACC((JP, H), jnp.float32))
 
     def stage(part, out_ref, row):
@@ -153,7 +157,7 @@ def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
             plgpu.copy_smem_to_gmem(buf, out_ref.at[pl.ds(row * JP, JP)])
 
     def cols(value, n):  # columns n of a (JP, H) value
-        return value[:, n * PIECE:(n + 1) * PIECE]
+        return value[:, n * PIECE : (n + 1) * PIECE]
 
     @pl.loop(0, rows // wgs)
     def _row(i):
@@ -163,6 +167,7 @@ def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
         def silu0(n):
             zin = z0(r, n)
             return zin * _sig(zin)
+
         stage(silu0, h0_ref, row)
         z1 = matmul(0, more)
 
@@ -171,6 +176,7 @@ def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
             s = _sig(z)
             side[:, piece(n)] = _slope(z, s).astype(jnp.bfloat16)  # silu'(z1) waits in `side` for the backward
             return z * s
+
         stage(layer1, h1_ref, row)
         z2 = matmul(1, more)
         o_parts = []
@@ -180,6 +186,7 @@ def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
             h2 = z * _sig(z)
             o_parts.append(jnp.sum(h2 * vec(vec_s, (2,), n), axis=1))
             return h2
+
         stage(layer2, h2_ref, row)
         o = jnp.where(cand(wg.reduce(1)) < n_valid, functools.reduce(jnp.add, o_parts), -jnp.inf)
         # the softmax over the row's candidates: through SMEM into a layout that spans them within each warp
@@ -189,17 +196,21 @@ def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
         m = jnp.max(oc)
         total = jnp.sum(jnp.exp(oc - m))
         plgpu.copy_smem_to_gmem(row_s, logits_ref.at[row])
-        g = lax.broadcast_in_dim(jnp.exp(o - m) / total - jnp.where(cand(wg.reduce(1)) == 0, 1.0, 0.0),
-                                 (JP, PIECE), [0])
+        g = lax.broadcast_in_dim(
+            jnp.exp(o - m) / total - jnp.where(cand(wg.reduce(1)) == 0, 1.0, 0.0), (JP, PIECE), [0]
+        )
 
         def grad2(n):
             z = cols(z2, n) + vec(vec_s, (1,), n)
             return g * vec(vec_s, (2,), n) * _slope(z, _sig(z))
+
         stage(grad2, dz2_ref, row)
         dh1 = matmul(2, more)
         slope1 = load_smem(side, (), wg)  # each thread reads the elements it wrote
         plgpu.commit_smem()  # every thread has read silu'(z1) before the copy below overwrites it
-        plgpu.copy_gmem_to_smem(hxn_ref, side, side_bar.at[w])  # hxn again, for dz0 and the next row; under dh0's matmul
+        plgpu.copy_gmem_to_smem(
+            hxn_ref, side, side_bar.at[w]
+        )  # hxn again, for dz0 and the next row; under dh0's matmul
         stage(lambda n: cols(dh1, n) * cols(slope1, n).astype(jnp.float32), dz1_ref, row)
         dh0 = matmul(3, more)
         plgpu.barrier_wait(side_bar.at[w])
@@ -207,42 +218,63 @@ def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
         def grad0(n):
             zin = z0(r, n)
             return cols(dh0, n) * _slope(zin, _sig(zin))
+
         stage(grad0, dz0_ref, row)
 
     if wgs > 1:
+
         @pl.when(w == 0)
         def _():  # each slot's last phase, which no refill waited for: every phase of free_bar is observed
             for slot in range(slots):
                 plgpu.barrier_wait(free_bar.at[slot])
+
     plgpu.wait_smem_to_gmem(0)
 
 
 def check(hidden, n_negatives: int, dtype) -> None:
     """What the kernel handles: bfloat16, the 3 x 256 critic, at most JP - 1 negatives."""
     if tuple(hidden) != (H, H, H) or n_negatives + 1 > JP or jnp.dtype(dtype) != jnp.bfloat16:
-        raise ValueError(f"the Mosaic GPU critic kernel needs hidden {[H] * 3}, at most {JP - 1} negatives and "
-                         f"bfloat16 matmuls; got hidden {list(hidden)}, {n_negatives} negatives, {jnp.dtype(dtype).name}")
+        raise ValueError(
+            f"the Mosaic GPU critic kernel needs hidden {[H] * 3}, at most {JP - 1} negatives and "
+            f"bfloat16 matmuls; got hidden {list(hidden)}, {n_negatives} negatives, {jnp.dtype(dtype).name}"
+        )
 
 
 def require_gpu() -> None:
     if jax.default_backend() != "gpu":
-        raise ValueError("the Mosaic GPU critic kernel (critic_kernel: mgpu) runs on a GPU only (its interpret mode, "
-                         "for tests, takes ~0.2 s a batch row): off the GPU use critic_kernel: fused (Triton, "
-                         "interpret mode) or xla")
+        raise ValueError(
+            "the Mosaic GPU critic kernel (critic_kernel: mgpu) runs on a GPU only (its interpret mode "
+            "is for tests, far too slow for a run): off the GPU use critic_kernel: fused (Triton, "
+            "interpret mode) or xla"
+        )
 
 
-def pair_grads(hxp, ha, hxn, w_all, vecs, n_valid: int, rows: int = 8, kc: int = 64, slots: int = 2,
-               wgs: int = 1, interpret: bool = False, store_h0: bool = True):
-    """hxp, ha (B, H) f32; hxn (JP, H) f32 (row 0 and padding zero; the kernel takes it in bfloat16); w_all (4, H, H) bf16 =
+def pair_grads(
+    hxp,
+    ha,
+    hxn,
+    w_all,
+    vecs,
+    n_valid: int,
+    rows: int = 8,
+    kc: int = 64,
+    slots: int = 2,
+    wgs: int = 1,
+    interpret=None,
+    store_h0: bool = True,
+):
+    """hxp, ha (B, H) f32; hxn (JP, H) f32 (row 0 and padding zero; the kernel takes it in
+    bfloat16); w_all (4, H, H) bf16 =
     [W1, W2, W2^T, W1^T]; vecs (3, H) f32 = [b1, b2, wout]. Returns the logits (B, JP) without
     the output bias (-inf past n_valid) and h0, h1, h2, dz1, dz2, dz0 as (B * JP, H) bf16, where
     dz_l is the row loss's gradient at layer l's pre-activation. vmap-able: a vmapped call is one
     kernel over all the cells. kc: K-chunk of the streamed weights; slots: ring slots; wgs:
-    warpgroups per program sharing the ring, one row each. interpret: run it in Mosaic GPU's
-    interpret mode on the CPU (simulated SMEM, TMA, barriers and warpgroups, with its race
-    detector: tests; ~0.2 s a row). store_h0=False: the kernel does not store h0 (one TMA store
-    fewer a row) and returns None in its place; `first_layer` recomputes it."""
-    if not interpret:
+    warpgroups per program sharing the ring, one row each. interpret: None compiles it for the
+    GPU; Mosaic GPU's interpret-mode parameters (tests/mgpu_interpret.py) run it in that mode on
+    the CPU (simulated SMEM, TMA, barriers and warpgroups; slow, for tests). store_h0=False: the
+    kernel does not store h0 (one TMA store fewer a row) and returns None in its place;
+    `first_layer` recomputes it."""
+    if interpret is None:
         require_gpu()
     args = (hxp, ha, hxn.astype(jnp.bfloat16), w_all, vecs)
     run = _cells(n_valid, rows, kc, slots, wgs, interpret, store_h0)
@@ -251,14 +283,15 @@ def pair_grads(hxp, ha, hxn, w_all, vecs, n_valid: int, rows: int = 8, kc: int =
 
 
 @functools.lru_cache(maxsize=None)
-def _cells(n_valid: int, rows: int, kc: int, slots: int, wgs: int, interpret: bool = False, store_h0: bool = True):
+def _cells(n_valid: int, rows: int, kc: int, slots: int, wgs: int, interpret=None, store_h0: bool = True):
     """pair_grads over a leading cells axis (its outputs without a None h0); under vmap the vmapped
     axis folds into it."""
 
     @jax.custom_batching.custom_vmap
     def run(*args):
-        return _call(*args, n_valid=n_valid, rows=rows, kc=kc, slots=slots, wgs=wgs, interpret=interpret,
-                     store_h0=store_h0)
+        return _call(
+            *args, n_valid=n_valid, rows=rows, kc=kc, slots=slots, wgs=wgs, interpret=interpret, store_h0=store_h0
+        )
 
     @run.def_vmap
     def _rule(axis_size, in_batched, *args):
@@ -288,26 +321,20 @@ def _call(hxp, ha, hxn, w_all, vecs, *, n_valid, rows, kc, slots, wgs, interpret
         plgpu.Barrier(num_barriers=3),  # one-off loads
         plgpu.Barrier(num_barriers=wgs),  # per warpgroup: hxn in its side buffer
     ]
-    body = functools.partial(_kernel, rows=rows, n_valid=n_valid, kc=kc, slots=slots, wgs=wgs, interpret=interpret,
-                             store_h0=store_h0)
+    body = functools.partial(
+        _kernel, rows=rows, n_valid=n_valid, kc=kc, slots=slots, wgs=wgs, interpret=interpret, store_h0=store_h0
+    )
     threads = dict(num_threads=wgs, thread_name="wg") if wgs > 1 else {}
-    return plgpu.kernel(body, out_type=out_shape, scratch_types=scratch, grid=(cells, batch // rows),
-                        grid_names=("cells", "programs"), compiler_params=plgpu.CompilerParams(approx_math=True),
-                        interpret=interpret_params() if interpret else None, **threads)(hxp, ha, hxn, w_all, vecs)
-
-
-def interpret_params():
-    """Mosaic GPU's interpret mode with its race detector on (jax keeps its parameters private)."""
-    from jax._src.pallas.mosaic_gpu.interpret.params import InterpretGPUParams
-
-    return InterpretGPUParams(detect_races=True)
-
-
-def races_found() -> bool:
-    """Whether the last interpreted kernel raced on shared memory (interpret mode's race detector)."""
-    from jax._src.pallas.mosaic_gpu.interpret import gpu_callbacks
-
-    return gpu_callbacks._races is not None and gpu_callbacks._races.races_found
+    return plgpu.kernel(
+        body,
+        out_type=out_shape,
+        scratch_types=scratch,
+        grid=(cells, batch // rows),
+        grid_names=("cells", "programs"),
+        compiler_params=plgpu.CompilerParams(approx_math=True),
+        interpret=interpret,
+        **threads,
+    )(hxp, ha, hxn, w_all, vecs)
 
 
 def _z0(hxp, ha, hxn):

@@ -1,0 +1,260 @@
+"""The sweep cell's schema: one flat namespace of keys with defaults, from the config dataclasses.
+
+A sweep cell is a dict of these keys. The keys are the fields made with `liftjax.keys.key` of
+SimUser and HParams (traced: arrays inside one compiled program, vmapped, with the cell's `seed`),
+of FinetuneConfig, PretrainConfig and LossConfig, and of EngineKeys below (what the engine reads
+itself: data, teacher, pre-training set); their defaults, help, bounds and choices are written
+once, on the fields. Every non-traced key is static: cells that differ in one run as separate
+programs. `resolve(values)` validates a dict of overrides (unknown keys get the nearest valid
+name suggested, wrong types are named) and returns the full cell; `loss_config`,
+`finetune_config` and `pretrain_config` build the dataclasses from a cell.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import re
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+
+from liftjax.errors import UserError
+from liftjax.keys import key, specs
+from liftjax.lift.finetune import FinetuneConfig, HParams, SimUser
+from liftjax.lift.losses import LossConfig
+from liftjax.lift.pretrain import PretrainConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class EngineKeys:
+    """The keys the sweep engine reads itself (never built: their schema only)."""
+
+    seed: int = key(0, "fine-tuning seed of the cell (rollouts, negatives, batches)", low=0, high=2**32 - 1)
+    data: str | None = key(None, "MyoArmbandDataset folder (null: the synthetic stand-in)", kind="path")
+    target: str | None = key(None, "target person, e.g. eval/Female0 (null: first eval person)", kind="path")
+    validation: list | None = key(None, "validation people (null: the last 3 other eval people)", kind="names")
+    teacher: str | None = key(None, "teacher checkpoint dir (null: the shipped one)", kind="path")
+    pretrain_seed: int = key(0, "seed of the augmentation and pre-training", low=0, high=2**32 - 1)
+    n_augment: int = key(1000, "augmentations per person in the pre-training set", low=0)
+    preset: str = key(
+        "liftjax",
+        "liftjax (the paper text's user model) or original (KilianFt/LIFT's values: "
+        "intents from the mode, 50-step episodes, ...); keys given beside it win",
+        choices=("liftjax", "original"),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Key:
+    default: Any
+    kind: Any  # float, int, bool, str, "path" (str or None), "names", "pair", "ints"
+    help: str
+    bounds: tuple = (None, None)  # inclusive (low, high); None: unbounded
+    choices: tuple | None = None
+
+
+def _kind(default, spec: dict):
+    if spec["kind"] is not None:
+        return spec["kind"]
+    if isinstance(default, tuple):
+        return "ints" if all(isinstance(v, int) for v in default) else "pair"
+    return type(default)
+
+
+def _keys(cls) -> dict[str, Key]:
+    out = {}
+    for f, spec in specs(cls):
+        names = spec["names"] or (spec["name"] or f.name,)
+        defaults = f.default if spec["names"] else (f.default,)
+        helps = spec["helps"] or (spec["help"],)
+        for name, default, text in zip(names, defaults, helps):
+            kind = _kind(default, spec)
+            out[name] = Key(
+                list(default) if isinstance(default, tuple) else default, kind, text, spec["bounds"], spec["choices"]
+            )
+    return out
+
+
+_ENGINE = _keys(EngineKeys)
+TRACED = ("seed", *_keys(SimUser), *_keys(HParams))
+# every key: the traced ones first, then the engine's, the sessions', pre-training's and the losses'
+KEYS: dict[str, Key] = {
+    "seed": _ENGINE["seed"],
+    **_keys(SimUser),
+    **_keys(HParams),
+    **{k: v for k, v in _ENGINE.items() if k != "seed"},
+    **_keys(FinetuneConfig),
+    **_keys(PretrainConfig),
+    **_keys(LossConfig),
+}
+
+
+# What `preset: original` sets: the original code's (KilianFt/LIFT) values where liftjax's defaults
+# differ (docs/sweeps.md, "The original's experiment").
+PRESETS = {
+    "liftjax": {},
+    "original": {
+        "sample_intent": False,  # rollout(sample_mean=True): the intent is tanh(loc)
+        "episode_length": 50,  # gym's FetchReach time limit
+        "pretrain_kl_weight": 0.1,  # its pretrain.beta_2; beta_1 = beta_3 = 1
+        "copy_teacher_entropy": "over_beta",  # entropy_beta / beta_2 outside the beta-weighted term
+        "alpha_apply_range": [0.0, 3.0],  # its alpha_apply_range
+        "schedule": "upsampled",  # combine_pt_ft_data
+    },
+}
+_FLOAT_TEXT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)$")  # 5e-1: a string to YAML 1.1, a number here
+
+
+def _check(key: str, value: Any) -> Any:
+    kind = KEYS[key].kind
+    bad = UserError(f"{key}: expected {_kind_name(kind)}, got {value!r}")
+    if kind is float and isinstance(value, str) and _FLOAT_TEXT.match(value.strip()):
+        value = float(value)
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise bad
+    elif kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad
+    elif kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad
+        value = float(value)
+        if not math.isfinite(value):
+            raise UserError(f"{key}: expected a finite number, got {value!r}")
+    elif kind is str:
+        if not isinstance(value, str):
+            raise bad
+    elif kind == "path":
+        if value is not None and not isinstance(value, str):
+            raise bad
+    elif kind == "names":
+        if value is not None and not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+            raise bad
+    elif kind in ("pair", "ints"):
+        ok_item = (
+            (lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0)
+            if kind == "ints"
+            else (lambda v: isinstance(v, (int, float)) and not isinstance(v, bool))
+        )
+        if not (
+            isinstance(value, (list, tuple))
+            and all(ok_item(v) for v in value)
+            and (kind == "ints" and len(value) > 0 or len(value) == 2)
+        ):
+            raise bad
+        value = [int(v) if kind == "ints" else float(v) for v in value]
+        if kind == "pair" and not all(math.isfinite(v) for v in value):
+            raise UserError(f"{key}: expected finite numbers, got {value!r}")
+    choices = KEYS[key].choices
+    if choices is not None and value not in choices:
+        raise UserError(f"{key}: {value!r} is not one of {', '.join(choices)}")
+    low, high = KEYS[key].bounds
+    if low is not None or high is not None:
+        if (low is not None and value < low) or (high is not None and value > high):
+            span = f"at least {low}" if high is None else f"between {low} and {high}"
+            raise UserError(f"{key}: {value!r} is out of range (must be {span})")
+    return value
+
+
+def _kind_name(kind) -> str:
+    return {
+        bool: "true or false",
+        int: "an integer",
+        float: "a number",
+        str: "a string",
+        "path": "a path or null",
+        "names": "a list of names or null",
+        "pair": "a list of two numbers",
+        "ints": "a list of positive integers",
+    }[kind]
+
+
+def unknown_key(key: str, known=None) -> UserError:
+    known = list(KEYS) if known is None else known
+    near = difflib.get_close_matches(key, known, n=1, cutoff=0.5)
+    hint = f"; did you mean {near[0]!r}?" if near else ""
+    return UserError(f"unknown parameter {key!r}{hint}")
+
+
+def resolve(values: dict) -> dict:
+    """The full cell: the keys' defaults, then the preset's values, then `values`."""
+    for name in values:
+        if name not in KEYS:
+            raise unknown_key(name)
+    preset = _check("preset", values.get("preset", KEYS["preset"].default))
+    cell = {k: v.default for k, v in KEYS.items()}
+    cell.update({k: _check(k, v) for k, v in PRESETS[preset].items()})
+    cell.update({k: _check(k, v) for k, v in values.items()})
+    return cell
+
+
+def _build(cls, cell: dict, **given):
+    """cls from the cell's keys of its `key` fields (lists as tuples), and `given`."""
+    values = {}
+    for f, spec in specs(cls):
+        if spec["names"]:
+            values[f.name] = tuple(cell[n] for n in spec["names"])
+        else:
+            v = cell[spec["name"] or f.name]
+            values[f.name] = tuple(v) if isinstance(v, list) else v
+    try:
+        return cls(**values, **given)
+    except ValueError as e:
+        raise UserError(str(e)) from e
+
+
+def loss_config(cell: dict) -> LossConfig:
+    return _build(LossConfig, cell)
+
+
+def pretrain_cell(cell: dict) -> dict:
+    """The cell as pre-training sees it. Pre-training is one model, not a grid of cells, and the
+    Mosaic GPU kernel fills the GPU only across many cells, so `critic_kernel: mgpu` pre-trains with
+    XLA (the faster there: docs/performance.md)."""
+    return {**cell, "critic_kernel": "xla"} if cell["critic_kernel"] == "mgpu" else cell
+
+
+def pretrain_config(cell: dict) -> PretrainConfig:
+    cell = pretrain_cell(cell)
+    return _build(PretrainConfig, cell, loss=loss_config(cell))
+
+
+def finetune_config(cell: dict) -> FinetuneConfig:
+    return _build(FinetuneConfig, cell, loss=loss_config(cell))
+
+
+def traced(cls, cells: list[dict], **given):
+    """cls (SimUser or HParams) with one float32 array per traced key, a leading axis over `cells`."""
+    values = {
+        f.name: jnp.asarray(np.array([c[spec["name"] or f.name] for c in cells], np.float32)) for f, spec in specs(cls)
+    }
+    return cls(**values, **given)
+
+
+def static_key(cell: dict) -> tuple:
+    """What must match for two cells to share a compiled program."""
+    return tuple((k, repr(cell[k])) for k in KEYS if k not in TRACED)
+
+
+PRETRAIN_KEYS = (
+    "data",
+    "target",
+    "validation",
+    "pretrain_seed",
+    "pretrain_epochs",
+    "pretrain_lr",
+    "pretrain_batch_size",
+    "n_augment",
+    "hidden",
+    "n_negatives",
+    "entropy_weight",
+    "matmul_dtype",
+    "critic_kernel",
+    "pretrain_mi_weight",
+    "pretrain_kl_weight",
+    "pretrain_sl_weight",
+)
