@@ -56,8 +56,7 @@ def run(args) -> dict:
     }
 
 
-def register(sub) -> None:
-    p = sub.add_parser("demo", help="roll out FetchReach with a reaching controller (no data needed)")
+def configure(p) -> None:
     p.add_argument("--robot", choices=sorted(envs.fetch_reach.ROBOTS), default="gripper")
     p.add_argument("--envs", type=int, default=256, help="parallel environments")
     p.add_argument("--episode-length", type=int, default=50)

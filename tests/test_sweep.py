@@ -83,8 +83,11 @@ def test_shipped_sweeps():
         ("parameters: {noise: {values: []}}", "noise: 'values' is empty"),
         ("parameters: {noise: {values: [fast]}}", "noise: expected a number, got 'fast'"),
         ("parameters: {n_sessions: {value: 2.5}}", "n_sessions: expected an integer"),
-        ("method: random\nparameters: {}", "only 'grid'"),
-        ("parameters: {noise: {distribution: uniform}}", "only grid 'values'"),
+        ("method: random\nparameters: {}", "needs run_cap"),
+        ("method: bayes\nparameters: {}", "method 'bayes'.*use method: random with run_cap"),
+        ("parameters: {noise: {distribution: uniform}}", "distributions need method: random"),
+        ("parameters: {mi: {parameters: {beta_1: {value: 1}}}}", "'mi.beta_1': the original's fine-tuning InfoNCE"),
+        ("parameters: {use_wandb: {value: true}}", "'use_wandb': logging is a flag here"),
         ("parameters: [1, 2", "not valid YAML"),
     ],
 )
@@ -408,3 +411,72 @@ def test_a_traced_hyperparameter_is_its_field():
     hp = schema.traced(Extended, cells)
     doubled = jax.vmap(lambda h: 2 * h.gamma + h.beta, in_axes=(batch_axes(0, None)[2],))(hp)
     assert doubled.tolist() == pytest.approx([1.1, 3.2])
+
+
+def test_the_originals_file_kinds_run_or_are_refused_with_every_reason():
+    """The shapes of the original's six files: its iterative and one-session scripts run (train_mi.py:
+    one session), and a Bayesian pre-training search is refused in one message naming each reason,
+    each hint naming a key that means the same or none."""
+    iterative = "program: scripts/train_mi_iter.py\nparameters: {mi: {parameters: {num_sessions: {value: 3}}}}"
+    axes, notes = sweepfile.parse(iterative)
+    assert axes["n_sessions"] == [3] and "program: 'scripts/train_mi_iter.py'" in notes
+    one = "program: LIFT/scripts/train_mi.py\nparameters: {mi: {parameters: {only_copy_teacher: {value: true}}}}"
+    axes, notes = sweepfile.parse(one)
+    assert sweepfile.cells(axes)[0]["n_sessions"] == 1 and any("n_sessions = 1" in n for n in notes)
+    with pytest.raises(UserError, match="runs n_sessions = 1; the file asks mi.num_sessions: \\[5\\]"):
+        sweepfile.parse("program: train_mi.py\nparameters: {mi: {parameters: {num_sessions: {value: 5}}}}")
+    pretrain = """
+program: scripts/pretrain_mi.py
+method: bayes
+parameters:
+  pretrain: {parameters: {lr: {distribution: log_uniform_values, min: 0.00001, max: 0.001}}}
+  mi: {parameters: {beta_1: {value: 1.0}, beta_2: {values: [0.1, 0.5]}}}
+  encoder: {parameters: {hidden_size: {values: [64, 256]}, dropout: {min: 0.0, max: 0.4}}}
+"""
+    with pytest.raises(UserError) as e:
+        sweepfile.parse(pretrain, "pretrain_mi.yaml")
+    text = str(e.value)
+    assert text.startswith("pretrain_mi.yaml: 5 problems:")
+    for part in (
+        "method 'bayes'",
+        "'mi.beta_1'",
+        "'encoder.hidden_size': the layer sizes are one list here: hidden",
+        "'encoder.dropout'",
+        "pre-training-only script",
+    ):
+        assert part in text, part
+    assert "did you mean" not in text
+
+
+def test_random_search_draws_run_cap_cells_reproducibly_and_a_grid_run_cap_keeps_the_first():
+    text = """
+method: random
+run_cap: 6
+parameters:
+  beta: {distribution: log_uniform_values, min: 0.01, max: 1.0}
+  noise: {values: [0.0, 0.5, 1.0]}
+  seed: {distribution: int_uniform, min: 1, max: 9}
+  lam: {value: 0.25}
+"""
+    axes, _ = sweepfile.parse(text)
+    cells = sweepfile.cells(axes)
+    assert len(cells) == 6 and cells == sweepfile.cells(sweepfile.parse(text)[0])  # same draws again
+    assert all(0.01 <= c["beta"] <= 1.0 and c["noise"] in (0.0, 0.5, 1.0) and 1 <= c["seed"] <= 9 for c in cells)
+    assert {c["lam"] for c in cells} == {0.25} and len({c["beta"] for c in cells}) == 6
+    fixed = sweepfile.cells(sweepfile.apply_overrides(axes, ["noise=0.75"]))
+    assert [c["noise"] for c in fixed] == [0.75] * 6 and [c["beta"] for c in fixed] == [c["beta"] for c in cells]
+    with pytest.raises(UserError, match="beta \\(beta: -1.0 is out of range|beta: -1.0 is out of range"):
+        sweepfile.parse("method: random\nrun_cap: 2\nparameters: {beta: {values: [-1.0]}}")
+    grid, notes = sweepfile.parse("run_cap: 3\nparameters: {noise: {values: [0.0, 0.5]}, seed: {values: [1, 2]}}")
+    assert [(c["noise"], c["seed"]) for c in sweepfile.cells(grid)] == [(0.0, 1), (0.0, 2), (0.5, 1)]
+    assert any("first 3 of its 4 cells" in n for n in notes)
+
+
+def test_hints_name_a_key_that_means_the_same_or_none():
+    for name, hint in (("noize", "'noise'"), ("mi.beta2", "'mi.beta_2'"), ("alpha_aply_range", "'alpha_apply_range'")):
+        with pytest.raises(UserError, match=f"did you mean {hint}"):
+            sweepfile.canonical(name)
+    for name in ("nope", "mi.beta_7", "pretrain.beta_4", "encoder.noise"):
+        with pytest.raises(UserError) as e:
+            sweepfile.canonical(name)
+        assert "did you mean" not in str(e.value), name

@@ -7,8 +7,7 @@ import json
 from liftjax import emg
 
 
-def register(sub) -> None:
-    p = sub.add_parser("data", help="EMG datasets (Myo Armband Dataset or the synthetic stand-in)")
+def configure(p) -> None:
     dsub = p.add_subparsers(dest="data_command", metavar="ACTION", required=True)
     info = dsub.add_parser("info", help="people, windows per class and totals of a dataset")
     info.add_argument("--data", default=None, help="MyoArmbandDataset folder (default: the synthetic dataset)")

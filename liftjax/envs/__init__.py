@@ -1,5 +1,6 @@
 """Environments: `make("FetchReach", robot=..., episode_length=...)` and the user-noise wrapper."""
 
+from liftjax.envs import _mjx  # noqa: F401  (first: MJX imported quietly)
 from liftjax.envs.fetch_reach import FetchReach
 from liftjax.envs.user_noise import UserNoise, noise_std
 

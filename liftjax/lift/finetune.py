@@ -72,6 +72,7 @@ from liftjax.users.policy import Policy, PolicyParams, UserType
 # training loss above MAX_LOSS is orders of magnitude beyond a healthy run's.
 MAX_MAE = 1.0
 MAX_LOSS = 1e6
+PROGRESS_EVERY = 100  # gradient steps between calls of make_finetune's `progress`
 LOSS_KEYS = ("loss", "mi", "kl", "teacher_nll", "pt_loss", "pt_mi", "pt_kl", "sl")
 
 
@@ -189,7 +190,11 @@ def _drift(key, value, drift, bounds):
     return jnp.clip(value + offset + std * jax.random.normal(key), *bounds)
 
 
-def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
+def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], progress=None):
+    """`finetune` for `cfg` and the teacher (policy, its params). progress: None, or a host function
+    progress(round, step) that the compiled program calls every PROGRESS_EVERY gradient steps (once
+    per batch of cells, not per cell; a program with it is left out of JAX's persistent
+    compilation cache)."""
     policy, teacher_params = teacher
     policy = dataclasses.replace(policy, d_min=cfg.alpha_apply_range[0], d_max=cfg.alpha_apply_range[1])
     env = envs.make("FetchReach", robot=cfg.robot, episode_length=cfg.episode_length)
@@ -230,7 +235,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
         }
         return (flat(obs), flat(x), flat(intended)), stats
 
-    def train_session(key, params, buf_x, buf_obs, n_valid, n_train, n_steps, hp, pt_x, pt_y):
+    def train_session(key, params, buf_x, buf_obs, n_valid, n_train, n_steps, hp, pt_x, pt_y, round_index):
         """n_steps guarded Adam steps on a random n_train share of the first n_valid buffer rows
         (all three traced int32 scalars, so every session runs the same compiled loop)."""
         k_perm, k_steps = jax.random.split(key)
@@ -250,6 +255,9 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
             ok = {k: jnp.isfinite(v) for k, v in parts.items()}
             sums = {k: sums[k] + jnp.where(ok[k], parts[k], 0.0) for k in sums}
             counts = {k: counts[k] + ok[k] for k in counts}
+            if progress is not None:
+                report = lambda: jax.debug.callback(progress, round_index, i + 1)  # noqa: E731
+                jax.lax.cond((i + 1) % PROGRESS_EVERY == 0, report, lambda: None)
             return params, opt_state, diverged | ~finite, sums, counts
 
         zeros = {k: jnp.zeros(()) for k in LOSS_KEYS}
@@ -274,6 +282,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
             "n_steps": cfg.session_steps(pt_rows) + [0],
             "start": [s * cfg.samples_per_session if cfg.aggregate else 0 for s in range(cfg.n_sessions + 1)],
             "validation": [0] * cfg.n_sessions + [1],
+            "round": list(range(cfg.n_sessions + 1)),
         }
 
     def finetune(key, user: SimUser, hp: HParams, start: Start) -> dict:
@@ -292,7 +301,17 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
             buf_x = jax.lax.dynamic_update_slice(buf_x, x, (xs["start"], 0))
             buf_obs = jax.lax.dynamic_update_slice(buf_obs, obs, (xs["start"], 0))
             params, losses, div = train_session(
-                k_train, params, buf_x, buf_obs, xs["n_valid"], xs["n_train"], xs["n_steps"], hp, pt_x, pt_y
+                k_train,
+                params,
+                buf_x,
+                buf_obs,
+                xs["n_valid"],
+                xs["n_train"],
+                xs["n_steps"],
+                hp,
+                pt_x,
+                pt_y,
+                xs["round"],
             )
             diverged = diverged | div | (losses["loss"] > MAX_LOSS)
             losses = {k: jnp.where(xs["validation"] > 0, 0, v) for k, v in losses.items()}

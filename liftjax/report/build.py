@@ -71,6 +71,14 @@ def _tables(df: pd.DataFrame, noise_varies: bool, beta_varies: bool) -> list[tup
 REQUIRED = ("cell", "session", "method", "mae", "reward")
 
 
+def read_results(results_dir: str | Path) -> pd.DataFrame:
+    """A sweep directory's results.csv, its incomplete rows (a cut-off write) left out."""
+    csv = Path(results_dir) / "results.csv"
+    if not csv.is_file():
+        raise UserError(f"no results.csv in {results_dir}: not a liftjax sweep directory (or nothing finished yet)")
+    return _read_results(csv)[0]
+
+
 def _read_results(csv: Path) -> tuple[pd.DataFrame, int]:
     """(results, number of incomplete rows dropped); a file that is not a sweep's results.csv is
     refused by name, with what is wrong."""
@@ -136,6 +144,21 @@ def _paper_tables(df: pd.DataFrame, paper_path) -> list[tuple[str, str, pd.DataF
         ("Against the paper: rows", "Means over k per b; gain_ci95 over seeds.", numbers.paper_rows(df, cells)),
         ("Against the paper: mean absolute differences", "Over the cells compared.", numbers.paper_summary(cells)),
     ]
+
+
+def _slug(title: str) -> str:
+    """An ASCII file name for a table's title ("LIFT's gain by expertise α" -> lift_s_gain_by_expertise_alpha)."""
+    for greek, name in (("α", "alpha"), ("β", "beta"), ("λ", "lambda")):
+        title = title.replace(greek, name)
+    return "".join(c if c.isascii() and c.isalnum() else "_" for c in title.lower()).strip("_").replace("__", "_")
+
+
+def _shown(table: pd.DataFrame) -> pd.DataFrame:
+    """The table as the report prints it: 4 decimals, and "n=1" where an interval has one value."""
+    shown = table.round(4).astype(object)
+    for col in [c for c in table.columns if "ci95" in str(c)]:
+        shown[col] = [("n=1" if pd.isna(v) else v) for v in shown[col]]
+    return shown
 
 
 def build(
@@ -236,8 +259,13 @@ def build(
     md += ["## Validation means by method", "", summary.to_markdown(), ""]
     for title, text, files in sections:
         md += [f"## {title}", "", text, ""] + [f"![{f}]({f})" for f in files] + [""]
+    tables_dir = out / "tables"
+    tables_dir.mkdir(exist_ok=True)
     for title, text, table in tables:
-        md += [f"## {title}", "", text, "", table.round(4).to_markdown(), ""]
+        slug = _slug(title)
+        table.to_csv(tables_dir / f"{slug}.csv")
+        (tables_dir / f"{slug}.json").write_text(table.reset_index().to_json(orient="records", indent=1))
+        md += [f"## {title}", "", text, f"(`tables/{slug}.csv`, `.json`)", "", _shown(table).to_markdown(), ""]
     (out / "report.md").write_text("\n".join(md))
     body = [
         f"<h1>liftjax report: {html.escape(str(rdir))}</h1>",
@@ -250,7 +278,7 @@ def build(
             f'<img src="{f}" alt="{f}" style="max-width:100%">' for f in files
         ]
     for title, text, table in tables:
-        body += [f"<h2>{html.escape(title)}</h2>", f"<p>{html.escape(text)}</p>", table.round(4).to_html()]
+        body += [f"<h2>{html.escape(title)}</h2>", f"<p>{html.escape(text)}</p>", _shown(table).to_html()]
     (out / "report.html").write_text(
         "<!doctype html><html><head><meta charset='utf-8'><title>liftjax report"
         "</title></head><body>" + "\n".join(body) + "</body></html>\n"

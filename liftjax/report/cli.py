@@ -5,8 +5,7 @@ from __future__ import annotations
 from liftjax.report.build import build
 
 
-def register(sub) -> None:
-    p = sub.add_parser("report", help="figures, report.md and report.html from a sweep's results")
+def configure(p) -> None:
     p.add_argument("results", help="a `liftjax sweep` output directory (partial results work)")
     p.add_argument("--out", default=None, help="where to write (default: RESULTS/report)")
     p.add_argument("--user-model", default=None, help="JSON of `liftjax teacher eval --table --json`")

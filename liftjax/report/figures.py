@@ -22,11 +22,15 @@ def validation(df: pd.DataFrame) -> pd.DataFrame:
     return df[df["session"].astype(str) == "val"]
 
 
+FORMATS = (".png", ".svg", ".pdf")  # every figure is written in each
+
+
 def ci95(values: pd.Series) -> float:
-    """Half-width of the 95% t-interval of the mean (0 for a single value)."""
+    """Half-width of the 95% t-interval of the mean; NaN for a single value (no interval: shown as
+    "n=1")."""
     n = values.count()
     if n < 2:
-        return 0.0
+        return float("nan")
     return float(stats.t.ppf(0.975, n - 1) * values.std(ddof=1) / np.sqrt(n))
 
 
@@ -35,9 +39,26 @@ def summarise(df: pd.DataFrame, by: list[str], metric: str) -> pd.DataFrame:
     return pd.DataFrame({"mean": g.mean(), "ci95": g.apply(ci95), "n": g.count()}).reset_index()
 
 
+def save(fig, path) -> None:
+    """The figure as PNG (for the report's pages) and as SVG and PDF beside it (for papers)."""
+    from pathlib import Path
+
+    for suffix in FORMATS:
+        fig.savefig(Path(path).with_suffix(suffix), dpi=150)
+    plt.close(fig)
+
+
+def _cell_text(mean: float, ci: float, n) -> str:
+    if not np.isfinite(ci):
+        return f"{mean:.3f}" + (f"\nn={int(n)}" if n is not None and np.isfinite(n) else "")
+    return f"{mean:.3f}\n±{ci:.3f}"
+
+
 def _heatmap(ax, table: pd.DataFrame, rows: str, cols: str, title: str, cbar: str, cmap: str, center=False):
+    """Means over rows x cols with each cell's interval, or its count where it has none."""
     piv = table.pivot(index=rows, columns=cols, values="mean").sort_index(ascending=False)
     ci = table.pivot(index=rows, columns=cols, values="ci95").reindex_like(piv)
+    count = table.pivot(index=rows, columns=cols, values="n").reindex_like(piv) if "n" in table else None
     vmax = np.nanmax(np.abs(piv.values)) if center else None
     im = ax.imshow(piv.values, cmap=cmap, aspect="auto", vmin=-vmax if center else None, vmax=vmax)
     ax.set_xticks(range(len(piv.columns)), [f"{c:g}" for c in piv.columns])
@@ -48,13 +69,14 @@ def _heatmap(ax, table: pd.DataFrame, rows: str, cols: str, title: str, cbar: st
                 ax.text(
                     j,
                     i,
-                    f"{piv.values[i, j]:.3f}\n±{ci.values[i, j]:.3f}",
+                    _cell_text(piv.values[i, j], ci.values[i, j], None if count is None else count.values[i, j]),
                     ha="center",
                     va="center",
-                    fontsize=7,
+                    fontsize=9,
                     path_effects=[patheffects.withStroke(linewidth=2, foreground="white")],
                 )
-    ax.set_title(title, fontsize=10)
+    ax.set_title(title, fontsize=12)
+    ax.tick_params(labelsize=10)
     plt.colorbar(im, ax=ax, label=cbar, shrink=0.85)
 
 
@@ -62,7 +84,7 @@ def method_heatmaps(df: pd.DataFrame, metric: str, alpha: float, path) -> None:
     """Copy-the-teacher, LIFT and the improvement over noise b x slope k (Fig. 3/6/7)."""
     val = validation(df)[lambda v: v["alpha"] == alpha]
     name, unit = METRICS[metric]
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+    fig, axes = plt.subplots(1, 3, figsize=(18, 5.4))
     tables = {m: summarise(val[val["method"] == m], ["noise", "noise_slope"], metric) for m in ("copy_teacher", "lift")}
     for ax, m, title in zip(axes, ("copy_teacher", "lift"), ("copy-the-teacher", "LIFT")):
         _heatmap(
@@ -93,8 +115,7 @@ def method_heatmaps(df: pd.DataFrame, metric: str, alpha: float, path) -> None:
         ax.set_xlabel("noise slope k")
         ax.set_ylabel("noise bias b")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
 
 
 def sessions_plot(df: pd.DataFrame, path) -> None:
@@ -102,7 +123,7 @@ def sessions_plot(df: pd.DataFrame, path) -> None:
     d = df.copy()
     n_sess = int(pd.to_numeric(d["session"], errors="coerce").max()) + 1
     d["session_n"] = d["session"].map(lambda s: n_sess if str(s) == "val" else int(s))
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.4))
+    fig, axes = plt.subplots(1, 2, figsize=(14, 5.2))
     colors = plt.cm.plasma(np.linspace(0, 0.85, d["noise"].nunique()))
     for ax, metric in zip(axes, ("mae", "reward")):
         for color, (b, sub) in zip(colors, d.groupby("noise")):
@@ -124,16 +145,15 @@ def sessions_plot(df: pd.DataFrame, path) -> None:
         ax.set_xlabel("session (rollout before that session's training; val = after the last)")
         ax.set_ylabel(METRICS[metric][1])
         ax.set_title(f"{METRICS[metric][0]} over sessions (solid LIFT, dashed copy-the-teacher)", fontsize=10)
-    axes[1].legend(fontsize=7, ncol=2)
+    axes[1].legend(fontsize=9, ncol=2)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
 
 
 def beta_lambda_heatmap(df: pd.DataFrame, path) -> None:
     """Validation MAE over teacher weight beta x pre-training weight lambda (Fig. 2)."""
     val = validation(df)[lambda v: v["method"] == "lift"]
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = plt.subplots(figsize=(8.5, 6))
     _heatmap(
         ax,
         summarise(val, ["beta", "lam"], "mae"),
@@ -146,14 +166,13 @@ def beta_lambda_heatmap(df: pd.DataFrame, path) -> None:
     ax.set_xlabel("pre-training weight λ")
     ax.set_ylabel("teacher weight β")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
 
 
 def user_model_plots(rows: list[dict], path) -> None:
     """Reward, action magnitude and user-teacher MAE over believed b x k (Fig. 4/5)."""
     t = pd.DataFrame(rows)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+    fig, axes = plt.subplots(1, 3, figsize=(18, 5.4))
     for ax, (col, title, unit) in zip(
         axes,
         [
@@ -162,10 +181,9 @@ def user_model_plots(rows: list[dict], path) -> None:
             ("teacher_mae", "MAE of user vs teacher modes", "MAE (action units)"),
         ],
     ):
-        tab = t.rename(columns={col: "mean"}).assign(ci95=0.0)
+        tab = t.rename(columns={col: "mean"}).assign(ci95=float("nan"))  # means over episodes: no seeds
         _heatmap(ax, tab, "b", "k", title, unit, "viridis")
         ax.set_xlabel("believed noise slope k")
         ax.set_ylabel("believed noise bias b")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)

@@ -8,15 +8,13 @@ from pathlib import Path
 from liftjax.sweep import engine, sweepfile
 
 
-def register(sub) -> None:
-    p = sub.add_parser(
-        "sweep",
-        help="run a W&B-format grid sweep file, vmapped over cells",
-        description="Run every cell of a grid sweep file. Cells that share shapes run "
-        "as one compiled program, vmapped and sharded over local devices.",
+def configure(p) -> None:
+    p.description = (
+        "Run every cell of a sweep file. Cells that share shapes run as one compiled program, "
+        "vmapped and sharded over local devices."
     )
     p.add_argument("file", help="sweep YAML (W&B grid format)")
-    p.add_argument("overrides", nargs="*", metavar="key=value", help="fix a parameter to one value")
+    p.add_argument("overrides", nargs="*", default=[], metavar="key=value", help="fix a parameter to one value")
     p.add_argument("--out", default=None, help="output directory (default: runs/<file stem>)")
     p.add_argument("--chunk", type=int, default=None, help="cells per vmapped chunk (default: sized to memory)")
     p.add_argument("--serial", action="store_true", help="run cells one at a time through the same code")
@@ -25,6 +23,22 @@ def register(sub) -> None:
         metavar="DIR",
         default=None,
         help="another sweep's output dir whose cached pre-training to use when it matches",
+    )
+    p.add_argument(
+        "--log",
+        action="append",
+        default=[],
+        choices=("wandb", "tensorboard"),
+        help="log each cell as a run: wandb (offline unless logged in; WANDB_MODE respected) or tensorboard "
+        "(OUT/tensorboard); repeat for both",
+    )
+    p.add_argument("--wandb-project", default="liftjax", metavar="NAME", help="the W&B project (default: liftjax)")
+    p.add_argument(
+        "--progress",
+        choices=("chunks", "steps"),
+        default="chunks",
+        help="progress in cell-steps with an ETA, moved per chunk, or also every 100 gradient steps from inside "
+        "the compiled program (steps: such programs are not kept in the compilation cache)",
     )
     p.add_argument("--dry-run", action="store_true", help="print cells and programs; run nothing")
     p.add_argument("--json", action="store_true", help="with --dry-run: JSON output")
@@ -59,6 +73,15 @@ def _main(args) -> int:
     for n in notes:
         print(f"note: {n}")
     out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
-    info = engine.run(sweep, out, chunk=args.chunk, serial=args.serial, reuse_pretrained=args.reuse_pretrained)
+    info = engine.run(
+        sweep,
+        out,
+        chunk=args.chunk,
+        serial=args.serial,
+        reuse_pretrained=args.reuse_pretrained,
+        track=tuple(args.log),
+        project=args.wandb_project,
+        progress_mode=args.progress,
+    )
     print(f"{info['cells']} cells done in {info['timings']['total_s']:.1f} s -> {out}/results.csv")
     return 0

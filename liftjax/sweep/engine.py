@@ -30,7 +30,7 @@ from tqdm import tqdm
 from liftjax import checkpoints, compile_cache, determinism
 from liftjax.errors import UserError
 from liftjax.lift.finetune import batch_axes
-from liftjax.sweep import programs, schema
+from liftjax.sweep import programs, progress, schema, tracking
 
 BYTES_PER_FLOAT = 4
 
@@ -167,6 +167,15 @@ def _rows(sweep: Sweep, cell_ids: list[int], metrics: dict) -> list[dict]:
     return rows
 
 
+def _track(trackers, sweep: Sweep, ids: list[int], rows: list[dict], metric_names: list[str], log) -> None:
+    """Each of the chunk's cells, its rows in session order, to the trackers."""
+    names = [f"{n}_actual" if n in ("b", "alpha") else n for n in metric_names]
+    per_cell = len(rows) // len(ids)
+    for j, ci in enumerate(ids):
+        cell_rows = rows[j * per_cell : (j + 1) * per_cell]
+        trackers.log(ci, sweep.cells[ci], cell_rows[0]["method"], cell_rows, names, warn=log)
+
+
 def _write_results(out: Path, rows: list[dict]) -> None:
     df = pd.DataFrame(rows).sort_values(
         ["cell", "session"],
@@ -210,9 +219,14 @@ def run(
     serial: bool = False,
     log=None,
     reuse_pretrained: Path | None = None,
+    track: tuple[str, ...] = (),
+    project: str = "liftjax",
+    progress_mode: str = "chunks",
 ) -> dict:
     """Runs (or resumes) a sweep into `out`. Every program with chunks left is compiled in the
-    background from the start, while the pre-training and the earlier programs run."""
+    background from the start, while the pre-training and the earlier programs run. `track`:
+    "wandb" and/or "tensorboard", each cell logged as a run (liftjax/sweep/tracking.py; W&B
+    `project`). progress_mode: "chunks" or "steps" (liftjax/sweep/progress.py)."""
     out = Path(out)
     progs = sweep.programs()
     n_dev = jax.local_device_count()
@@ -220,15 +234,18 @@ def run(
     for p in progs:
         programs.validate(p.static)
     programs.validate_cells(sweep.cells)
+    trackers = tracking.Trackers(list(track), out, out.resolve().name, project) if track else None
     _claim(out, sweep)
     lock = _lock(out)
     try:
-        return _execute(sweep, out, progs, sizes, serial, log, reuse_pretrained)
+        return _execute(sweep, out, progs, sizes, serial, log, reuse_pretrained, trackers, progress_mode)
     finally:
         lock.close()
 
 
-def _execute(sweep: Sweep, out: Path, progs: list, sizes: dict, serial: bool, log, reuse_pretrained) -> dict:
+def _execute(
+    sweep: Sweep, out: Path, progs: list, sizes: dict, serial: bool, log, reuse_pretrained, trackers, progress_mode
+) -> dict:
     """run's work once the folder is claimed and locked, in named steps: place the cells on the
     devices, find the saved chunks, compile in the background, then each chunk (pre-training
     first where its program needs it), results.csv after each, run.json at the end."""
@@ -247,11 +264,17 @@ def _execute(sweep: Sweep, out: Path, progs: list, sizes: dict, serial: bool, lo
     timings = {"programs": list(prog_ts.values()), "started": time.time()}
     t_start = time.perf_counter()
     todo = [p for p in progs if any(saved[p.index, c] is None for c in range(len(chunks[p.index])))]
-    prepared, compiles = _start_compiles(todo, sizes, shardings, prog_ts)
+    round_steps = {p.index: p.round_steps() for p in progs}
+    per_cell = {p.index: sum(round_steps[p.index]) for p in progs}
+    bar = progress.Progress(
+        sum(len(p.cells) * per_cell[p.index] for p in progs),
+        sum(len(ids) * per_cell[p] for (p, c), m in saved.items() if m is not None for ids in [chunks[p][c]]),
+    )
+    on_steps = bar.steps if progress_mode == "steps" else None
+    prepared, compiles = _start_compiles(todo, sizes, shardings, prog_ts, on_steps)
     starts: dict[str, tuple] = {}  # pre-training hash -> (Start on the devices, meta)
     # rows by chunk, the saved ones from the start: results.csv never holds fewer cells than before
     rows = {key: _rows(sweep, chunks[key[0]][key[1]], m) for key, m in saved.items() if m is not None}
-    bar = tqdm(total=len(sweep.cells), unit="cell", desc="sweep", dynamic_ncols=True)
     for prog in progs:
         prog_t = prog_ts[prog.index]
         for c, ids in enumerate(chunks[prog.index]):
@@ -261,6 +284,7 @@ def _execute(sweep: Sweep, out: Path, progs: list, sizes: dict, serial: bool, lo
             else:
                 start = _pretrained(prog, out, log, reuse_pretrained, starts, shardings[-1], prog_t)
                 compiled = _compiled(prepared[prog.index], compiles[prog.index], prog_t)
+                bar.chunk_started(len(ids), round_steps[prog.index])
                 metrics = _run_chunk(
                     sweep,
                     prog,
@@ -276,10 +300,11 @@ def _execute(sweep: Sweep, out: Path, progs: list, sizes: dict, serial: bool, lo
                     len(chunks[prog.index]),
                     prog_t,
                 )
+                bar.chunk_done(len(ids), len(ids) * per_cell[prog.index])
             rows[prog.index, c] = _rows(sweep, ids, metrics)
             _write_results(out, [r for key in sorted(rows) for r in rows[key]])
-            bar.update(len(ids))
-            bar.set_postfix_str(f"{bar.n / max(time.perf_counter() - t_start, 1e-9) * 3600:,.0f} cells/h")
+            if trackers is not None:
+                _track(trackers, sweep, ids, rows[prog.index, c], list(metrics), log)
     bar.close()
     timings["total_s"] = time.perf_counter() - t_start
     info = _run_info(sweep, serial, timings)
@@ -299,12 +324,12 @@ def _chunk_path(out: Path, prog: int, chunk: int) -> Path:
     return out / "chunks" / f"p{prog}_c{chunk}"
 
 
-def _start_compiles(todo: list, sizes: dict, shardings, prog_ts: dict) -> tuple[dict, dict]:
+def _start_compiles(todo: list, sizes: dict, shardings, prog_ts: dict, on_steps=None) -> tuple[dict, dict]:
     """Each program's host-side preparation, then its compile in the background."""
     prepared, compiles = {}, {}
     for p in todo:
         t0 = time.perf_counter()
-        prepared[p.index] = programs.prepare(p)
+        prepared[p.index] = programs.prepare(p, on_steps)
         compiles[p.index] = _background(_compile, prepared[p.index], p.static, sizes[p.index], shardings)
         prog_ts[p.index]["prepare_s"] = time.perf_counter() - t0
     return prepared, compiles

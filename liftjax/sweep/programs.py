@@ -46,6 +46,10 @@ class Program:
     static: dict  # one representative cell (its static keys are the program's)
     method: str  # "lift", "copy_teacher" (the fine-tuning InfoNCE left out) or "both"
 
+    def round_steps(self) -> list[int]:
+        """Adam steps after each round's rollout: the sessions', then 0 for the validation."""
+        return schema.finetune_config(self.static).session_steps(pretrain_rows(self.static)) + [0]
+
     def describe(self, all_cells: list[dict]) -> dict:
         swept = {k for k in schema.TRACED if len({repr(all_cells[i][k]) for i in self.cells}) > 1}
         rows = pretrain_rows(self.static)
@@ -59,6 +63,7 @@ class Program:
             )
         return {
             "note": note,
+            "cell_steps": len(self.cells) * sum(steps),
             "program": self.index,
             "cells": len(self.cells),
             "vmapped_axes": sorted(swept),
@@ -154,14 +159,15 @@ def pretrain_rows(static: dict) -> int:
     return len(_training_data(static)[2].train_x)
 
 
-def prepare(prog: Program) -> Prepared:
-    """The host-side part of a program (no pre-training): data, teacher and the batched function."""
+def prepare(prog: Program, progress=None) -> Prepared:
+    """The host-side part of a program (no pre-training): data, teacher and the batched function;
+    `progress`: make_finetune's progress(round, step) host callback, or None."""
     static = prog.static
     data, split, ps = _training_data(static)
     teacher_params, teacher_meta = users.load(static["teacher"], robot=static["robot"])
     policy = users.Policy(users.make_networks(teacher_meta["obs_size"], teacher_meta["hidden"]))
     cfg = dataclasses.replace(schema.finetune_config(static), finetune_infonce=prog.method != "copy_teacher")
-    finetune = make_finetune(cfg, (policy, teacher_params))
+    finetune = make_finetune(cfg, (policy, teacher_params), progress)
     bank = emg.feature_bank(data.people[split.target], normalize=ps.normalizer)
     batched = jax.vmap(finetune, in_axes=batch_axes(0, None))
     params = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), schema.loss_config(static)))

@@ -174,8 +174,12 @@ def _kind_name(kind) -> str:
 
 
 def unknown_key(key: str, known=None) -> UserError:
+    """The error for an unknown key, with a hint where a known name is spelled almost the same (a
+    typo), except between numbered names (beta_1 is not beta_2: they differ in meaning)."""
     known = list(KEYS) if known is None else known
-    near = difflib.get_close_matches(key, known, n=1, cutoff=0.5)
+    near = difflib.get_close_matches(key, known, n=1, cutoff=0.8)
+    if near and near[0].rpartition("_")[0] == key.rpartition("_")[0] and key.rpartition("_")[2].isdigit():
+        near = []
     hint = f"; did you mean {near[0]!r}?" if near else ""
     return UserError(f"unknown parameter {key!r}{hint}")
 

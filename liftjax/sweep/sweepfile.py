@@ -1,4 +1,4 @@
-"""W&B-format sweep files (as the original LIFT used them) -> a grid over liftjax's config.
+"""W&B-format sweep files (as the original LIFT used them) -> the cells of a sweep.
 
     method: grid
     parameters:
@@ -7,9 +7,21 @@
         parameters:
           beta_2: {value: 0.5}
 
-Top-level `program:`, `metric:` (and W&B's name/project/entity/command/description) are read
-and ignored with a note. Parameter names are liftjax's own (see liftjax.schema.KEYS) or the
-original's, mapped by ALIASES.
+Parameter names are liftjax's own (liftjax.sweep.schema.KEYS) or the original's, mapped by
+ALIASES; the original's names that mean nothing here are refused with what they meant
+(NO_EQUIVALENT). Every problem of a file is reported at once, in one message.
+
+- `method: grid` (every combination, last axis fastest) or `random` (W&B's: each of `run_cap`
+  cells draws every parameter independently, from its `values` (with optional `probabilities`)
+  or its `distribution` with min/max (uniform, int_uniform, log_uniform_values, q_uniform,
+  normal, ...); the draws are seeded by the file's text, so a rerun resumes the same cells).
+  `bayes` is refused: it picks each run from the results of the runs before it.
+- `run_cap`: a grid runs its first run_cap cells; a random search draws run_cap cells.
+- `program:` names the original's script: train_mi.py runs one session (n_sessions 1),
+  train_mi_iter.py the iterative sessions; its pre-training-only scripts are refused (a liftjax
+  sweep pre-trains once, cached, and fine-tunes); another script is noted and ignored.
+- `metric:`, `early_terminate:` and W&B's name/project/entity/command/description are read and
+  ignored with a note (every cell runs to its end, and results.csv holds every metric).
 
 liftjax's one extension, `variants:`, runs the whole grid once per variant, each a mapping of
 fixed keys (a one-at-a-time ablation, which a grid cannot express):
@@ -23,9 +35,12 @@ A variant's keys may not be grid axes; a `key=value` override fixes that key in 
 
 from __future__ import annotations
 
+import hashlib
 import itertools
+import math
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from liftjax.errors import UserError
@@ -57,8 +72,56 @@ ALIASES = {
     "gradient_clip_val": "grad_clip",
     "teacher.max_eps_steps": "episode_length",
 }
-IGNORED = ("program", "metric", "name", "description", "project", "entity", "command")
+# The original's names with no liftjax key that means the same, and what to do instead.
+_LOGGING = "logging is a flag here: liftjax sweep FILE --log wandb (or tensorboard)"
+_FIXED_NETS = "liftjax's decoder and critic are SiLU MLPs without dropout; their sizes are `hidden`"
+NO_EQUIVALENT = {
+    "mi.beta_1": "the original's fine-tuning InfoNCE weight: liftjax weighs it 1 (LIFT) or 0 (copy_teacher)",
+    "mi.beta_3": "a label-likelihood weight the original's fine-tuning leaves out (pre-training's: pretrain.beta_3)",
+    "mi.ft_weight": "the original's fine-tuning loss weight: liftjax's is 1 (lam weighs the pre-training loss)",
+    "mi.sl_sd": "the label likelihood's std is fixed at 0.2 (liftjax.lift.losses.LABEL_SIGMA)",
+    "mi.random_pertube_prob": "liftjax's users do not perturb their actions at random",
+    "mi.action_noise": "liftjax's users add no action noise besides their (k, b) beliefs",
+    "mi.activation": _FIXED_NETS,
+    "encoder.activation": _FIXED_NETS,
+    "encoder.dropout": _FIXED_NETS,
+    "encoder.hidden_size": "the layer sizes are one list here: hidden (e.g. hidden: [256, 256, 256])",
+    "encoder.n_layers": "the layer sizes are one list here: hidden (e.g. hidden: [256, 256, 256])",
+    "encoder.noise": "the original's encoder config has no such field, so its runs kept b at its default (the file's "
+    "own FIXME says so); the user's believed bias is `noise`",
+    "encoder.noise_slope": "the original's encoder config has no such field, so its runs kept k at its default; the "
+    "user's believed slope is `noise_slope`",
+    "encoder.alpha": "the original's encoder config has no such field, so its runs kept alpha at its default; the "
+    "user's expertise is `alpha`",
+    "pretrain.window_increment": "the EMG windows are fixed: 200 samples, hop 50 (docs/data.md)",
+    "pretrain.augmentation_distribution": "the pre-training augmentation draws its weights uniformly (fixed)",
+    "pretrain.train_ratio": "the pre-training split is by person: validation people (`validation`)",
+    "pretrain.train_subset": "the pre-training set is the recordings and their augmentations (fixed)",
+    "pretrain.target_std": "only the original's behaviour-cloning trainer reads it; liftjax has none",
+    "use_wandb": _LOGGING,
+    "wandb_mode": _LOGGING + " (W&B's own WANDB_MODE is respected)",
+    "project_name": _LOGGING + " (--wandb-project NAME)",
+}
+IGNORED = ("program", "metric", "name", "description", "project", "entity", "command", "early_terminate")
+TOP_LEVEL = ("method", "parameters", "run_cap", "variants") + IGNORED
 VARIANTS = "variants"  # the axes' entry holding the variants (name -> fixed keys), when the file has them
+DRAWN = "drawn"  # the axes' entry holding a random search's drawn cells (a list of key -> value)
+# the original's scripts: what each runs (keys it fixes), or why liftjax cannot run it
+PROGRAMS = {"train_mi_iter.py": {}, "train_mi.py": {"n_sessions": 1}}
+PRETRAIN_PROGRAMS = ("pretrain.py", "pretrain_mi.py")
+DISTRIBUTIONS = (
+    "constant",
+    "categorical",
+    "uniform",
+    "int_uniform",
+    "q_uniform",
+    "log_uniform_values",
+    "q_log_uniform_values",
+    "log_uniform",
+    "normal",
+    "q_normal",
+    "log_normal",
+)
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
@@ -75,77 +138,232 @@ class _UniqueKeyLoader(yaml.SafeLoader):
 
 
 def canonical(name: str) -> str:
+    """liftjax's key for a name of a sweep file (its own or the original's), or UserError with a
+    hint that names a key meaning the same, or none."""
     if name in schema.KEYS:
         return name
     if name in ALIASES:
         return ALIASES[name]
+    if name in NO_EQUIVALENT:
+        raise UserError(f"unknown parameter {name!r}: {NO_EQUIVALENT[name]}")
     raise schema.unknown_key(name, list(schema.KEYS) + list(ALIASES))
 
 
-def _flatten(params: dict, prefix: str, out: dict) -> None:
+class _Problems(list):
+    """Every problem of one sweep file, reported together."""
+
+    def check(self, fn, *args):
+        try:
+            return fn(*args)
+        except UserError as e:
+            self.append(str(e))
+            return None
+
+    def raise_any(self, source: str) -> None:
+        if len(self) == 1:
+            raise UserError(f"{source}: {self[0]}")
+        if self:
+            raise UserError(f"{source}: {len(self)} problems:\n" + "\n".join(f"  - {p}" for p in self))
+
+
+def _flatten(params, prefix: str, out: dict, problems: _Problems) -> None:
+    """out[name] = its spec (a mapping with values / value / a distribution), names dotted."""
     if not isinstance(params, dict):
-        raise UserError(f"parameters{(' of ' + prefix.rstrip('.')) if prefix else ''}: expected a mapping")
+        problems.append(f"parameters{(' of ' + prefix.rstrip('.')) if prefix else ''}: expected a mapping")
+        return
     for name, spec in params.items():
         full = prefix + str(name)
         if not isinstance(spec, dict):
-            raise UserError(f"{full}: expected a mapping with 'values', 'value' or 'parameters'")
-        if "parameters" in spec:
-            _flatten(spec["parameters"], full + ".", out)
-        elif "values" in spec:
-            values = spec["values"]
-            if not isinstance(values, list):
-                raise UserError(f"{full}: 'values' must be a list")
-            if not values:
-                raise UserError(f"{full}: 'values' is empty")
-            _put(out, full, values)
-        elif "value" in spec:
-            _put(out, full, [spec["value"]])
+            problems.append(f"{full}: expected a mapping with 'values', 'value' or 'parameters'")
+        elif "parameters" in spec:
+            _flatten(spec["parameters"], full + ".", out, problems)
         else:
-            keys = ", ".join(spec) or "nothing"
-            raise UserError(f"{full}: only grid 'values' / 'value' are supported (got {keys})")
+            out[full] = spec
 
 
-def _put(out: dict, name: str, values: list) -> None:
-    key = canonical(name)
-    if key in out:
-        raise UserError(f"{name}: the parameter {key!r} is given twice (under two of its names)")
-    out[key] = values
+def _grid_values(full: str, spec: dict, problems: _Problems):
+    if "values" in spec:
+        values = spec["values"]
+        if not isinstance(values, list):
+            return problems.append(f"{full}: 'values' must be a list")
+        if not values:
+            return problems.append(f"{full}: 'values' is empty")
+        return values
+    if "value" in spec:
+        return [spec["value"]]
+    given = ", ".join(spec) or "nothing"
+    problems.append(f"{full}: a grid takes 'values' or 'value' (got {given}); distributions need method: random")
+
+
+def _checked(key: str, values: list, full: str, problems: _Problems) -> None:
+    """Each value's type and bounds, the problem named as the file names the parameter."""
+    for v in values:
+        try:
+            schema._check(key, v)
+        except UserError as e:
+            problems.append(f"{full} ({e})" if full != key else str(e))
 
 
 def parse(text: str, source: str = "sweep file") -> tuple[dict, list[str]]:
-    """(axes: canonical key -> list of values, notes)."""
+    """(axes: canonical key -> list of values, notes); UserError listing every problem."""
     try:
         doc = yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as e:
         raise UserError(f"{source}: not valid YAML ({e})") from e
     if not isinstance(doc, dict):
         raise UserError(f"{source}: expected a mapping at the top level")
-    notes = [f"{k}: read and ignored ({doc[k]!r})" for k in IGNORED if k in doc]
-    unknown = [k for k in doc if k not in IGNORED + ("method", "parameters", VARIANTS)]
-    if unknown:
-        raise UserError(
-            f"{source}: unknown top-level key {unknown[0]!r} (expected method, parameters, {', '.join(IGNORED)})"
+    problems = _Problems()
+    notes = [f"{k}: read and ignored ({doc[k]!r})" for k in IGNORED if k in doc and k != "program"]
+    for k in doc:
+        if k not in TOP_LEVEL:
+            problems.append(f"unknown top-level key {k!r} (expected {', '.join(TOP_LEVEL)})")
+    method = doc.get("method", "grid")
+    if method == "bayes":
+        problems.append(
+            "method 'bayes': W&B's Bayesian search picks each run from the results of the runs before it, "
+            "which cells computed together cannot; use method: random with run_cap (cells drawn at once) or grid"
         )
-    if doc.get("method", "grid") != "grid":
-        raise UserError(f"{source}: method {doc['method']!r} is not supported; only 'grid'")
+    elif method not in ("grid", "random"):
+        problems.append(f"method {method!r} is not supported (grid or random)")
+    run_cap = doc.get("run_cap")
+    if run_cap is not None and (isinstance(run_cap, bool) or not isinstance(run_cap, int) or run_cap < 1):
+        problems.append(f"run_cap: expected a positive integer, got {run_cap!r}")
+        run_cap = None
+    if method == "random" and run_cap is None and "run_cap" not in doc:
+        problems.append("method 'random' needs run_cap (how many cells to draw): W&B's agent draws forever")
+    specs: dict = {}
+    _flatten(doc.get("parameters") or {}, "", specs, problems)
+    keys = {}
+    for full in specs:
+        key = problems.check(canonical, full)
+        if key is None:
+            continue
+        if key in keys.values():
+            problems.append(f"{full}: the parameter {key!r} is given twice (under two of its names)")
+        keys[full] = key
+    fixed = _program(doc.get("program"), keys, specs, notes, problems)
     axes: dict = {}
-    _flatten(doc.get("parameters") or {}, "", axes)
+    if method == "random" and run_cap is not None:
+        axes[DRAWN] = _draw(specs, keys, run_cap, text, problems)
+    elif method == "grid":
+        for full, key in keys.items():
+            values = _grid_values(full, specs[full], problems)
+            if values is not None:
+                _checked(key, values, full, problems)
+                axes[key] = values
+    for key, value in fixed.items():
+        axes.setdefault(key, [value])
     if VARIANTS in doc:
-        axes[VARIANTS] = _variants(doc[VARIANTS], axes, source)
+        axes[VARIANTS] = problems.check(_variants, doc[VARIANTS], axes, source)
+    if method == "grid" and run_cap is not None:
+        n = math.prod(len(v) for k, v in axes.items() if k != VARIANTS) * len(axes.get(VARIANTS) or {"": 0})
+        if run_cap < n:
+            axes["run_cap"] = run_cap
+            notes.append(f"run_cap: the grid's first {run_cap} of its {n} cells")
+    problems.raise_any(source)
     return axes, notes
+
+
+def _program(program, keys: dict, specs: dict, notes: list, problems: _Problems) -> dict:
+    """The keys the original's script fixes (train_mi.py: one session), or a problem."""
+    if program is None:
+        return {}
+    name = Path(str(program)).name
+    if name in PRETRAIN_PROGRAMS:
+        problems.append(
+            f"program {program!r}: the original's pre-training-only script; a liftjax sweep pre-trains once "
+            "(cached, keys pretrain_*) and fine-tunes: sweep the pre-training keys in a fine-tuning file instead"
+        )
+        return {}
+    if name not in PROGRAMS:
+        notes.append(
+            f"program: {program!r} read and ignored (the original's scripts liftjax runs: {', '.join(PROGRAMS)})"
+        )
+        return {}
+    fixed = PROGRAMS[name]
+    for key, value in fixed.items():
+        given = [full for full, k in keys.items() if k == key]
+        values = specs[given[0]].get("values", [specs[given[0]].get("value")]) if given else [value]
+        if values != [value]:
+            problems.append(f"program {program!r} runs {key} = {value}; the file asks {given[0]}: {values}")
+    notes.append(f"program: {program!r}" + (f" ({', '.join(f'{k} = {v}' for k, v in fixed.items())})" if fixed else ""))
+    return fixed
+
+
+def _draw(specs: dict, keys: dict, n: int, text: str, problems: _Problems) -> list[dict]:
+    """n cells of a random search, each parameter drawn independently; seeded by the file's text."""
+    rng = np.random.default_rng(int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little"))
+    draws = {}
+    for full, key in keys.items():
+        draw = problems.check(_sampler, full, specs[full])
+        if draw is not None:
+            draws[key] = [draw(rng) for _ in range(n)]
+            _checked(key, draws[key], full, problems)
+    return [{k: v[i] for k, v in draws.items()} for i in range(n)]
+
+
+def _sampler(full: str, spec: dict):
+    """rng -> one value of the parameter, as W&B's random search draws it."""
+    if "value" in spec:
+        return lambda rng: spec["value"]
+    if "values" in spec:
+        values, probs = spec["values"], spec.get("probabilities")
+        if not isinstance(values, list) or not values:
+            raise UserError(f"{full}: 'values' must be a non-empty list")
+        if probs is not None and (len(probs) != len(values) or abs(sum(probs) - 1) > 1e-6):
+            raise UserError(f"{full}: 'probabilities' must match 'values' and sum to 1")
+        return lambda rng: values[rng.choice(len(values), p=probs)]
+    lo, hi = spec.get("min"), spec.get("max")
+    dist = spec.get("distribution")
+    if dist is None:
+        if lo is None or hi is None:
+            raise UserError(f"{full}: expected 'values', 'value', or min and max (with or without a distribution)")
+        dist = "int_uniform" if isinstance(lo, int) and isinstance(hi, int) else "uniform"
+    if dist not in DISTRIBUTIONS:
+        raise UserError(f"{full}: distribution {dist!r} is not one of {', '.join(DISTRIBUTIONS)}")
+    if dist == "constant":
+        return lambda rng: spec["value"]
+    if dist == "categorical":
+        return _sampler(full, {"values": spec.get("values")})
+    if dist in ("normal", "q_normal", "log_normal"):
+        mu, sigma = float(spec.get("mu", 0.0)), float(spec.get("sigma", 1.0))
+        base = (
+            (lambda rng: float(np.exp(rng.normal(mu, sigma))))
+            if dist == "log_normal"
+            else (lambda rng: float(rng.normal(mu, sigma)))
+        )
+        return _quantised(base, spec) if dist == "q_normal" else base
+    if lo is None or hi is None or not lo <= hi:
+        raise UserError(f"{full}: distribution {dist!r} needs min <= max (got min {lo!r}, max {hi!r})")
+    if dist == "int_uniform":
+        return lambda rng: int(rng.integers(int(lo), int(hi) + 1))
+    if dist in ("log_uniform_values", "q_log_uniform_values"):
+        if lo <= 0:
+            raise UserError(f"{full}: {dist} needs min > 0")
+        base = lambda rng: float(np.exp(rng.uniform(np.log(lo), np.log(hi))))  # noqa: E731
+        return _quantised(base, spec) if dist.startswith("q_") else base
+    if dist == "log_uniform":  # min and max are the exponents
+        return lambda rng: float(np.exp(rng.uniform(lo, hi)))
+    base = lambda rng: float(rng.uniform(lo, hi))  # noqa: E731
+    return _quantised(base, spec) if dist == "q_uniform" else base
+
+
+def _quantised(draw, spec: dict):
+    q = spec.get("q", 1)
+    return lambda rng: float(np.round(draw(rng) / q) * q)
 
 
 def _variants(spec, axes: dict, source: str) -> dict:
     if not isinstance(spec, dict) or not spec:
-        raise UserError(f"{source}: variants: expected a mapping of names to mappings of fixed keys")
+        raise UserError("variants: expected a mapping of names to mappings of fixed keys")
     out = {}
     for name, fixed in spec.items():
         if not isinstance(fixed, dict):
-            raise UserError(f"{source}: variants.{name}: expected a mapping of keys to values (or {{}})")
+            raise UserError(f"variants.{name}: expected a mapping of keys to values (or {{}})")
         keys = {canonical(str(k)): v for k, v in fixed.items()}
         clash = [k for k in keys if k in axes]
         if clash:
-            raise UserError(f"{source}: variants.{name}: {clash[0]!r} is also a grid parameter; fix it in one place")
+            raise UserError(f"variants.{name}: {clash[0]!r} is also a grid parameter; fix it in one place")
         out[str(name)] = keys
     return out
 
@@ -167,27 +385,31 @@ def apply_overrides(axes: dict, overrides: list[str]) -> dict:
             raise UserError(f"override {item!r}: {name!r} is already set by {given[name]!r}; give it once")
         given[name] = item
         axes[name] = [value]
+        if axes.get(DRAWN):
+            axes[DRAWN] = [{k: x for k, x in row.items() if k != name} for row in axes[DRAWN]]
         if VARIANTS in axes:
             axes[VARIANTS] = {v: {k: x for k, x in fixed.items() if k != name} for v, fixed in axes[VARIANTS].items()}
     return axes
 
 
 def cells(axes: dict) -> list[dict]:
-    """Every cell of the grid (last axis fastest; per variant, in the file's order), each resolved
-    to the full config."""
-    grid = {k: v for k, v in axes.items() if k != VARIANTS}
+    """Every cell of the grid (last axis fastest; a random search's drawn cells in order; per
+    variant, in the file's order), each resolved to the full config; a run_cap keeps the first."""
+    grid = {k: v for k, v in axes.items() if k not in (VARIANTS, DRAWN, "run_cap")}
     keys = list(grid)
-    return [
-        schema.resolve({**dict(zip(keys, combo)), **fixed})
+    out = [
+        schema.resolve({**dict(zip(keys, combo)), **row, **fixed})
         for fixed in (axes.get(VARIANTS) or {"": {}}).values()
+        for row in (axes.get(DRAWN) or [{}])
         for combo in itertools.product(*(grid[k] for k in keys))
     ]
+    return out[: axes.get("run_cap")]
 
 
 def labels(axes: dict) -> dict:
     """The axes a sweep's results are labelled by: the grid's, and each key a variant fixes."""
-    grid = {k: v for k, v in axes.items() if k != VARIANTS}
-    for fixed in (axes.get(VARIANTS) or {}).values():
+    grid = {k: v for k, v in axes.items() if k not in (VARIANTS, DRAWN, "run_cap")}
+    for fixed in list((axes.get(VARIANTS) or {}).values()) + list(axes.get(DRAWN) or []):
         for k, v in fixed.items():
             grid.setdefault(k, [])
             if v not in grid[k]:

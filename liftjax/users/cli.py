@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -21,11 +22,28 @@ from liftjax.users.sac import SACConfig, make_train
 GRID = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
+class _Printer:
+    """Plain progress lines on stderr for a compiled loop's host callback: done / total, elapsed
+    since the first report, and an ETA from the rate between reports."""
+
+    def __init__(self, what: str):
+        self.what, self.first = what, None
+
+    def __call__(self, done, total) -> None:
+        done, total, now = int(done), int(total), time.perf_counter()
+        self.first = self.first or (now, done)
+        (t0, d0), eta = self.first, ""
+        if done > d0:
+            eta = f", ETA {(now - t0) / (done - d0) * (total - done):.0f} s"
+        line = f"{self.what}: iteration {done:,} of {total:,} ({done / total:.0%}), {now - t0:.0f} s{eta}"
+        print(line, file=sys.stderr, flush=True)
+
+
 def train(cfg: SACConfig, out, seed: int = 0, n_seeds: int = 1) -> list[dict]:
     """Trains n_seeds policies at once (vmapped over seeds seed, seed+1, ...), saves each (to
     `out`, or `out`/seed_S when several) and returns their training records."""
     seeds = list(range(seed, seed + n_seeds))
-    fn = jax.jit(jax.vmap(make_train(cfg)[0]))
+    fn = jax.jit(jax.vmap(make_train(cfg, progress=_Printer(f"teacher train ({n_seeds} seed(s))"))[0]))
     keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
     t0 = time.perf_counter()
     compiled = fn.lower(keys).compile()
@@ -76,8 +94,7 @@ def eval_table(policy, params, env, key, episodes, alpha, true_noise, sample):
     ]
 
 
-def register(sub) -> None:
-    p = sub.add_parser("teacher", help="train or evaluate the conditioned SAC user/teacher policy")
+def configure(p) -> None:
     tsub = p.add_subparsers(dest="teacher_command", metavar="ACTION", required=True)
     t = tsub.add_parser("train", help="train pi(a|s,z) with SAC on the user-noise FetchReach")
     t.add_argument("--robot", choices=sorted(envs.fetch_reach.ROBOTS), default="gripper")

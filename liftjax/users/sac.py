@@ -68,7 +68,10 @@ def make_env(cfg: SACConfig) -> envs.UserNoise:
     )
 
 
-def make_train(cfg: SACConfig):
+def make_train(cfg: SACConfig, progress=None):
+    """(train(key) -> (TrainState, per-iteration metrics), init). progress: None, or a host function
+    progress(iteration, iterations) the compiled loop calls about 50 times (once per batch of
+    vmapped seeds)."""
     env = make_env(cfg)
     obs_size = env.observation_size
     nets = make_networks(obs_size, cfg.hidden)
@@ -170,8 +173,15 @@ def make_train(cfg: SACConfig):
         k_pre, k_loop = jax.random.split(k_loop)
         (ts, env_state, buf), _ = jax.lax.scan(prefill, (ts, env_state, buf), jax.random.split(k_pre, n_random))
 
-        def iteration(carry, key):
+        n_iter = max(1, cfg.iterations - n_random)
+        every = max(1, n_iter // 50)
+
+        def iteration(carry, xs):
             ts, env_state, buf = carry
+            key, i = xs
+            if progress is not None:
+                report = lambda: jax.debug.callback(progress, i + 1, n_iter)  # noqa: E731
+                jax.lax.cond((i + 1) % every == 0, report, lambda: None)
             k_env, k_sgd = jax.random.split(key)
             ts, env_state, tr, nxt = env_step(ts, env_state, k_env, random=False)
             buf = buffer.insert(buf, tr)
@@ -188,8 +198,8 @@ def make_train(cfg: SACConfig):
             m["success"] = nxt.info["is_success"].mean()
             return (ts, env_state, buf), m
 
-        n_iter = max(1, cfg.iterations - n_random)
-        (ts, _, _), metrics = jax.lax.scan(iteration, (ts, env_state, buf), jax.random.split(k_loop, n_iter))
+        xs = (jax.random.split(k_loop, n_iter), jnp.arange(n_iter))
+        (ts, _, _), metrics = jax.lax.scan(iteration, (ts, env_state, buf), xs)
         return ts, metrics
 
     return train, init

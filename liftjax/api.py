@@ -1,0 +1,90 @@
+"""The Python entry point: fine-tune a batch of user types from a notebook, in one compiled call.
+
+    from liftjax import api
+
+    setup = api.Setup(n_sessions=2, samples_per_session=200, max_steps=50)  # any static sweep key
+    users = api.users(noise=[0.0, 0.5, 1.0], noise_slope=0.25)  # by the sweep's names, broadcast
+    metrics = setup.finetune(users, api.hparams(beta=0.5, lam=0.5), seeds=[0, 1, 2])
+    metrics["mae"]  # (3 users, n_sessions + 1): intent MAE per session, the validation last
+
+`Setup` takes the keys a sweep file takes (liftjax.sweep.schema.KEYS; `liftjax config` lists
+them) except the traced ones, which `users` and `hparams` give per cell. It loads the data and
+the teacher and pre-trains the decoder once (cached under `cache`, as a sweep caches it), and
+compiles the batched fine-tuning on the first call for each batch size. `results(DIR)` reads a
+sweep's results.csv into pandas.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from liftjax.errors import UserError
+from liftjax.keys import specs
+from liftjax.lift.finetune import HParams, SimUser
+from liftjax.sweep import programs, schema
+
+__all__ = ["Setup", "hparams", "results", "users"]
+
+_USER_KEYS = [spec["name"] or f.name for f, spec in specs(SimUser)]  # the sweep's names: noise, noise_slope, alpha
+_HPARAM_KEYS = [spec["name"] or f.name for f, spec in specs(HParams)]
+
+
+def users(**values) -> dict:
+    """User types by the sweep's key names (noise = b, noise_slope = k, alpha), scalars or
+    lists, broadcast to one length; the others at their defaults."""
+    unknown = set(values) - set(_USER_KEYS)
+    if unknown:
+        raise UserError(f"users(): unknown key(s) {sorted(unknown)}; user types take {sorted(_USER_KEYS)}")
+    return {k: np.asarray(v, np.float32) for k, v in values.items()}
+
+
+def hparams(**values) -> dict:
+    """The traced hyperparameters (HParams' fields: beta, lam, copy_teacher, lr), scalars or
+    lists broadcast to the users; the others at their defaults."""
+    unknown = set(values) - set(_HPARAM_KEYS)
+    if unknown:
+        raise UserError(f"hparams(): unknown key(s) {sorted(unknown)}; HParams has {_HPARAM_KEYS}")
+    return {k: np.asarray(v, np.float32) for k, v in values.items()}
+
+
+class Setup:
+    """Everything the cells of one shape share: data, teacher, pre-trained decoder, and the
+    compiled batched fine-tuning."""
+
+    def __init__(self, cache: str | Path = "runs/api", **static):
+        traced = set(static) & set(schema.TRACED)
+        if traced:
+            raise UserError(f"Setup(): {sorted(traced)} vary per cell: give them to users() or hparams()")
+        self.cell = schema.resolve(static)
+        programs.validate(self.cell)
+        self.prepared = programs.prepare(programs.Program(0, [0], self.cell, "both"))
+        self.start, self.pretrained = programs.pretrained_start(self.cell, Path(cache), log=lambda msg: None)
+        self._compiled = jax.jit(self.prepared.batched)
+
+    def finetune(self, users: dict, hparams: dict | None = None, seeds=0) -> dict:
+        """Metrics (numpy, a leading axis over the cells, then n_sessions + 1 rounds: see
+        liftjax.lift.finetune) of each user type under its hyperparameters and seed."""
+        columns = {**users, **(hparams or {}), "seed": np.asarray(seeds)}
+        n = max(int(np.size(v)) for v in columns.values())
+        try:
+            columns = {k: np.broadcast_to(v, (n,)) for k, v in columns.items()}
+        except ValueError as e:
+            raise UserError(f"finetune(): users, hparams and seeds must broadcast to one length ({e})") from e
+        cells = [{**self.cell, **{k: v[i].item() for k, v in columns.items()}} for i in range(n)]
+        for c in cells:
+            for k in columns:
+                c[k] = schema._check(k, bool(c[k]) if schema.KEYS[k].kind is bool else c[k])
+        keys, user, hp = programs.cell_inputs(cells, self.prepared.bank)
+        out = self._compiled(keys, user, hp, self.start)
+        return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
+
+
+def results(sweep_dir: str | Path):
+    """A sweep's results.csv as a pandas DataFrame (one row per cell and session; incomplete rows
+    of a cut-off write left out)."""
+    from liftjax.report.build import read_results
+
+    return read_results(sweep_dir)

@@ -1,0 +1,126 @@
+"""Experiment tracking: each cell of a sweep as one run in Weights & Biases or TensorBoard.
+
+`liftjax sweep FILE --log wandb` (or `tensorboard`, or both) logs every cell as a run of its own,
+grouped by the sweep (the output folder's name): config = the resolved cell (and its method),
+one step per session with the session's metrics under liftjax's names and the original's
+(`encoder_mae`, `encoder_reward`), and the validation rollout as the run's summary, as the
+original's sweeps read it (their `metric:` is `encoder_mae` or `encoder_reward`).
+
+W&B: offline unless a login is configured (WANDB_API_KEY or `wandb login`); W&B's own
+WANDB_MODE wins over both; runs go to OUT/wandb (`wandb sync OUT/wandb/offline-run-*` uploads
+offline runs later); W&B's console lines are silenced (WANDB_SILENT=false shows them).
+TensorBoard: event files in OUT/tensorboard/cell_NNNN (`tensorboard --logdir OUT/tensorboard`).
+A cell is logged once: OUT/tracking.json lists the cells each tracker has logged, so a resumed
+sweep logs only the cells it computes or had not logged.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from liftjax.errors import UserError
+
+KINDS = ("wandb", "tensorboard")
+# the original's names for liftjax's metrics (its sweeps' `metric:` names)
+ORIGINAL_NAMES = {"mae": "encoder_mae", "reward": "encoder_reward"}
+# what the validation rollout measures (its training losses and steps are zero: nothing trains after it)
+ROLLOUT_METRICS = ("mae", "reward", "teacher_mae", "diverged", "b_actual", "alpha_actual")
+
+
+def wandb_mode() -> str:
+    """WANDB_MODE if set, else online with a configured login, else offline."""
+    if os.environ.get("WANDB_MODE"):
+        return os.environ["WANDB_MODE"]
+    if os.environ.get("WANDB_API_KEY"):
+        return "online"
+    netrc = Path(os.environ.get("NETRC", Path.home() / ".netrc"))
+    try:
+        return "online" if "api.wandb.ai" in netrc.read_text() else "offline"
+    except OSError:
+        return "offline"
+
+
+def _metrics(row: dict, metric_names: list[str]) -> dict:
+    out = {k: row[k] for k in metric_names if k in row and row[k] == row[k]}  # NaN (a metric not computed) left out
+    out.update({ORIGINAL_NAMES[k]: out[k] for k in ORIGINAL_NAMES if k in out})
+    return out
+
+
+class Trackers:
+    """The chosen trackers of one sweep output folder; `log(cell_id, cell, rows)` logs one cell."""
+
+    def __init__(self, kinds: list[str], out: Path, group: str, project: str = "liftjax"):
+        bad = [k for k in kinds if k not in KINDS]
+        if bad:
+            raise UserError(f"--log {bad[0]!r}: expected one of {', '.join(KINDS)}")
+        self.kinds, self.out, self.group, self.project = list(dict.fromkeys(kinds)), Path(out), group, project
+        self._record = self.out / "tracking.json"
+        self._logged = {k: set() for k in KINDS}
+        if self._record.is_file():
+            try:
+                self._logged.update({k: set(v) for k, v in json.loads(self._record.read_text()).items()})
+            except (ValueError, AttributeError, TypeError):
+                pass  # a damaged record: cells may be logged again, never lost
+        self._modules = {}
+        for kind in self.kinds:
+            try:
+                self._modules[kind] = __import__("wandb" if kind == "wandb" else "tensorboardX")
+            except ImportError as e:
+                package = "wandb" if kind == "wandb" else "tensorboardX"
+                raise UserError(
+                    f"--log {kind} needs the {package} package: pip install {package} (or liftjax[log])"
+                ) from e
+
+    def log(self, cell_id: int, cell: dict, method: str, rows: list[dict], metric_names: list[str], warn=print) -> None:
+        """The cell's session rows (in order, the validation last) as one run per tracker. A tracker
+        that fails is warned about and left out for the rest of the run (the results are unaffected;
+        a rerun with --log logs the cells it missed)."""
+        for kind in list(self.kinds):
+            if cell_id in self._logged[kind]:
+                continue
+            try:
+                (self._wandb if kind == "wandb" else self._tensorboard)(cell_id, cell, method, rows, metric_names)
+            except Exception as e:  # a tracker's own failure (network, disk) never stops the sweep
+                warn(
+                    f"--log {kind} failed at cell {cell_id} ({type(e).__name__}: {e}); results.csv is unaffected, "
+                    f"logging to {kind} stops here; rerun with --log {kind} to log the cells it missed"
+                )
+                self.kinds.remove(kind)
+                continue
+            self._logged[kind].add(cell_id)
+        from liftjax.sweep.engine import atomic_write
+
+        record = {k: sorted(v) for k, v in self._logged.items()}
+        atomic_write(self._record, lambda p: p.write_text(json.dumps(record)))
+
+    def _wandb(self, cell_id, cell, method, rows, metric_names) -> None:
+        wandb = self._modules["wandb"]
+        run = wandb.init(
+            project=self.project,
+            group=self.group,
+            name=f"{self.group}-cell{cell_id}",
+            job_type=method,
+            config={**cell, "method": method, "cell": cell_id},
+            dir=str(self.out),
+            mode=wandb_mode(),
+            reinit="create_new",
+            settings=wandb.Settings(silent=os.environ.get("WANDB_SILENT", "true").lower() != "false"),
+        )
+        for row in rows[:-1]:
+            run.log(_metrics(row, metric_names), step=int(row["session"]))
+        run.summary.update(_metrics(rows[-1], [m for m in metric_names if m in ROLLOUT_METRICS]))
+        run.finish()
+
+    def _tensorboard(self, cell_id, cell, method, rows, metric_names) -> None:
+        writer = self._modules["tensorboard"].SummaryWriter(str(self.out / "tensorboard" / f"cell_{cell_id:04d}"))
+        try:
+            writer.add_text("config", json.dumps({**cell, "method": method, "cell": cell_id}, default=str))
+            for row in rows[:-1]:
+                for name, value in _metrics(row, metric_names).items():
+                    writer.add_scalar(name, value, int(row["session"]))
+            for name, value in _metrics(rows[-1], [m for m in metric_names if m in ROLLOUT_METRICS]).items():
+                writer.add_scalar(f"val/{name}", value, len(rows) - 1)
+        finally:
+            writer.close()

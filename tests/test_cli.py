@@ -1,0 +1,137 @@
+"""The command line as a researcher uses it: fast --help/--version, flags in any order, `liftjax
+config`, experiment tracking (W&B offline, TensorBoard read back) and `liftjax export`."""
+
+import json
+import os
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from liftjax.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE = str(ROOT / "sweeps" / "smoke.yaml")
+HEAVY = ("jax", "mujoco", "matplotlib", "scipy", "pandas", "brax", "flax")
+
+
+def _python(code: str, **kw):
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, **kw)
+
+
+@pytest.mark.parametrize("flag", ["--version", "--help"])
+def test_help_and_version_import_nothing_heavy_and_answer_at_once(flag):
+    """They load no JAX, MJX, matplotlib, scipy or pandas (measured: ~0.1 s on the 2-core CPU),
+    and a whole process answers within 2 s."""
+    code = (
+        "import sys\nfrom liftjax.cli import main\ntry:\n    main([%r])\nexcept SystemExit:\n    pass\n"
+        "print('HEAVY', [m for m in %r if m in sys.modules])" % (flag, HEAVY)
+    )
+    r = _python(code)
+    assert r.stdout.strip().splitlines()[-1] == "HEAVY []", r.stdout + r.stderr
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "liftjax.cli", flag], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0 and time.perf_counter() - t0 < 2.0
+    assert ("liftjax 0.1.0" in r.stdout) if flag == "--version" else ("config" in r.stdout and "sweep" in r.stdout)
+
+
+def test_flags_and_overrides_in_any_order(capsys):
+    for argv in (
+        ["sweep", SMOKE, "--dry-run", "--json", "beta=0.1"],
+        ["sweep", "--dry-run", SMOKE, "beta=0.1", "--json"],
+        ["sweep", SMOKE, "beta=0.1", "--dry-run", "--json", "--compile-cache", "off"],
+    ):
+        assert main(argv) == 0, argv
+        assert json.loads(capsys.readouterr().out)["axes"]["beta"] == [0.1], argv
+    for order in (["--deterministic", "sweep", SMOKE], ["sweep", SMOKE, "--deterministic"]):  # a global flag
+        cmd = [sys.executable, "-m", "liftjax.cli", *order, "beta=0.1", "--json", "--dry-run"]
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        assert r.returncode == 0 and json.loads(r.stdout)["axes"]["beta"] == [0.1], r.stderr
+    assert main(["sweep", SMOKE, "--dry-run", "beta=0.1", "mi.beta_2=0.3"]) == 2
+    assert "'beta' is already set by 'beta=0.1'" in capsys.readouterr().err
+
+
+def test_config_prints_each_key_with_its_default_and_help(capsys):
+    assert main(["config", SMOKE, "beta=0.25"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"{SMOKE}: 4 cells")
+    assert "* beta" in out and "(default 0.5)" in out and "teacher-term weight beta" in out
+    assert main(["config", "noise=0.5", "--json"]) == 0
+    keys = json.loads(capsys.readouterr().out)["keys"]
+    assert keys["noise"]["values"] == [0.5] and keys["noise"]["traced"] and keys["noise"]["default"] == 0.0
+    assert keys["episode_length"] == {
+        "values": [100],
+        "default": 100,
+        "traced": False,
+        "help": "FetchReach episode length during sessions",
+    }
+    assert main(["config", SMOKE, "--cell", "4"]) == 2
+    assert "has cells 0 to 3" in capsys.readouterr().err
+
+
+def _tensorboard_scalars(folder: Path) -> dict:
+    """{tag: [(step, value), ...]} from a folder's TensorBoard event files (TFRecord framing:
+    length u64, its crc u32, the Event proto, its crc u32)."""
+    from tensorboardX.proto import event_pb2
+
+    out: dict = {}
+    for path in sorted(folder.glob("events.out.tfevents.*")):
+        data = path.read_bytes()
+        i = 0
+        while i < len(data):
+            (n,) = struct.unpack("<Q", data[i : i + 8])
+            event = event_pb2.Event.FromString(data[i + 12 : i + 12 + n])
+            i += 12 + n + 4
+            for v in event.summary.value:
+                out.setdefault(v.tag, []).append((event.step, v.simple_value))
+    return out
+
+
+@pytest.mark.slow
+def test_tracking_logs_each_cell_once_and_export_gives_one_row_per_cell(tmp_path):
+    """--log wandb (offline: W&B's files) and --log tensorboard (event files read back): one run
+    per cell, its sessions as steps under liftjax's names and the original's, the validation as
+    the summary; a rerun logs nothing twice; `liftjax export` makes the runs table."""
+    tiny = tmp_path / "tiny.yaml"
+    tiny.write_text(
+        "parameters: {noise: {values: [0.0, 1.0]}, hidden: {value: [16]}, pretrain_epochs: {value: 1},"
+        " n_augment: {value: 20}, episode_length: {value: 50}, n_sessions: {value: 2},"
+        " samples_per_session: {value: 100}, max_steps: {value: 4}, batch_size: {value: 16}, n_negatives: {value: 4}}"
+    )
+    out = tmp_path / "run"
+    env = {**os.environ, "WANDB_MODE": "offline"}
+    args = ["sweep", str(tiny), "--out", str(out), "--log", "wandb", "--log", "tensorboard"]
+    r = subprocess.run([sys.executable, "-m", "liftjax.cli", *args], capture_output=True, text=True, cwd=ROOT, env=env)
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / "tracking.json").read_text()) == {"wandb": [0, 1], "tensorboard": [0, 1]}
+    runs = sorted((out / "wandb").glob("offline-run-*/run-*.wandb"))
+    assert len(runs) == 2
+    blob = runs[0].read_bytes() + runs[1].read_bytes()
+    for text in (b"run-cell0", b"run-cell1", b"encoder_mae", b"encoder_reward", b"teacher_mae", b"noise"):
+        assert text in blob, text
+    df = pd.read_csv(out / "results.csv")
+    for cell in (0, 1):
+        scalars = _tensorboard_scalars(out / "tensorboard" / f"cell_{cell:04d}")
+        rows = df[df["cell"] == cell].set_index(df[df["cell"] == cell]["session"].astype(str))
+        assert [s for s, _ in scalars["mae"]] == [0, 1] and scalars["encoder_mae"] == scalars["mae"]
+        assert scalars["mae"][1][1] == pytest.approx(rows.loc["1", "mae"], rel=1e-6)
+        assert scalars["val/encoder_mae"][0][1] == pytest.approx(rows.loc["val", "mae"], rel=1e-6)
+    # the same command again: the sweep resumes, nothing is logged twice
+    r = subprocess.run([sys.executable, "-m", "liftjax.cli", *args], capture_output=True, text=True, cwd=ROOT, env=env)
+    assert r.returncode == 0, r.stderr
+    assert len(list((out / "wandb").glob("offline-run-*"))) == 2
+    assert len(list((out / "tensorboard" / "cell_0000").glob("events.out.tfevents.*"))) == 1
+
+    assert main(["export", str(out)]) == 0
+    table = pd.read_csv(out / "cells.csv")
+    assert list(table["name"]) == ["run-cell0", "run-cell1"] and list(table["config.noise"]) == [0.0, 1.0]
+    val = df[df["session"].astype(str) == "val"].set_index("cell")
+    assert list(table["summary.encoder_mae"]) == pytest.approx(list(val["mae"]))
+    assert list(table["summary.steps"]) == [8, 8] and "mae.session_0" in table
+    assert main(["export", str(out), "--out", str(tmp_path / "cells.parquet")]) == 0
+    assert len(pd.read_parquet(tmp_path / "cells.parquet")) == 2
+    assert main(["export", str(out), "--out", str(tmp_path / "cells.txt")]) == 2
