@@ -45,10 +45,19 @@ def versions() -> dict:
     return out
 
 
+def checkpointer() -> ocp.StandardCheckpointer:
+    """orbax's checkpointer for this process alone: in a multi-process sweep one process writes a
+    checkpoint and each reads on its own, with no barrier across processes."""
+    me = jax.process_index()
+    return ocp.StandardCheckpointer(
+        multiprocessing_options=ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+    )
+
+
 def write(path: str | Path, tree: Any, meta: dict) -> Path:
     path = Path(path).expanduser().resolve()
     path.mkdir(parents=True, exist_ok=True)
-    with ocp.StandardCheckpointer() as ckpt:
+    with checkpointer() as ckpt:
         ckpt.save(path / PARAMS, jax.device_get(tree), force=True)
     tmp = path / (META + ".tmp")
     tmp.write_text(json.dumps({**meta, "versions": versions()}, indent=2) + "\n")
@@ -83,7 +92,7 @@ def read(
     meta = read_meta(path, what, required)
     check(meta)
     try:
-        with ocp.StandardCheckpointer() as ckpt:
+        with checkpointer() as ckpt:
             tree = ckpt.restore(path / PARAMS, template(meta))
     except Exception as e:  # orbax raises many types for a damaged directory
         first = str(e).splitlines()[0] if str(e) else ""

@@ -70,7 +70,8 @@ class FetchReach(Env):
         self.episode_length = int(episode_length)
         self.target_range = float(target_range)
         self.mj_model = model
-        self.sys = mjx.put_model(model)
+        # on this process's own device: in a multi-process run jax.devices()[0], MJX's default, may be another's
+        self.sys = mjx.put_model(model, device=jax.local_devices()[0])
         self._qpos0 = jnp.asarray(qpos0)
         self._body = model.body(ROBOTS[robot][1]).id
         self._root = int(model.body_rootid[self._body])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from liftjax.sweep import engine, sweepfile
+from liftjax.sweep import distributed, engine, sweepfile
 
 
 def configure(p) -> None:
@@ -40,12 +40,23 @@ def configure(p) -> None:
         help="progress in cell-steps with an ETA, moved per chunk, or also every 100 gradient steps from inside "
         "the compiled program (steps: such programs are not kept in the compilation cache)",
     )
+    multi = p.add_argument_group(
+        "multi-process (docs/scale-out.md)",
+        "one sweep over many processes or hosts: start the same command in each, with the coordinator "
+        "from these flags, from LIFTJAX_COORDINATOR / LIFTJAX_NUM_PROCESSES / LIFTJAX_PROCESS_ID, or "
+        "found in a cluster's environment (--distributed)",
+    )
+    multi.add_argument("--coordinator", metavar="HOST:PORT", default=None, help="process 0's address")
+    multi.add_argument("--num-processes", type=int, default=None, metavar="N")
+    multi.add_argument("--process-id", type=int, default=None, metavar="I", help="0 ... N-1; 0 writes the results")
+    multi.add_argument("--distributed", action="store_true", help="JAX's own detection (SLURM, Open MPI, ...)")
     p.add_argument("--dry-run", action="store_true", help="print cells and programs; run nothing")
     p.add_argument("--json", action="store_true", help="with --dry-run: JSON output")
     p.set_defaults(func=_main)
 
 
 def _main(args) -> int:
+    distributed.initialize(args.coordinator, args.num_processes, args.process_id, auto=args.distributed)
     axes, notes, text = sweepfile.load(args.file, args.overrides)
     cells = sweepfile.cells(axes)
     sweep = engine.Sweep(cells, sweepfile.labels(axes), notes, text, str(args.file))

@@ -22,7 +22,6 @@ from pathlib import Path
 
 import jax
 import numpy as np
-import orbax.checkpoint as ocp
 import pandas as pd
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm import tqdm
@@ -30,7 +29,7 @@ from tqdm import tqdm
 from liftjax import checkpoints, compile_cache, determinism
 from liftjax.errors import UserError
 from liftjax.lift.finetune import batch_axes
-from liftjax.sweep import programs, progress, schema, tracking
+from liftjax.sweep import distributed, programs, progress, schema, tracking
 
 BYTES_PER_FLOAT = 4
 
@@ -141,6 +140,16 @@ def _claim(out: Path, sweep: Sweep) -> None:
     atomic_write(ident, lambda p: p.write_text(_identity(sweep)))
 
 
+def _check_claim(out: Path, sweep: Sweep) -> None:
+    """A process other than the primary: the folder the primary claimed holds this sweep."""
+    ident = out / "cells.json"
+    if not ident.is_file() or ident.read_text() != _identity(sweep):
+        raise UserError(
+            f"{out}: the primary process (0) did not claim it for this sweep: is --out on a file "
+            "system every process shares, and the same sweep file and overrides given to each?"
+        )
+
+
 def _rows(sweep: Sweep, cell_ids: list[int], metrics: dict) -> list[dict]:
     swept = [k for k in sweep.axes]
     rows = []
@@ -205,10 +214,22 @@ def _background(fn, *args) -> Future:
 
 
 def _compile(prepared: programs.Prepared, static: dict, size: int, shardings):
-    """(compiled batched finetune for chunks of `size` cells, its compile seconds)."""
+    """(compiled batched finetune for chunks of `size` cells, its compile seconds). Each device
+    runs its own cells with no communication (shard_map over the cells axis): a loop whose trip
+    count differs between cells (MJX's solver, the schedule) never waits on another device's."""
     t0 = time.perf_counter()
-    keys, user, hp = programs.cell_inputs([static] * size, prepared.bank)
-    compiled = jax.jit(prepared.batched, in_shardings=shardings).lower(keys, user, hp, prepared.start_shape).compile()
+    shapes = jax.tree_util.tree_map(
+        lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), programs.cell_inputs([static] * size, prepared.bank)
+    )
+    mesh = shardings[0].mesh
+    per_device = jax.shard_map(
+        prepared.batched,
+        mesh=mesh,
+        in_specs=jax.tree_util.tree_map(lambda s: s.spec, shardings),
+        out_specs=PartitionSpec("cells"),
+        check_vma=False,
+    )
+    compiled = jax.jit(per_device, in_shardings=shardings).lower(*shapes, prepared.start_shape).compile()
     return compiled, time.perf_counter() - t0
 
 
@@ -229,18 +250,27 @@ def run(
     `project`). progress_mode: "chunks" or "steps" (liftjax/sweep/progress.py)."""
     out = Path(out)
     progs = sweep.programs()
-    n_dev = jax.local_device_count()
+    if serial and distributed.multi():
+        raise UserError("--serial runs the cells one at a time in one process; start one process for it")
+    n_dev = jax.device_count()  # every process's devices: one global mesh
     sizes = {p.index: 1 if serial else chunk_size([sweep.cells[i] for i in p.cells], n_dev, chunk) for p in progs}
     for p in progs:
         programs.validate(p.static)
     programs.validate_cells(sweep.cells)
-    trackers = tracking.Trackers(list(track), out, out.resolve().name, project) if track else None
-    _claim(out, sweep)
-    lock = _lock(out)
+    primary = distributed.primary()
+    trackers = tracking.Trackers(list(track), out, out.resolve().name, project) if track and primary else None
+    if primary:
+        _claim(out, sweep)
+        lock = _lock(out)
+    distributed.barrier("liftjax-claimed")
+    if not primary:
+        _check_claim(out, sweep)
+        lock = None
     try:
         return _execute(sweep, out, progs, sizes, serial, log, reuse_pretrained, trackers, progress_mode)
     finally:
-        lock.close()
+        if lock is not None:
+            lock.close()
 
 
 def _execute(
@@ -252,6 +282,8 @@ def _execute(
     shardings = _shardings(serial)
     chunks = {p.index: [p.cells[i : i + sizes[p.index]] for i in range(0, len(p.cells), sizes[p.index])] for p in progs}
     log = log or (lambda msg: tqdm.write(msg))
+    if not distributed.primary():
+        log = lambda msg: None  # noqa: E731  (the primary speaks for all)
     saved = {
         (p.index, c): _saved_chunk(_chunk_path(out, p.index, c), ids, log)
         for p in progs
@@ -269,6 +301,7 @@ def _execute(
     bar = progress.Progress(
         sum(len(p.cells) * per_cell[p.index] for p in progs),
         sum(len(ids) * per_cell[p] for (p, c), m in saved.items() if m is not None for ids in [chunks[p][c]]),
+        quiet=not distributed.primary(),
     )
     on_steps = bar.steps if progress_mode == "steps" else None
     prepared, compiles = _start_compiles(todo, sizes, shardings, prog_ts, on_steps)
@@ -302,20 +335,23 @@ def _execute(
                 )
                 bar.chunk_done(len(ids), len(ids) * per_cell[prog.index])
             rows[prog.index, c] = _rows(sweep, ids, metrics)
-            _write_results(out, [r for key in sorted(rows) for r in rows[key]])
+            if distributed.primary():
+                _write_results(out, [r for key in sorted(rows) for r in rows[key]])
             if trackers is not None:
                 _track(trackers, sweep, ids, rows[prog.index, c], list(metrics), log)
     bar.close()
     timings["total_s"] = time.perf_counter() - t_start
     info = _run_info(sweep, serial, timings)
-    atomic_write(out / "run.json", lambda p: p.write_text(json.dumps(info, indent=2, default=str) + "\n"))
+    if distributed.primary():
+        atomic_write(out / "run.json", lambda p: p.write_text(json.dumps(info, indent=2, default=str) + "\n"))
+    distributed.barrier("liftjax-done")
     return info
 
 
 def _shardings(serial: bool) -> tuple:
     """The batched finetune's argument shardings: cells split over the local devices (one device
     when serial), the feature bank and the start replicated."""
-    devices = np.array(jax.local_devices()[:1] if serial else jax.local_devices())
+    devices = np.array(jax.local_devices()[:1] if serial else jax.devices())
     mesh = Mesh(devices, ("cells",))
     return batch_axes(NamedSharding(mesh, PartitionSpec("cells")), NamedSharding(mesh, PartitionSpec()))
 
@@ -340,8 +376,12 @@ def _pretrained(prog, out: Path, log, reuse, starts: dict, replicated, prog_t: d
     name = programs.pretrain_hash(prog.static)
     if name not in starts:
         t0 = time.perf_counter()
-        start, meta = programs.pretrained_start(prog.static, out, log, reuse)
-        starts[name] = (jax.device_put(start, replicated), meta)
+        if distributed.primary():  # pre-trains (or loads) and caches; the others then load its cache
+            start, meta = programs.pretrained_start(prog.static, out, log, reuse)
+        distributed.barrier(f"liftjax-pretrained-{name}")
+        if not distributed.primary():
+            start, meta = programs.pretrained_start(prog.static, out, log, reuse)
+        starts[name] = (distributed.put(start, replicated), meta)
         prog_t["pretrain_s"] = time.perf_counter() - t0
     start, prog_t["pretrained"] = starts[name]
     return start
@@ -376,12 +416,13 @@ def _run_chunk(
     """One chunk's cells (padded to the compiled size with its last cell) on the devices; its
     metrics checkpointed before they are returned."""
     padded = ids + [ids[-1]] * (size - len(ids))
-    inputs = jax.device_put(programs.cell_inputs([sweep.cells[i] for i in padded], prepared.bank), shardings[:3])
+    inputs = distributed.put(programs.cell_inputs([sweep.cells[i] for i in padded], prepared.bank), shardings[:3])
     t0 = time.perf_counter()
     res = jax.block_until_ready(compiled(*inputs, start))
     seconds = time.perf_counter() - t0
-    metrics = {k: np.asarray(v)[: len(ids)] for k, v in jax.device_get(res).items()}
-    _save_chunk(_chunk_path(out, prog.index, c), ids, metrics)
+    metrics = {k: np.asarray(v)[: len(ids)] for k, v in distributed.gather(res).items()}
+    if distributed.primary():
+        _save_chunk(_chunk_path(out, prog.index, c), ids, metrics)
     prog_t["chunks"].append({"chunk": c, "cells": len(ids), "seconds": seconds})
     log(
         f"program {prog.index} ({prog.method}) chunk {c + 1}/{n_chunks}: {len(ids)} cells in {seconds:.1f} s "
@@ -430,7 +471,7 @@ def _saved_chunk(path: Path, ids: list[int], log) -> dict | None:
             "rerun with the same --chunk as before, or another --out"
         )
     try:
-        with ocp.StandardCheckpointer() as ckpt:
+        with checkpoints.checkpointer() as ckpt:
             tree = ckpt.restore(path / checkpoints.PARAMS)
         tree = {k: np.asarray(v) for k, v in tree.items()}
         if any(v.shape[0] != len(ids) for v in tree.values()):

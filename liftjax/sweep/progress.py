@@ -27,10 +27,10 @@ def _duration(seconds: float) -> str:
 class Progress:
     """total: the sweep's cell-steps; done: those already computed (resumed chunks)."""
 
-    def __init__(self, total: int, done: int = 0, stream=None, log=print):
-        self.total, self.done, self.log = max(1, total), done, log
+    def __init__(self, total: int, done: int = 0, stream=None, quiet: bool = False):
+        self.total, self.done, self.quiet = max(1, total), done, quiet
         self.stream = stream or sys.stderr
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty() and not quiet
         self._t0, self._last_line, self._lock = time.perf_counter(), 0.0, threading.Lock()
         self._chunk = None  # (cells, steps of each round, cell-steps before the chunk)
         self._base_done = done
@@ -74,7 +74,7 @@ class Progress:
             self.bar.update(done - self.done)
         self.done = done
         now = time.perf_counter()
-        if self.bar is None and (force or now - self._last_line >= PLAIN_EVERY):
+        if self.bar is None and not self.quiet and (force or now - self._last_line >= PLAIN_EVERY):
             self._last_line = now
             elapsed = now - self._t0
             rate = (done - self._base_done) / elapsed if elapsed > 0 else 0.0
