@@ -14,8 +14,6 @@ import sys
 import time
 from pathlib import Path
 
-import jax
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
 from liftjax.sweep import engine, programs, sweepfile  # noqa: E402
@@ -32,9 +30,10 @@ def main() -> None:
     rows = []
     for prog in engine.Sweep(cells, axes, notes, text, args.file).programs():
         prepared = programs.prepare(prog)
-        keys, user, hp = programs.cell_inputs([prog.static] * args.chunk, prepared.bank)
-        t0 = time.perf_counter()
-        traced = jax.jit(prepared.batched).trace(keys, user, hp, prepared.start_shape)
+        t0 = time.perf_counter()  # the program as the engine compiles it
+        traced = engine.sharded(prepared, engine._shardings(False)).trace(
+            *engine.input_shapes(prepared, prog.static, args.chunk)
+        )
         t1 = time.perf_counter()
         lowered = traced.lower()
         t2 = time.perf_counter()

@@ -328,3 +328,19 @@ def test_knockouts_patch_the_kernel_and_it_still_lowers(monkeypatch, tmp_path):
     assert critic_knockouts.sigmoids({"older": revision}, ["none", "nostore"]) == {"older": None}
     with pytest.raises(SystemExit, match="older has no _sig"):
         critic_knockouts.sigmoids({"older": revision}, ["nostore+nosig"])
+
+
+@pytest.mark.slow
+def test_engine_program_with_the_mgpu_kernel_lowers_for_cuda(monkeypatch):
+    """A sweep program as the engine compiles it for a GPU run (critic_kernel: mgpu, bf16, 3 x 256,
+    shard_map over the cells axis) lowers for CUDA on this CPU: what a GPU session runs first."""
+    from liftjax.sweep import engine, sweepfile
+
+    monkeypatch.setattr(mgpu, "require_gpu", lambda: None)
+    overrides = ["hidden=[256,256,256]", "matmul_dtype=bfloat16", "critic_kernel=mgpu", "n_negatives=50"]
+    axes, _, _ = sweepfile.load(Path(__file__).resolve().parents[1] / "sweeps" / "smoke.yaml", overrides)
+    prog = programs.plan(sweepfile.cells(axes))[0]
+    prepared = programs.prepare(prog)
+    lowered = engine.sharded(prepared, engine._shardings(False)).trace(*engine.input_shapes(prepared, prog.static, 4))
+    text = lowered.lower(lowering_platforms=("cuda",)).as_text()
+    assert "mosaic_gpu" in text.lower()

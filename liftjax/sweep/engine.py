@@ -213,23 +213,30 @@ def _background(fn, *args) -> Future:
     return fut
 
 
-def _compile(prepared: programs.Prepared, static: dict, size: int, shardings):
-    """(compiled batched finetune for chunks of `size` cells, its compile seconds). Each device
-    runs its own cells with no communication (shard_map over the cells axis): a loop whose trip
-    count differs between cells (MJX's solver, the schedule) never waits on another device's."""
-    t0 = time.perf_counter()
-    shapes = jax.tree_util.tree_map(
-        lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), programs.cell_inputs([static] * size, prepared.bank)
-    )
-    mesh = shardings[0].mesh
+def sharded(prepared: programs.Prepared, shardings):
+    """The batched finetune, jitted over the mesh of `shardings` with each device running its own
+    cells and no communication (shard_map over the cells axis): a loop whose trip count differs
+    between cells (MJX's solver, the schedule) never waits on another device's."""
     per_device = jax.shard_map(
         prepared.batched,
-        mesh=mesh,
+        mesh=shardings[0].mesh,
         in_specs=jax.tree_util.tree_map(lambda s: s.spec, shardings),
         out_specs=PartitionSpec("cells"),
         check_vma=False,
     )
-    compiled = jax.jit(per_device, in_shardings=shardings).lower(*shapes, prepared.start_shape).compile()
+    return jax.jit(per_device, in_shardings=shardings)
+
+
+def input_shapes(prepared: programs.Prepared, static: dict, size: int):
+    """(keys, users, hparams, start) of a chunk of `size` cells, as shapes."""
+    inputs = programs.cell_inputs([static] * size, prepared.bank)
+    return (*jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), inputs), prepared.start_shape)
+
+
+def _compile(prepared: programs.Prepared, static: dict, size: int, shardings):
+    """(compiled batched finetune for chunks of `size` cells, its compile seconds)."""
+    t0 = time.perf_counter()
+    compiled = sharded(prepared, shardings).lower(*input_shapes(prepared, static, size)).compile()
     return compiled, time.perf_counter() - t0
 
 
