@@ -15,13 +15,23 @@ from typing import Any
 META = "sweep_key"
 
 
-OPTIONS = {"name": None, "kind": None, "low": None, "high": None, "choices": None, "names": None, "helps": None}
+OPTIONS = {
+    "name": None,
+    "kind": None,
+    "low": None,
+    "high": None,
+    "choices": None,
+    "names": None,
+    "helps": None,
+    "sweep_default": None,
+}
 
 
 def key(default: Any, help: str, **options) -> dataclasses.Field:
     """A dataclass field with default `default` that is the sweep key described by `help` and
     `options` (keyword only, each None unless given): name, kind, low, high (inclusive bounds),
-    choices, names and helps (see the module docstring)."""
+    choices, names and helps (see the module docstring), and sweep_default: the key's default in
+    a sweep where it differs from the dataclass's (e.g. "auto", resolved per device by the schema)."""
     unknown = set(options) - set(OPTIONS)
     if unknown:
         raise TypeError(f"key(): unknown option(s) {sorted(unknown)}; expected some of {list(OPTIONS)}")

@@ -344,3 +344,17 @@ def test_engine_program_with_the_mgpu_kernel_lowers_for_cuda(monkeypatch):
     lowered = engine.sharded(prepared, engine._shardings(False)).trace(*engine.input_shapes(prepared, prog.static, 4))
     text = lowered.lower(lowering_platforms=("cuda",)).as_text()
     assert "mosaic_gpu" in text.lower()
+
+
+def test_auto_picks_the_devices_fastest_correct_path():
+    """matmul_dtype and critic_kernel default to auto: on the CPU float32 and XLA (what runs there),
+    on a GPU bfloat16 and the Mosaic GPU kernel where its shapes allow, else XLA; given values win."""
+    cell = schema.resolve({})
+    assert (cell["matmul_dtype"], cell["critic_kernel"]) == ("float32", "xla")  # this CPU
+    auto = {**cell, "matmul_dtype": "auto", "critic_kernel": "auto"}
+    pick = lambda **kw: schema.device_defaults({**auto, **kw}, "gpu")  # noqa: E731
+    assert (pick()["matmul_dtype"], pick()["critic_kernel"]) == ("bfloat16", "mgpu")
+    assert pick(hidden=[64, 64])["critic_kernel"] == "xla" and pick(n_negatives=80)["critic_kernel"] == "xla"
+    assert pick(matmul_dtype="float32")["critic_kernel"] == "xla"
+    assert pick(critic_kernel="xla")["matmul_dtype"] == "bfloat16"
+    assert schema.device_defaults(auto, "cpu")["critic_kernel"] == "xla"

@@ -50,13 +50,19 @@ class LossConfig:
             for t in ("InfoNCE", "label-prior (KL)", "label-likelihood")
         ),
     )
-    matmul_dtype: str = key("float32", "critic matmul dtype: float32 or bfloat16", choices=("float32", "bfloat16"))
+    matmul_dtype: str = key(
+        "float32",
+        "critic matmul dtype: float32, bfloat16, or auto (a sweep's default: bfloat16 on a GPU, float32 elsewhere)",
+        choices=("auto", "float32", "bfloat16"),
+        sweep_default="auto",
+    )
     critic_kernel: str = key(
         "xla",
-        "InfoNCE critic: xla, fused (Pallas Triton kernel; interpret mode off the GPU) or "
-        "mgpu (Pallas Mosaic GPU kernel: GPU only, bfloat16, hidden [256,256,256]; pre-training "
-        "uses xla)",
-        choices=critic.KERNELS,
+        "InfoNCE critic: xla, fused (Pallas Triton kernel; interpret mode off the GPU), mgpu (Pallas Mosaic GPU "
+        "kernel: GPU only, bfloat16, hidden [256,256,256], at most 63 negatives; pre-training uses xla), or auto "
+        "(a sweep's default: mgpu on a GPU where it applies, else xla)",
+        choices=("auto", *critic.KERNELS),
+        sweep_default="auto",
     )
     copy_teacher_entropy: str = key(
         "fixed",

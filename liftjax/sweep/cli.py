@@ -74,7 +74,7 @@ def _main(args) -> int:
                 print(
                     f"  program {p['program']}: {p['cells']} cells, vmapped over {p['vmapped_axes']}, "
                     f"{p['sessions']} sessions x {p['samples_per_session']} samples, "
-                    f"steps {p['steps_per_session']}"
+                    f"steps {p['steps_per_session']}, critic {p['critic_kernel']} ({p['matmul_dtype']})"
                 )
                 if p["note"]:
                     print(f"    note: {p['note']}")

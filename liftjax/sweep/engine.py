@@ -311,6 +311,11 @@ def _execute(
         quiet=not distributed.primary(),
     )
     on_steps = bar.steps if progress_mode == "steps" else None
+    for p in todo:
+        log(
+            f"program {p.index} ({p.method}, {len(p.cells)} cells): critic {p.static['critic_kernel']}, "
+            f"{p.static['matmul_dtype']} matmuls"
+        )
     prepared, compiles = _start_compiles(todo, sizes, shardings, prog_ts, on_steps)
     starts: dict[str, tuple] = {}  # pre-training hash -> (Start on the devices, meta)
     # rows by chunk, the saved ones from the start: results.csv never holds fewer cells than before

@@ -74,6 +74,8 @@ class Program:
             "pretraining_rows": rows,
             "schedule": self.static["schedule"],
             "hidden": self.static["hidden"],
+            "critic_kernel": self.static["critic_kernel"],
+            "matmul_dtype": self.static["matmul_dtype"],
             "robot": self.static["robot"],
             "data": self.static["data"] or "synthetic",
         }

@@ -68,7 +68,8 @@ def _keys(cls) -> dict[str, Key]:
     out = {}
     for f, spec in specs(cls):
         names = spec["names"] or (spec["name"] or f.name,)
-        defaults = f.default if spec["names"] else (f.default,)
+        default = f.default if spec["sweep_default"] is None else spec["sweep_default"]
+        defaults = default if spec["names"] else (default,)
         helps = spec["helps"] or (spec["help"],)
         for name, default, text in zip(names, defaults, helps):
             kind = _kind(default, spec)
@@ -193,6 +194,26 @@ def resolve(values: dict) -> dict:
     cell = {k: v.default for k, v in KEYS.items()}
     cell.update({k: _check(k, v) for k, v in PRESETS[preset].items()})
     cell.update({k: _check(k, v) for k, v in values.items()})
+    return device_defaults(cell)
+
+
+def device_defaults(cell: dict, backend: str | None = None) -> dict:
+    """The cell with its "auto" keys resolved for `backend` (default: JAX's): on a GPU bfloat16
+    matmuls and the Mosaic GPU critic kernel where its shapes allow (3 x 256, at most 63
+    negatives, bfloat16), else XLA; elsewhere float32 and XLA, what runs there."""
+    if "auto" not in (cell["matmul_dtype"], cell["critic_kernel"]):
+        return cell
+    if backend is None:
+        import jax
+
+        backend = jax.default_backend()
+    gpu = backend == "gpu"
+    cell = dict(cell)
+    if cell["matmul_dtype"] == "auto":
+        cell["matmul_dtype"] = "bfloat16" if gpu else "float32"
+    if cell["critic_kernel"] == "auto":
+        fits = tuple(cell["hidden"]) == (256, 256, 256) and cell["n_negatives"] <= 63
+        cell["critic_kernel"] = "mgpu" if gpu and fits and cell["matmul_dtype"] == "bfloat16" else "xla"
     return cell
 
 
