@@ -100,27 +100,21 @@ def main() -> None:
         "peer": json.loads(peer.stdout.readline()),
         "results": [],
     }
+
+    def record(simulator: str, std_floor: float, sample: bool, episodes: dict) -> None:
+        row = {"simulator": simulator, "std_floor": std_floor, "action": "sampled" if sample else "mode", **episodes}
+        payload["results"].append(row)
+        print(row, flush=True)
+
     for floor in (True, False):
         pol = policy if floor else dataclasses.replace(policy, std_floor=0.0)
         for sample in (False, True):
             act = jax.jit(lambda k, o, pol=pol, sample=sample: pol.user_action(k, params, o, teacher, sample))
-            row = {
-                "simulator": "gymnasium-robotics FetchReachDense-v4",
-                "std_floor": pol.std_floor,
-                "action": "sampled" if sample else "mode",
-                **gym_episodes(peer, act, args.episodes, key),
-            }
-            payload["results"].append(row)
-            print(row, flush=True)
+            gym = gym_episodes(peer, act, args.episodes, key)
+            record("gymnasium-robotics FetchReachDense-v4", pol.std_floor, sample, gym)
     for sample in (False, True):
-        row = {
-            "simulator": "liftjax FetchReach (gripper)",
-            "std_floor": policy.std_floor,
-            "action": "sampled" if sample else "mode",
-            **liftjax_episodes(policy, params, args.episodes, key, sample),
-        }
-        payload["results"].append(row)
-        print(row, flush=True)
+        ours = liftjax_episodes(policy, params, args.episodes, key, sample)
+        record("liftjax FetchReach (gripper)", policy.std_floor, sample, ours)
     peer.stdin.close()
     peer.wait()
     common.write("teacher_transfer", payload)

@@ -28,26 +28,26 @@ from liftjax.sweep import programs, schema
 
 __all__ = ["Setup", "hparams", "results", "users"]
 
-_USER_KEYS = [spec["name"] or f.name for f, spec in specs(SimUser)]  # the sweep's names: noise, noise_slope, alpha
-_HPARAM_KEYS = [spec["name"] or f.name for f, spec in specs(HParams)]
+
+def _columns(caller: str, cls, values: dict) -> dict:
+    """values by the sweep's names of cls's key fields, as float32 arrays; unknown names refused."""
+    names = [spec["name"] or f.name for f, spec in specs(cls)]
+    unknown = set(values) - set(names)
+    if unknown:
+        raise UserError(f"{caller}(): unknown key(s) {sorted(unknown)}; it takes {names}")
+    return {k: np.asarray(v, np.float32) for k, v in values.items()}
 
 
 def users(**values) -> dict:
     """User types by the sweep's key names (noise = b, noise_slope = k, alpha), scalars or
     lists, broadcast to one length; the others at their defaults."""
-    unknown = set(values) - set(_USER_KEYS)
-    if unknown:
-        raise UserError(f"users(): unknown key(s) {sorted(unknown)}; user types take {sorted(_USER_KEYS)}")
-    return {k: np.asarray(v, np.float32) for k, v in values.items()}
+    return _columns("users", SimUser, values)
 
 
 def hparams(**values) -> dict:
     """The traced hyperparameters (HParams' fields: beta, lam, copy_teacher, lr), scalars or
     lists broadcast to the users; the others at their defaults."""
-    unknown = set(values) - set(_HPARAM_KEYS)
-    if unknown:
-        raise UserError(f"hparams(): unknown key(s) {sorted(unknown)}; HParams has {_HPARAM_KEYS}")
-    return {k: np.asarray(v, np.float32) for k, v in values.items()}
+    return _columns("hparams", HParams, values)
 
 
 class Setup:

@@ -12,6 +12,8 @@ import argparse
 import importlib
 import sys
 
+from liftjax import __version__
+
 __all__ = ["COMMANDS", "main"]
 
 # name -> (module with `configure(parser)`, one-line help)
@@ -25,12 +27,6 @@ COMMANDS = {
     "demo": ("liftjax.demo", "roll out FetchReach with a reaching controller (no data needed)"),
 }
 DESCRIPTION = "LIFT experiments (EMG decoder fine-tuning from a teacher) in JAX/MJX."
-
-
-def _version() -> str:
-    from liftjax import __version__
-
-    return f"liftjax {__version__}"
 
 
 def _global_flags(parser: argparse.ArgumentParser, suppress: bool = False) -> None:
@@ -61,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=f"subcommands:\n{listing}\n\n`liftjax SUBCOMMAND --help` for each.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--version", action="version", version=_version())
+    parser.add_argument("--version", action="version", version=f"liftjax {__version__}")
     _global_flags(parser)
     parser.add_argument("command", metavar="SUBCOMMAND", choices=list(COMMANDS), help=", ".join(COMMANDS))
     parser.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)

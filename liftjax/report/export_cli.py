@@ -12,7 +12,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pandas as pd
+
 from liftjax.errors import UserError
+from liftjax.lift.finetune import LOSS_KEYS
+from liftjax.report.build import read_results
+from liftjax.sweep.engine import atomic_write
+from liftjax.sweep.tracking import ORIGINAL_NAMES, ROLLOUT_METRICS
 
 SUFFIXES = (".csv", ".json", ".parquet")
 
@@ -25,11 +31,6 @@ def configure(p) -> None:
 
 def cell_table(results_dir: str | Path):
     """The one-row-per-cell DataFrame of a sweep directory."""
-    import pandas as pd
-
-    from liftjax.report.build import read_results
-    from liftjax.sweep.tracking import ORIGINAL_NAMES, ROLLOUT_METRICS
-
     results_dir = Path(results_dir)
     df = read_results(results_dir)
     meta = {"cell", "session", "method"}
@@ -57,9 +58,6 @@ def cell_table(results_dir: str | Path):
 
 
 def _is_metric(column: str) -> bool:
-    from liftjax.lift.finetune import LOSS_KEYS
-    from liftjax.sweep.tracking import ROLLOUT_METRICS
-
     return column in ROLLOUT_METRICS or column in LOSS_KEYS or column == "steps"
 
 
@@ -70,8 +68,6 @@ def _main(args) -> int:
     if out.is_dir():
         raise UserError(f"--out {out} is a folder; name a file")
     table = cell_table(args.results)
-    from liftjax.sweep.engine import atomic_write
-
     if out.suffix == ".csv":
         atomic_write(out, lambda p: table.to_csv(p, index=False))
     elif out.suffix == ".json":

@@ -18,6 +18,7 @@ import math
 import re
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -204,8 +205,6 @@ def device_defaults(cell: dict, backend: str | None = None) -> dict:
     if "auto" not in (cell["matmul_dtype"], cell["critic_kernel"]):
         return cell
     if backend is None:
-        import jax
-
         backend = jax.default_backend()
     gpu = backend == "gpu"
     cell = dict(cell)
