@@ -25,7 +25,7 @@ def _python(code: str, **kw):
 
 @pytest.mark.parametrize("flag", ["--version", "--help"])
 def test_help_and_version_import_nothing_heavy_and_answer_at_once(flag):
-    """They load no JAX, MJX, matplotlib, scipy or pandas (measured: ~0.1 s on the 2-core CPU),
+    """They load no JAX, MJX, matplotlib, scipy or pandas,
     and a whole process answers within 2 s."""
     code = (
         "import sys\nfrom liftjax.cli import main\ntry:\n    main([%r])\nexcept SystemExit:\n    pass\n"
