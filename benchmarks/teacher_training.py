@@ -10,6 +10,7 @@ episodes of 50 steps, sampling and with the mode.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -21,15 +22,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
 from liftjax import envs  # noqa: E402
 from liftjax.users import checkpoint  # noqa: E402
-from liftjax.users.cli import train  # noqa: E402
+from liftjax.users.cli import add_sac_arguments, sac_config, train  # noqa: E402
 from liftjax.users.evaluate import evaluate  # noqa: E402
-from liftjax.users.policy import Policy, UserType, make_networks  # noqa: E402
-from liftjax.users.sac import SACConfig  # noqa: E402
+from liftjax.users.policy import Policy, UserType  # noqa: E402
 
 
 def teacher_quality(params, meta: dict, episodes: int = 1000) -> dict:
     env = envs.UserNoise(envs.make("FetchReach", robot=meta["robot"], episode_length=50))
-    policy = Policy(make_networks(meta["obs_size"], meta["hidden"]))
+    policy = Policy.from_meta(meta)
     teacher = UserType(jnp.zeros(()), jnp.zeros(()), jnp.ones(()))
     out = {}
     for name, sample in (("sample", True), ("mode", False)):
@@ -43,10 +43,9 @@ def teacher_quality(params, meta: dict, episodes: int = 1000) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--steps", nargs="+", type=int, default=[150_000])
-    p.add_argument("--envs", type=int, default=128)
-    p.add_argument("--robot", default="gripper")
+    add_sac_arguments(p, steps=False)
+    p.set_defaults(envs=128)
     p.add_argument("--seeds", type=int, default=1, help="seeds trained at once (vmapped)")
-    p.add_argument("--reward-scaling", type=float, default=1.0)
     p.add_argument("--out", default="runs/teachers")
     p.add_argument(
         "--record",
@@ -78,27 +77,19 @@ def main() -> None:
         return
     rows = []
     for steps in args.steps:
-        cfg = SACConfig(
-            robot=args.robot,
-            total_env_steps=steps,
-            n_envs=args.envs,
-            updates_per_step=args.envs,
-            reward_scaling=args.reward_scaling,
-        )
+        cfg = sac_config(args, steps)
         path = Path(args.out) / f"teacher_{args.robot}_{steps}"
         for record in train(cfg, path, 0, args.seeds):
             rows.append(
                 {
                     "robot": args.robot,
-                    "n_envs": args.envs,
-                    "utd": 1.0,
-                    "reward_scaling": args.reward_scaling,
+                    "config": dataclasses.asdict(cfg),
                     **record,
                     "teacher_eval": teacher_quality(*checkpoint.load(record["checkpoint"])),
                 }
             )
             print(json.dumps(rows[-1]), flush=True)
-        common.write(f"teacher_training_{args.robot}", {"results": rows})
+            common.write(f"teacher_training_{args.robot}", {"results": rows})  # after each: a cut-off run keeps its rows
 
 
 if __name__ == "__main__":

@@ -90,7 +90,7 @@ def main() -> None:
     p.add_argument("--checkpoint", default=None, help="teacher checkpoint dir (default: the shipped one)")
     args = p.parse_args()
     params, meta = users.load(args.checkpoint)
-    policy = users.Policy(users.make_networks(meta["obs_size"], meta["hidden"]))
+    policy = users.Policy.from_meta(meta)
     teacher = UserType(jnp.zeros(()), jnp.zeros(()), jnp.ones(()))
     key = jax.random.PRNGKey(0)
     peer = subprocess.Popen([args.peer_python, "-c", PEER], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)

@@ -59,6 +59,9 @@ class Setup:
         if traced:
             raise UserError(f"Setup(): {sorted(traced)} vary per cell: give them to users() or hparams()")
         self.cell = schema.resolve(static)
+        if self.cell["target"] == "all":
+            raise UserError("Setup(): target: all stands for many people; a Setup fine-tunes for one (a sweep runs all)")
+        programs.expand_targets([self.cell])  # a target the split does not allow is refused, with the valid ones
         programs.validate(self.cell)
         self.prepared = programs.prepare(programs.Program(0, [0], self.cell, "both"))
         self.start, self.pretrained = programs.pretrained_start(self.cell, Path(cache), log=lambda msg: None)
@@ -77,7 +80,7 @@ class Setup:
         for c in cells:
             for k in columns:
                 c[k] = schema._check(k, bool(c[k]) if schema.KEYS[k].kind is bool else c[k])
-        keys, user, hp = programs.cell_inputs(cells, self.prepared.bank)
+        keys, user, hp = programs.cell_inputs(cells, self.prepared)
         out = self._compiled(keys, user, hp, self.start)
         return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
 

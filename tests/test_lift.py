@@ -180,7 +180,7 @@ def setup():
         KEY, norm(ps.train_x), ps.train_y, norm(ps.val_x), ps.val_y
     )
     tparams, meta = users.load()
-    policy = users.Policy(users.make_networks(meta["obs_size"], meta["hidden"]))
+    policy = users.Policy.from_meta(meta)
     start = Start(pre, norm(ps.train_x), ps.train_y)
     ft = functools.partial(make_finetune(SMOKE, (policy, tparams)), start=start)
     bank = emg.feature_bank(data.people[split.target], normalize=norm)
@@ -226,7 +226,7 @@ def test_vmap_over_users_equals_separate_calls(setup):
 def test_copy_teacher_program_without_infonce_gives_the_same_numbers(setup):
     ft, batched, bank = setup
     tparams, meta = users.load()
-    policy = users.Policy(users.make_networks(meta["obs_size"], meta["hidden"]))
+    policy = users.Policy.from_meta(meta)
     copy_only = functools.partial(
         make_finetune(dataclasses.replace(SMOKE, finetune_infonce=False), (policy, tparams)), start=ft.keywords["start"]
     )

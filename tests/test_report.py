@@ -159,3 +159,50 @@ def test_report_against_the_papers_cells(tmp_path, capsys):
     bad.write_text("noise_b,slope_k\n0,0\n")
     assert main(["report", str(tmp_path / "ua"), "--paper", str(bad)]) == 2
     assert "missing column(s) copy_teacher_mae" in capsys.readouterr().err
+
+
+def test_report_across_people_and_the_spread_against_hand_computation(tmp_path):
+    """A sweep over target people gets the per-person figure and tables; the per-person gain and the
+    spreads across people and seeds equal a hand computation."""
+    from liftjax.report import numbers
+
+    gains = {("eval/A", 0): 0.10, ("eval/A", 1): 0.06, ("eval/B", 0): -0.02, ("eval/B", 1): 0.00}
+    rows = []
+    for (person, seed), g in gains.items():
+        for method, mae in (("copy_teacher", 0.30), ("lift", 0.30 - g)):
+            rows.append(
+                {
+                    "target": person,
+                    "noise": 1.0,
+                    "noise_slope": 0.0,
+                    "alpha": 1.0,
+                    "seed": seed,
+                    "method": method,
+                    "session": "val",
+                    "mae": mae,
+                    "reward": -mae,
+                }
+            )
+    df = pd.DataFrame(rows)
+    people = numbers.gain_by_person(df)
+    np.testing.assert_allclose(people.loc[["eval/A", "eval/B"], "gain"], [0.08, -0.01])
+    np.testing.assert_allclose(people.loc["eval/A", "lift_better"], 1.0)
+    spread = numbers.person_spread(df).loc[1.0]
+    np.testing.assert_allclose(spread["gain"], 0.035)
+    np.testing.assert_allclose(spread["sd_people"], np.std([0.08, -0.01], ddof=1))
+    np.testing.assert_allclose(spread["sd_seeds"], np.std([0.04, 0.03], ddof=1))
+    np.testing.assert_allclose(
+        spread["sd_seeds_within_person"], np.mean([np.std([0.10, 0.06], ddof=1), np.std([-0.02, 0.0], ddof=1)])
+    )
+    assert spread["people_lift_better"] == 0.5
+
+    cells = [
+        dict(c, target=t)
+        for t in ("eval/A", "eval/B")
+        for c in grid(noise=[0.0, 1.0], seed=[0, 1], copy_teacher=[False, True])
+    ]
+    fake_results(tmp_path / "people", cells)
+    assert main(["report", str(tmp_path / "people"), "--out", str(tmp_path / "rep")]) == 0
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "person_gains.png" in md and "LIFT's gain per person" in md and "Spread across people and seeds" in md
+    assert (tmp_path / "rep" / "person_gains.png").read_bytes()[:4] == PNG

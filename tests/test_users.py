@@ -23,7 +23,7 @@ TEACHER = UserType(jnp.zeros(()), jnp.zeros(()), jnp.ones(()))
 @pytest.fixture(scope="module")
 def shipped():
     params, meta = checkpoint.load()
-    return params, meta, Policy(make_networks(meta["obs_size"], meta["hidden"]))
+    return params, meta, Policy.from_meta(meta)
 
 
 @pytest.fixture(scope="module")
@@ -162,3 +162,19 @@ def test_user_teacher_mae_grows_with_b(shipped):
     bs = sorted(mae)
     assert mae[bs[0]] < 0.05  # the teacher is the user with z = 0
     assert all(mae[hi] > mae[lo] for lo, hi in zip(bs, bs[1:]))
+
+
+def test_sac_settings_are_the_originals_and_a_checkpoint_carries_its_min_std(short_training):
+    """SACConfig's defaults are the original's (torchrl) SAC settings; the policy's std floor is
+    the checkpoint's own (0.001, brax's, for one that predates the key), in acting and training alike."""
+    d = sac.SACConfig()
+    assert (d.target_entropy, d.min_std, d.grad_clip, d.episode_length) == (-3.0, 0.1, 1.0, 50)
+    _, _, ts = short_training
+    obs = jnp.zeros(16)
+    for meta, floor in (({"config": {"min_std": 0.1}}, 0.1), ({"config": {}}, 0.001)):
+        policy = Policy.from_meta({"obs_size": 18, "hidden": [64, 64], **meta})
+        assert policy.min_std == floor
+        assert policy.networks.parametric_action_distribution._min_std == floor
+        params = ts.policy().replace(policy=jax.tree_util.tree_map(lambda v: v * 0 - 100.0, ts.policy().policy))
+        _, scale = policy.gaussian(params, obs, jnp.zeros(2))  # softplus(-huge) = 0: the floor alone
+        np.testing.assert_allclose(np.asarray(scale), floor, rtol=1e-6)

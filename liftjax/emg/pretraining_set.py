@@ -2,7 +2,14 @@
 
 The target user (whose recordings simulate the new user in fine-tuning) is held out
 entirely; validation people are held out from training; the feature normaliser's mean and
-std come from the training set only.
+std come from the training set only. Two rules split the people (`SPLITS`):
+
+- "target": the target (default the first evaluation person) is held out; validation: the last 3
+  other evaluation people; everyone else, the other evaluation people included, trains. The split
+  depends on the target, so every target needs its own pre-training.
+- "shared": no evaluation person pre-trains or validates: validation is the last 3 pre-training
+  people, the other pre-training people train. The split is the same for every target, so any
+  evaluation person can be the target of one shared pre-training.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ from liftjax.errors import UserError
 
 N_AUGMENT = 1000
 N_VALIDATION = 3
+SPLITS = ("target", "shared")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,7 +45,7 @@ class Normalizer:
 
 @dataclasses.dataclass(frozen=True)
 class Split:
-    target: str
+    target: str | None  # None: the "shared" rule's split, which no target enters
     validation: list[str]
     train: list[str]
 
@@ -58,18 +66,33 @@ class PretrainingSet:
         return {"train": len(self.train_x), "validation": len(self.val_x), "total": len(self.train_x) + len(self.val_x)}
 
 
-def default_split(data: EMGData, target: str | None = None, validation: list[str] | None = None) -> Split:
-    """Target: the first evaluation person unless given; validation: the last 3 other
-    evaluation people unless given; everyone else trains. A dataset without evaluation people
-    needs both named (the defaults would silently move them to pre-training people)."""
-    names = list(data.people)
-    evals = [n for n in names if n.startswith("eval/")]
-    if not evals and (target is None or validation is None):
+def _evaluation_people(data: EMGData, need: str) -> list[str]:
+    evals = [n for n in data.people if n.startswith("eval/")]
+    if not evals:
         raise UserError(
-            f"{data.source} has no evaluation people (EvaluationDataset/), where the target and "
-            "validation people come from; add it, or name `target` and `validation` from: "
-            f"{', '.join(names)}"
+            f"{data.source} has no evaluation people (EvaluationDataset/), where {need} come from; add it, "
+            f"or name them from: {', '.join(data.people)}"
         )
+    return evals
+
+
+def default_split(
+    data: EMGData, target: str | None = None, validation: list[str] | None = None, rule: str = "target"
+) -> Split:
+    """The people split by `rule` (module docstring); `validation` replaces the rule's validation
+    people. Under "target", a dataset without evaluation people needs the target and validation
+    named (the defaults would silently move them to pre-training people). Under "shared" the
+    target is not part of the split (Split.target None; `targets` lists the people it may be)."""
+    if rule not in SPLITS:
+        raise UserError(f"split {rule!r} is not one of {', '.join(SPLITS)}")
+    names = list(data.people)
+    if rule == "shared":
+        pre = [n for n in names if not n.startswith("eval/")]
+        validation = pre[-N_VALIDATION:] if validation is None else list(validation)
+        data.select(validation)
+        return Split(None, validation, [n for n in pre if n not in validation])
+    if target is None or validation is None:
+        evals = _evaluation_people(data, "the target and validation people")
     target = target or evals[0]
     data.select([target])
     if validation is None:
@@ -79,6 +102,15 @@ def default_split(data: EMGData, target: str | None = None, validation: list[str
         raise UserError(f"target {target!r} is also a validation person: choose other validation people")
     train = [n for n in names if n != target and n not in validation]
     return Split(target, list(validation), train)
+
+
+def targets(data: EMGData, rule: str = "target", validation: list[str] | None = None) -> list[str]:
+    """The people that may be the target under `rule` (what `target: all` stands for): the
+    evaluation people that neither pre-train nor validate (under "target", every evaluation person
+    not named in `validation`, each with a split of its own)."""
+    evals = _evaluation_people(data, "the targets")
+    held = set(default_split(data, None, validation, "shared").train) if rule == "shared" else set()
+    return [n for n in evals if n not in held and n not in (validation or ())]
 
 
 def _person_samples(key, person, n_augment):

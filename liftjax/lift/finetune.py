@@ -143,9 +143,20 @@ class Start:
 @struct.dataclass
 class SimUser:
     """One simulated user (a leading axis on every field for a batch): the target person's
-    normalised feature bank, which the EMG simulator draws from, and the traced user type."""
+    normalised feature bank, which the EMG simulator draws from, and the traced user type.
+
+    `bank` is one person's (features (7, n_max, 8)), or several people's stacked (P, 7, n_max, 8),
+    of whom the int `person` (traced) is this user's; with one person's bank `person` is unused."""
 
     bank: emg.FeatureBank
+    person: jax.Array = 0
+
+    def own_bank(self) -> emg.FeatureBank:
+        """This user's person's bank (7, n_max, 8): `bank` itself, or its row `person` if stacked."""
+        if self.bank.features.ndim == 3:
+            return self.bank
+        return jax.tree_util.tree_map(lambda x: x[self.person], self.bank)
+
     b: jax.Array = key(0.0, "user's believed decoder noise bias b", name="noise")
     k: jax.Array = key(0.0, "user's believed decoder noise slope k", name="noise_slope")
     alpha: jax.Array = key(
@@ -174,7 +185,7 @@ def batch_axes(cell, shared) -> tuple:
     """The batched finetune's argument tree (keys, users, hparams, start) with `cell` on every
     per-cell leaf and `shared` on the rest (the feature bank, the start): the vmap's in_axes
     (0, None) and the engine's shardings (the cells axis, replicated) alike."""
-    user = SimUser(bank=shared, **{f.name: cell for f, _ in specs(SimUser)})
+    user = SimUser(bank=shared, person=cell, **{f.name: cell for f, _ in specs(SimUser)})
     return cell, user, cell, shared
 
 
@@ -286,6 +297,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pro
         }
 
     def finetune(key, user: SimUser, hp: HParams, start: Start) -> dict:
+        user = user.replace(bank=user.own_bank())
         pt_x, pt_y = jnp.asarray(start.pt_x), jnp.asarray(start.pt_y)
         keys = jax.random.split(key, cfg.n_sessions + 1)
         # (rollout, training, b drift, alpha drift) keys per round; the validation rolls out with its own key

@@ -22,6 +22,24 @@ def _missing(out_dir: Path, df: pd.DataFrame) -> tuple[int, int]:
 def _tables(df: pd.DataFrame, noise_varies: bool, beta_varies: bool) -> list[tuple[str, str, pd.DataFrame]]:
     """(title, text, table) for the numbers that apply to this sweep (liftjax.report.numbers)."""
     out = []
+    if (people := numbers.gain_by_person(df)) is not None:
+        out += [
+            (
+                "LIFT's gain per person",
+                "Validation MAE of both methods and LIFT's gain per target person: means over the "
+                "person's user types, ci95 over seeds; lift_better is the share of its (user type, seed) "
+                "pairs where LIFT is better.",
+                people,
+            ),
+            (
+                "Spread across people and seeds",
+                "Per believed noise b: the mean gain; sd_people, the sd over people of each person's "
+                "seed-mean gain; sd_seeds, the sd over seeds of each seed's mean over people; "
+                "sd_seeds_within_person, the sd over one person's seeds, averaged over people; "
+                "people_lift_better, the share of people whose mean gain is positive.",
+                numbers.person_spread(df),
+            ),
+        ]
     if noise_varies and numbers.paired(df, "mae") is not None:
         out += [
             (
@@ -213,6 +231,16 @@ def build(
                 "Over sessions",
                 "MAE and reward per session for each b, averaged over seeds, slopes and α (paper Fig. 8).",
                 ["sessions.png"],
+            )
+        )
+    if varies("target") and {"lift", "copy_teacher"} <= methods:
+        figures.person_gains(df, out / "person_gains.png")
+        sections.append(
+            (
+                "Across people",
+                "LIFT's validation-MAE gain over copy-the-teacher for each target person and believed "
+                "noise b, seed means ± 95% t-interval over seeds (positive: LIFT better).",
+                ["person_gains.png"],
             )
         )
     if varies("beta") and varies("lam"):

@@ -187,3 +187,31 @@ def user_model_plots(rows: list[dict], path) -> None:
         ax.set_ylabel("believed noise bias b")
     fig.tight_layout()
     save(fig, path)
+
+
+def person_gains(df: pd.DataFrame, path) -> None:
+    """LIFT's validation-MAE gain over copy-the-teacher per target person and believed noise b:
+    the seed mean with its 95% t-interval (a sweep over people)."""
+    val = validation(df)
+    wide = val.pivot_table(
+        index=["target", "noise", "noise_slope", "alpha", "seed"], columns="method", values="mae"
+    ).dropna()
+    gain = (wide["copy_teacher"] - wide["lift"]).rename("gain").reset_index()
+    per_seed = gain.groupby(["target", "noise", "seed"])["gain"].mean().reset_index()
+    table = summarise(per_seed, ["target", "noise"], "gain")
+    people = table.groupby("target")["mean"].mean().sort_values(ascending=False).index.tolist()
+    bs = sorted(table["noise"].unique())
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.45 * len(people) + 2), 4.2))
+    width = 0.8 / len(bs)
+    for j, b in enumerate(bs):
+        t = table[table["noise"] == b].set_index("target").reindex(people)
+        x = np.arange(len(people)) + (j - (len(bs) - 1) / 2) * width
+        err = np.nan_to_num(t["ci95"].to_numpy())
+        ax.errorbar(x, t["mean"], yerr=err, fmt="o", ms=4, capsize=2, label=f"b = {b:g}")
+    ax.axhline(0, color="0.4", lw=0.8)
+    ax.set_xticks(np.arange(len(people)), [p.split("/")[-1] for p in people], rotation=60, ha="right")
+    ax.set_ylabel("MAE gain (copy-the-teacher − LIFT)", fontsize=11)
+    ax.set_title("LIFT's gain per person (seed means ± 95% t-interval)", fontsize=12)
+    ax.legend(fontsize=9)
+    fig.tight_layout()
+    save(fig, path)

@@ -20,12 +20,14 @@ USER = ["noise", "noise_slope", "alpha", "seed"]
 
 
 def paired(df: pd.DataFrame, metric: str) -> pd.DataFrame | None:
-    """Validation `metric` of both methods side by side, one row per user type and seed, with
-    gain = copy_teacher - lift (positive: LIFT better for the MAE)."""
+    """Validation `metric` of both methods side by side, one row per user type and seed (and
+    target person, where the sweep has a target column), with gain = copy_teacher - lift
+    (positive: LIFT better for the MAE)."""
     val = validation(df)
     if not {"lift", "copy_teacher"} <= set(val["method"]):
         return None
-    wide = val.pivot_table(index=USER, columns="method", values=metric).dropna().reset_index()
+    index = USER + ["target"] * ("target" in val.columns)
+    wide = val.pivot_table(index=index, columns="method", values=metric).dropna().reset_index()
     return wide.assign(gain=wide["copy_teacher"] - wide["lift"])
 
 
@@ -170,3 +172,46 @@ def mae_by_beta(df: pd.DataFrame) -> pd.DataFrame | None:
     val = validation(lift)
     out = val.groupby("beta")["mae"].agg(["mean", "std", "count"])
     return out.assign(pretrained=lift[lift["session"].astype(str) == "0"]["mae"].mean())
+
+
+def gain_by_person(df: pd.DataFrame) -> pd.DataFrame | None:
+    """Per target person (a sweep over people): both methods' validation MAE and LIFT's gain, the
+    mean over the person's user types with its interval over seeds; lift_better is the share of
+    the person's (user type, seed) pairs where LIFT wins."""
+    mae = paired(df, "mae")
+    if mae is None or "target" not in mae.columns or mae["target"].nunique() < 2:
+        return None
+    per_seed = mae.groupby(["target", "seed"])[["copy_teacher", "lift", "gain"]].mean().reset_index()
+    out = per_seed.groupby("target").agg(
+        copy_teacher=("copy_teacher", "mean"),
+        lift=("lift", "mean"),
+        gain=("gain", "mean"),
+        ci95=("gain", ci95),
+        seeds=("gain", "count"),
+    )
+    out["lift_better"] = mae.groupby("target")["gain"].apply(lambda g: (g > 0).mean())
+    return out.sort_values("gain", ascending=False)
+
+
+def person_spread(df: pd.DataFrame) -> pd.DataFrame | None:
+    """Per believed noise b, how LIFT's gain spreads across people beside across seeds: the mean
+    gain, the sd over people of each person's seed-mean gain (sd_people), the sd over seeds of each
+    seed's person-mean gain (sd_seeds), the mean over people of the sd over that person's seeds
+    (sd_seeds_within_person), and how many people gain on average (people_lift_better)."""
+    mae = paired(df, "mae")
+    if mae is None or "target" not in mae.columns or mae["target"].nunique() < 2:
+        return None
+    rows = {}
+    for b, g in mae.groupby("noise"):
+        cell = g.groupby(["target", "seed"])["gain"].mean()  # over k and alpha within a person and seed
+        person = cell.groupby("target").mean()
+        rows[b] = {
+            "gain": cell.mean(),
+            "sd_people": person.std(ddof=1),
+            "sd_seeds": cell.groupby("seed").mean().std(ddof=1),
+            "sd_seeds_within_person": cell.groupby("target").std(ddof=1).mean(),
+            "people": len(person),
+            "seeds": cell.index.get_level_values("seed").nunique(),
+            "people_lift_better": (person > 0).mean(),
+        }
+    return pd.DataFrame.from_dict(rows, orient="index").rename_axis("noise").astype({"people": int, "seeds": int})

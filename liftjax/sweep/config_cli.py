@@ -12,7 +12,7 @@ import shutil
 import textwrap
 
 from liftjax.errors import UserError
-from liftjax.sweep import schema, sweepfile
+from liftjax.sweep import programs, schema, sweepfile
 
 
 def configure(p) -> None:
@@ -28,9 +28,9 @@ def resolved(items: list[str]) -> tuple[list[dict], str]:
     """(cells, where they come from) for [FILE] key=value ..."""
     if items and "=" not in items[0]:
         axes, _, _ = sweepfile.load(items[0], items[1:])
-        return sweepfile.cells(axes), items[0]
+        return programs.expand_targets(sweepfile.cells(axes)), items[0]
     axes = sweepfile.apply_overrides({}, items)
-    return sweepfile.cells(axes), "defaults" + (" and " + " ".join(items) if items else "")
+    return programs.expand_targets(sweepfile.cells(axes)), "defaults" + (" and " + " ".join(items) if items else "")
 
 
 def _values(cells: list[dict], key: str) -> list:
@@ -51,7 +51,7 @@ def _main(args) -> int:
         k: {
             "values": _values(cells, k),
             "default": spec.default,
-            "traced": k in schema.TRACED,
+            "traced": k in schema.traced_keys(cells[0]),
             "help": spec.help,
         }
         for k, spec in schema.KEYS.items()
@@ -73,5 +73,6 @@ def _main(args) -> int:
             line += f"   (default {row['default']!r})"
         print(line if len(line) <= max(width, 60) else line[: max(width, 60) - 4] + " ...")
         print(textwrap.indent(textwrap.fill(row["help"], width=max(width - name_w - 4, 40)), " " * (name_w + 2)))
-    print("* differs from the default; traced keys share one compiled program: " + ", ".join(schema.TRACED))
+    traced = ", ".join(schema.traced_keys(cells[0]))
+    print(f"* differs from the default; traced keys share one compiled program: {traced}")
     return 0

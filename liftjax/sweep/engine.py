@@ -229,7 +229,7 @@ def sharded(prepared: programs.Prepared, shardings):
 
 def input_shapes(prepared: programs.Prepared, static: dict, size: int):
     """(keys, users, hparams, start) of a chunk of `size` cells, as shapes."""
-    inputs = programs.cell_inputs([static] * size, prepared.bank)
+    inputs = programs.cell_inputs([static] * size, prepared)
     return (*jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), inputs), prepared.start_shape)
 
 
@@ -428,7 +428,7 @@ def _run_chunk(
     """One chunk's cells (padded to the compiled size with its last cell) on the devices; its
     metrics checkpointed before they are returned."""
     padded = ids + [ids[-1]] * (size - len(ids))
-    inputs = distributed.put(programs.cell_inputs([sweep.cells[i] for i in padded], prepared.bank), shardings[:3])
+    inputs = distributed.put(programs.cell_inputs([sweep.cells[i] for i in padded], prepared), shardings[:3])
     t0 = time.perf_counter()
     res = jax.block_until_ready(compiled(*inputs, start))
     seconds = time.perf_counter() - t0
@@ -451,6 +451,7 @@ def _run_info(sweep: Sweep, serial: bool, timings: dict) -> dict:
         "axes": sweep.axes,
         "notes": sweep.notes,
         "resolved_cells": sweep.cells,
+        "programs": [p.describe(sweep.cells) for p in sweep.programs()],
         "serial": serial,
         "versions": checkpoints.versions(),
         "python": platform.python_version(),

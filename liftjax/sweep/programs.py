@@ -45,13 +45,14 @@ class Program:
     cells: list[int]  # indices into the sweep's cell list
     static: dict  # one representative cell (its static keys are the program's)
     method: str  # "lift", "copy_teacher" (the fine-tuning InfoNCE left out) or "both"
+    people: list[str] | None = None  # its cells' target people (None: the representative cell's)
 
     def round_steps(self) -> list[int]:
         """Adam steps after each round's rollout: the sessions', then 0 for the validation."""
         return schema.finetune_config(self.static).session_steps(pretrain_rows(self.static)) + [0]
 
     def describe(self, all_cells: list[dict]) -> dict:
-        swept = {k for k in schema.TRACED if len({repr(all_cells[i][k]) for i in self.cells}) > 1}
+        swept = {k for k in schema.traced_keys(self.static) if len({repr(all_cells[i][k]) for i in self.cells}) > 1}
         rows = pretrain_rows(self.static)
         steps = schema.finetune_config(self.static).session_steps(rows)
         note = None
@@ -78,7 +79,13 @@ class Program:
             "matmul_dtype": self.static["matmul_dtype"],
             "robot": self.static["robot"],
             "data": self.static["data"] or "synthetic",
+            "split": self.static["split"],
+            "targets": self.targets(),
         }
+
+    def targets(self) -> list[str]:
+        """The target people of its cells, in order of first appearance (null: the default person)."""
+        return self.people or target_people([self.static])
 
 
 def _saved_flops(cells: list[dict]) -> float:
@@ -104,12 +111,29 @@ def plan(cells: list[dict]) -> list[Program]:
             progs.append((idx, "both"))
         else:
             progs += [(ids, m) for m, ids in by_method.items() if ids]
-    return [Program(p, idx, cells[idx[0]], m) for p, (idx, m) in enumerate(progs)]
+    return [
+        Program(p, idx, cells[idx[0]], m, target_people([cells[i] for i in idx])) for p, (idx, m) in enumerate(progs)
+    ]
+
+
+def target_people(cells: list[dict]) -> list[str]:
+    """The cells' target people in order of first appearance (null: the cells' default person)."""
+    out = []
+    for c in cells:
+        t = c["target"] or _default_target(c)
+        if t not in out:
+            out.append(t)
+    return out
 
 
 def pretrain_hash(cell: dict) -> str:
+    """A hash of what the pre-training depends on: PRETRAIN_KEYS, where split: shared drops the
+    target and adds the split (a split: target cell hashes as before the split key existed)."""
     cell = schema.pretrain_cell(cell)
-    blob = json.dumps({k: cell[k] for k in schema.PRETRAIN_KEYS}, sort_keys=True)
+    keys = {k: cell[k] for k in schema.PRETRAIN_KEYS}
+    if cell["split"] != "target":
+        keys = {**{k: v for k, v in keys.items() if k != "target"}, "split": cell["split"]}
+    blob = json.dumps(keys, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
@@ -137,22 +161,62 @@ def validate_cells(cells: list[dict]) -> None:
 @dataclasses.dataclass
 class Prepared:
     batched: callable  # (keys, users, hparams, start) -> metrics, each with a leading cell axis
-    bank: emg.FeatureBank
+    bank: emg.FeatureBank  # the target's; under split: shared, the program's targets' stacked
+    people: list[str]  # the target people the bank holds, in its order
     start_shape: Start  # of jax.ShapeDtypeStruct: what `pretrained_start` returns
     teacher_meta: dict
 
 
+@functools.lru_cache(maxsize=4)
+def _data(data_path):
+    return emg.load(data_path)
+
+
 @functools.lru_cache(maxsize=2)
-def _pretraining_set(data_path, target, validation, seed, n_augment):
+def _pretraining_set(data_path, target, validation, rule, seed, n_augment):
     """(EMG data, split, PretrainingSet): shared by the programs of one sweep."""
-    data = emg.load(data_path)
-    split = pretraining_set.default_split(data, target, None if validation is None else list(validation))
+    data = _data(data_path)
+    split = pretraining_set.default_split(data, target, None if validation is None else list(validation), rule)
     return data, split, pretrained.training_set(data, split, seed, n_augment)
 
 
 def _training_data(static: dict):
     validation = None if static["validation"] is None else tuple(static["validation"])
-    return _pretraining_set(static["data"], static["target"], validation, static["pretrain_seed"], static["n_augment"])
+    target = static["target"] if static["split"] == "target" else None
+    return _pretraining_set(
+        static["data"], target, validation, static["split"], static["pretrain_seed"], static["n_augment"]
+    )
+
+
+def _valid_targets(cell: dict) -> list[str]:
+    return pretraining_set.targets(_data(cell["data"]), cell["split"], cell["validation"])
+
+
+def _default_target(cell: dict) -> str:
+    """Who `target: null` names: the split's target under "target", the first valid one under "shared"."""
+    if cell["split"] == "target":
+        return _training_data(cell)[1].target
+    return _valid_targets(cell)[0]
+
+
+def expand_targets(cells: list[dict]) -> list[dict]:
+    """The cells with `target: all` replaced by one cell per person it stands for (in the dataset's
+    order, next to each other); fails (UserError, listing the valid people) on a target the cell's
+    split does not allow: unknown, or one that pre-trains or validates."""
+    out = []
+    for c in cells:
+        valid = _valid_targets(c)
+        if c["target"] == "all":
+            out += [{**c, "target": t} for t in valid]
+            continue
+        if c["target"] is not None and c["target"] not in valid:
+            source = c["data"] or "the synthetic stand-in"
+            raise UserError(
+                f"target {c['target']!r} is not a person the {c['split']} split lets {source} evaluate on; "
+                f"valid: {', '.join(valid)} (or all)"
+            )
+        out.append(c)
+    return out
 
 
 def pretrain_rows(static: dict) -> int:
@@ -167,14 +231,21 @@ def prepare(prog: Program, progress=None) -> Prepared:
     static = prog.static
     data, split, ps = _training_data(static)
     teacher_params, teacher_meta = users.load(static["teacher"], robot=static["robot"])
-    policy = users.Policy(users.make_networks(teacher_meta["obs_size"], teacher_meta["hidden"]))
+    policy = users.Policy.from_meta(teacher_meta)
     cfg = dataclasses.replace(schema.finetune_config(static), finetune_infonce=prog.method != "copy_teacher")
     finetune = make_finetune(cfg, (policy, teacher_params), progress)
-    bank = emg.feature_bank(data.people[split.target], normalize=ps.normalizer)
+    people = [split.target] if static["split"] == "target" else prog.targets()
+    banks = [data.people[n] for n in people]
+    if static["split"] == "target":
+        bank = emg.feature_bank(banks[0], normalize=ps.normalizer)
+    else:  # padded to one shape; a bank's padding rows are never drawn, so the draws are its own
+        n_max = max(max(p.windows_per_class()) for p in banks)
+        bank = emg.stack_banks([emg.feature_bank(p, n_max, normalize=ps.normalizer) for p in banks])
     batched = jax.vmap(finetune, in_axes=batch_axes(0, None))
     params = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), schema.loss_config(static)))
     f32 = lambda n: jax.ShapeDtypeStruct((ps.train_x.shape[0], n), jnp.float32)  # noqa: E731
-    return Prepared(batched, bank, Start(params, f32(ps.train_x.shape[1]), f32(ps.train_y.shape[1])), teacher_meta)
+    start = Start(params, f32(ps.train_x.shape[1]), f32(ps.train_y.shape[1]))
+    return Prepared(batched, bank, people, start, teacher_meta)
 
 
 def pretrained_start(static: dict, out_dir: Path, log=print, reuse: Path | None = None) -> tuple[Start, dict]:
@@ -200,7 +271,9 @@ def pretrained_start(static: dict, out_dir: Path, log=print, reuse: Path | None 
     return start, {**pre.meta, "cache": str(cache)}
 
 
-def cell_inputs(cells: list[dict], bank: emg.FeatureBank):
-    """(keys, users, hparams) arrays for a list of cells (leading axis = cell)."""
+def cell_inputs(cells: list[dict], prepared: Prepared):
+    """(keys, users, hparams) arrays for a list of cells of the prepared program (leading axis = cell)."""
     keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(np.array([c["seed"] for c in cells], np.uint32)))
-    return keys, schema.traced(SimUser, cells, bank=bank), schema.traced(HParams, cells)
+    default = prepared.people[0]
+    person = jnp.asarray([prepared.people.index(c["target"] or default) for c in cells], jnp.int32)
+    return keys, schema.traced(SimUser, cells, bank=prepared.bank, person=person), schema.traced(HParams, cells)

@@ -35,8 +35,20 @@ class EngineKeys:
 
     seed: int = key(0, "fine-tuning seed of the cell (rollouts, negatives, batches)", low=0, high=2**32 - 1)
     data: str | None = key(None, "MyoArmbandDataset folder (null: the synthetic stand-in)", kind="path")
-    target: str | None = key(None, "target person, e.g. eval/Female0 (null: first eval person)", kind="path")
-    validation: list | None = key(None, "validation people (null: the last 3 other eval people)", kind="names")
+    target: str | None = key(
+        None,
+        "target person, e.g. eval/Female0 (null: the first eval person; all: one cell per person the split "
+        "allows); traced under split: shared",
+        kind="path",
+    )
+    split: str = key(
+        "target",
+        "how people split for pre-training: target (the target held out, the last 3 other eval people "
+        "validate, everyone else trains: one pre-training per target) or shared (the last 3 pre-training "
+        "people validate, the other pre-training people train: one pre-training for every eval person)",
+        choices=("target", "shared"),
+    )
+    validation: list | None = key(None, "validation people (null: the split's)", kind="names")
     teacher: str | None = key(None, "teacher checkpoint dir (null: the shipped one)", kind="path")
     pretrain_seed: int = key(0, "seed of the augmentation and pre-training", low=0, high=2**32 - 1)
     n_augment: int = key(1000, "augmentations per person in the pre-training set", low=0)
@@ -259,9 +271,16 @@ def traced(cls, cells: list[dict], **given):
     return cls(**values, **given)
 
 
+def traced_keys(cell: dict) -> tuple:
+    """The cell's keys that vary inside one compiled program: TRACED, and `target` under split:
+    shared (whose pre-training no target enters; the people's feature banks are stacked)."""
+    return TRACED + ("target",) if cell["split"] == "shared" else TRACED
+
+
 def static_key(cell: dict) -> tuple:
     """What must match for two cells to share a compiled program."""
-    return tuple((k, repr(cell[k])) for k in KEYS if k not in TRACED)
+    traced = traced_keys(cell)
+    return tuple((k, repr(cell[k])) for k in KEYS if k not in traced)
 
 
 PRETRAIN_KEYS = (

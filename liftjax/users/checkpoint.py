@@ -40,9 +40,7 @@ def load(path: str | Path | None = None, robot: str | None = None, obs_size: int
             raise UserError(f"teacher checkpoint {path} expects {meta['obs_size']}-d observations, not {obs_size}")
 
     params, meta = checkpoints.read(path, "teacher", ("obs_size", "hidden", "robot"), template, check)
-    probe = Policy(make_networks(meta["obs_size"], meta["hidden"])).gaussian(
-        params, jax.numpy.asarray(params.normalizer.mean)[:-2], jax.numpy.zeros(2)
-    )
+    probe = Policy.from_meta(meta).gaussian(params, jax.numpy.asarray(params.normalizer.mean)[:-2], jax.numpy.zeros(2))
     if not all(bool(jax.numpy.all(jax.numpy.isfinite(v))) for v in probe):
         raise UserError(
             f"teacher checkpoint {path}: its policy gives non-finite actions at the mean observation "

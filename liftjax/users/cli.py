@@ -16,7 +16,7 @@ from liftjax import envs
 from liftjax.errors import UserError
 from liftjax.users import checkpoint
 from liftjax.users.evaluate import evaluate
-from liftjax.users.policy import Policy, UserType, make_networks
+from liftjax.users.policy import Policy, UserType
 from liftjax.users.sac import SACConfig, make_train
 
 GRID = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -94,16 +94,47 @@ def eval_table(policy, params, env, key, episodes, alpha, true_noise, sample):
     ]
 
 
+def add_sac_arguments(p, steps: bool = True) -> None:
+    """The SACConfig flags of `teacher train` (and the training benchmark); defaults are SACConfig's."""
+    d = SACConfig()
+    p.add_argument("--robot", choices=sorted(envs.fetch_reach.ROBOTS), default=d.robot)
+    if steps:
+        p.add_argument("--steps", type=int, default=d.total_env_steps, help="env steps (frames)")
+    p.add_argument("--envs", type=int, default=d.n_envs, help="parallel envs")
+    p.add_argument("--utd", type=float, default=1.0, help="gradient steps per env step")
+    p.add_argument("--reward-scaling", type=float, default=d.reward_scaling)
+    p.add_argument("--episode-length", type=int, default=d.episode_length, help="training episode length")
+    p.add_argument("--target-entropy", type=float, default=d.target_entropy, help="automatic temperature target")
+    p.add_argument("--min-std", type=float, default=d.min_std, help="added to the pre-tanh softplus std")
+    p.add_argument("--grad-clip", type=float, default=d.grad_clip, help="global-norm clip, actor and critic (0: none)")
+
+
+def sac_config(args, steps: int | None = None) -> SACConfig:
+    """The SACConfig of parsed `add_sac_arguments` flags (steps overrides --steps)."""
+    for name in ("envs", "episode_length"):
+        if getattr(args, name) < 1:
+            raise UserError(f"--{name.replace('_', '-')} must be at least 1, not {getattr(args, name)}")
+    if args.min_std <= 0:
+        raise UserError(f"--min-std must be positive, not {args.min_std}")
+    return SACConfig(
+        robot=args.robot,
+        total_env_steps=args.steps if steps is None else steps,
+        n_envs=args.envs,
+        updates_per_step=max(1, round(args.utd * args.envs)),
+        reward_scaling=args.reward_scaling,
+        episode_length=args.episode_length,
+        target_entropy=args.target_entropy,
+        min_std=args.min_std,
+        grad_clip=args.grad_clip or None,
+    )
+
+
 def configure(p) -> None:
     tsub = p.add_subparsers(dest="teacher_command", metavar="ACTION", required=True)
     t = tsub.add_parser("train", help="train pi(a|s,z) with SAC on the user-noise FetchReach")
-    t.add_argument("--robot", choices=sorted(envs.fetch_reach.ROBOTS), default="gripper")
-    t.add_argument("--steps", type=int, default=SACConfig.total_env_steps, help="env steps (frames)")
-    t.add_argument("--envs", type=int, default=SACConfig.n_envs, help="parallel envs")
-    t.add_argument("--utd", type=float, default=1.0, help="gradient steps per env step")
+    add_sac_arguments(t)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--seeds", type=int, default=1, help="train this many seeds at once (vmapped)")
-    t.add_argument("--reward-scaling", type=float, default=SACConfig.reward_scaling)
     t.add_argument("--out", required=True, help="checkpoint directory to write (OUT/seed_S for several)")
     t.set_defaults(func=_train)
     e = tsub.add_parser("eval", help="success, distance, return, action size and teacher MAE of a user")
@@ -126,13 +157,7 @@ def configure(p) -> None:
 
 
 def _train(args) -> int:
-    cfg = SACConfig(
-        robot=args.robot,
-        total_env_steps=args.steps,
-        n_envs=args.envs,
-        updates_per_step=max(1, round(args.utd * args.envs)),
-        reward_scaling=args.reward_scaling,
-    )
+    cfg = sac_config(args)
     for record in train(cfg, args.out, args.seed, args.seeds):
         print(json.dumps(record))
     return 0
@@ -143,7 +168,7 @@ def _eval(args) -> int:
         raise UserError(f"--episodes ({args.episodes}) and --episode-length ({args.episode_length}) must be at least 1")
     params, meta = checkpoint.load(args.checkpoint, robot=args.robot)
     env = envs.UserNoise(envs.make("FetchReach", robot=meta["robot"], episode_length=args.episode_length))
-    policy = Policy(make_networks(meta["obs_size"], meta["hidden"]))
+    policy = Policy.from_meta(meta)
     key = jax.random.PRNGKey(args.seed)
     sample = not args.mode
     if args.table:

@@ -19,24 +19,32 @@ import dataclasses
 import distrax
 import jax
 import jax.numpy as jnp
+from brax.training import distribution
 from brax.training.acme import running_statistics
 from brax.training.agents.sac import networks as sac_networks
 from flax import linen, struct
 
 HIDDEN = (256, 256, 256)
-MIN_STD = 0.001  # brax's NormalTanhDistribution
+MIN_STD = 0.1  # the original's TanhNormal scale_lb (brax's own default is 0.001)
 ATANH_CLIP = 1.0 - 1e-6
 STD_FLOOR = 1e-3  # far below any input that varies in training (docs/user_model.md)
 
 
-def make_networks(obs_size: int, hidden=HIDDEN) -> sac_networks.SACNetworks:
-    return sac_networks.make_sac_networks(
+def make_networks(obs_size: int, hidden=HIDDEN, min_std: float = MIN_STD) -> sac_networks.SACNetworks:
+    """brax's SAC networks whose pre-tanh std is softplus(raw) + min_std."""
+    nets = sac_networks.make_sac_networks(
         obs_size,
         3,
         preprocess_observations_fn=running_statistics.normalize,
         hidden_layer_sizes=tuple(hidden),
         activation=linen.relu,
     )
+    return nets.replace(parametric_action_distribution=distribution.NormalTanhDistribution(3, min_std=min_std))
+
+
+def checkpoint_min_std(meta: dict) -> float:
+    """The minimum std a checkpoint was trained with (0.001, brax's, for checkpoints that predate the key)."""
+    return float(meta.get("config", {}).get("min_std", 0.001))
 
 
 @struct.dataclass
@@ -64,9 +72,16 @@ class Policy:
     """
 
     networks: sac_networks.SACNetworks
+    min_std: float = MIN_STD  # added to the softplus std; the checkpoint's own (`Policy.from_meta`)
     d_min: float = 0.0
     d_max: float = 0.15
     std_floor: float = STD_FLOOR  # inputs whose normaliser std is below it are left out (0: none)
+
+    @classmethod
+    def from_meta(cls, meta: dict, **kwargs) -> "Policy":
+        """The policy a checkpoint's meta describes (its hidden sizes and minimum std)."""
+        min_std = checkpoint_min_std(meta)
+        return cls(make_networks(meta["obs_size"], meta["hidden"], min_std), min_std=min_std, **kwargs)
 
     def gaussian(self, params: PolicyParams, obs: jax.Array, z: jax.Array):
         """(loc, scale) of the pre-tanh Normal for observation (16,) and belief z (2,)."""
@@ -76,7 +91,7 @@ class Policy:
         )  # left out: (x - mean) / inf = 0
         logits = self.networks.policy_network.apply(norm, params.policy, jnp.concatenate([obs, z]))
         loc, raw = jnp.split(logits, 2, axis=-1)
-        return loc, jax.nn.softplus(raw) + MIN_STD
+        return loc, jax.nn.softplus(raw) + self.min_std
 
     def variance_scale(self, obs: jax.Array, alpha: jax.Array) -> jax.Array:
         """rho(s) (3,): 1 at d_min, alpha at d_max or more, per dimension."""

@@ -5,7 +5,10 @@ n_envs user-noise envs (beliefs z drawn per episode from z_range^2) step in lock
 env step adds n_envs transitions and runs `updates_per_step` gradient steps of batch 256, so
 the update-to-data ratio is updates_per_step / n_envs. Episodes end by truncation and reset
 with a fresh key (new goal and belief). Paper settings: 3 x 256 ReLU for policy and critic,
-lr 3e-4, batch 256, discount 0.99, automatic temperature from 1.0, episode length 100.
+lr 3e-4, batch 256, discount 0.99, automatic temperature from 1.0. The original's SAC (torchrl)
+settings, the defaults here: target entropy -3 (-|A|; brax's own is -1.5), the temperature loss
+-log_alpha * (log_prob + target_entropy) (brax's multiplies by alpha instead), minimum std 0.1,
+gradient norm clipped at 1.0 (actor and critic), episode length 50.
 """
 
 from __future__ import annotations
@@ -38,9 +41,12 @@ class SACConfig:
     reward_scaling: float = 1.0
     tau: float = 0.005  # the original's polyak 0.995
     replay_size: int = 1_000_000
-    episode_length: int = 100
+    episode_length: int = 50
     hidden: tuple = (256, 256, 256)
     z_range: tuple = (-0.2, 1.2)
+    target_entropy: float = -3.0
+    min_std: float = 0.1  # added to the pre-tanh softplus std
+    grad_clip: float | None = 1.0  # global norm, actor and critic; None: no clipping
 
     @property
     def iterations(self) -> int:
@@ -74,12 +80,19 @@ def make_train(cfg: SACConfig, progress=None):
     vmapped seeds)."""
     env = make_env(cfg)
     obs_size = env.observation_size
-    nets = make_networks(obs_size, cfg.hidden)
+    nets = make_networks(obs_size, cfg.hidden, cfg.min_std)
     dist = nets.parametric_action_distribution
-    alpha_loss, critic_loss, actor_loss = sac_losses.make_losses(
+    _, critic_loss, actor_loss = sac_losses.make_losses(
         nets, reward_scaling=cfg.reward_scaling, discounting=cfg.discount, action_size=3
     )
+
+    def alpha_loss(log_alpha, policy_params, normalizer, transitions, key):
+        logits = nets.policy_network.apply(normalizer, policy_params, transitions.observation)
+        log_prob = dist.log_prob(logits, dist.sample_no_postprocessing(logits, key))
+        return -jnp.mean(log_alpha * jax.lax.stop_gradient(log_prob + cfg.target_entropy))
+
     opt = optax.adam(cfg.learning_rate)
+    clipped = optax.chain(optax.clip_by_global_norm(cfg.grad_clip), opt) if cfg.grad_clip else opt
     dummy = Transition(
         observation=jnp.zeros(obs_size),
         action=jnp.zeros(3),
@@ -102,8 +115,8 @@ def make_train(cfg: SACConfig, progress=None):
             q_params,
             q_params,
             log_alpha,
-            opt.init(policy_params),
-            opt.init(q_params),
+            clipped.init(policy_params),
+            clipped.init(q_params),
             opt.init(log_alpha),
             normalizer,
         )
@@ -117,10 +130,10 @@ def make_train(cfg: SACConfig, progress=None):
         c_loss, g = jax.value_and_grad(critic_loss)(
             ts.q_params, ts.policy_params, ts.normalizer, ts.target_q_params, alpha, batch, kc
         )
-        upd, q_opt = opt.update(g, ts.q_opt)
+        upd, q_opt = clipped.update(g, ts.q_opt)
         q_params = optax.apply_updates(ts.q_params, upd)
         p_loss, g = jax.value_and_grad(actor_loss)(ts.policy_params, ts.normalizer, q_params, alpha, batch, kp)
-        upd, policy_opt = opt.update(g, ts.policy_opt)
+        upd, policy_opt = clipped.update(g, ts.policy_opt)
         policy_params = optax.apply_updates(ts.policy_params, upd)
         target = jax.tree_util.tree_map(lambda t, q: (1 - cfg.tau) * t + cfg.tau * q, ts.target_q_params, q_params)
         ts = ts.replace(

@@ -1,0 +1,141 @@
+"""The target person as a traced axis (split: shared): padded banks, one program for many people,
+and the people a split lets a sweep evaluate on."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pytest
+
+from liftjax import emg
+from liftjax.emg import pretraining_set
+from liftjax.emg.dataset import EMGData, Person
+from liftjax.lift.finetune import SimUser
+
+ROOT = Path(__file__).resolve().parents[1]
+KEY = jax.random.PRNGKey(0)
+SWEEP = """
+method: grid
+parameters:
+  split: {value: shared}
+  data: {value: DATA}
+  seed: {values: [1]}
+  target: TARGET
+  noise: {values: [0.0, 1.0]}
+  hidden: {value: [16]}
+  pretrain_epochs: {value: 1}
+  n_augment: {value: 20}
+  episode_length: {value: 50}
+  mi:
+    parameters:
+      num_sessions: {value: 2}
+      n_steps_rollout: {value: 100}
+      max_steps: {value: 8}
+      epochs: {value: 1}
+      batch_size: {value: 16}
+      num_neg_samples: {value: 4}
+"""
+
+
+def _uneven_people() -> EMGData:
+    """The synthetic stand-in with eval/Synth2 keeping only every third window: banks of unequal size."""
+    data = emg.load(None)
+    p = data.people["eval/Synth2"]
+    people = dict(data.people, **{"eval/Synth2": Person(p.name, p.features[::3], p.labels[::3])})
+    return EMGData(people, "synthetic, eval/Synth2 thinned", synthetic=True)
+
+
+@pytest.fixture(scope="module")
+def uneven(tmp_path_factory):
+    return emg.dataset.export(_uneven_people(), tmp_path_factory.mktemp("data") / "uneven.npz")
+
+
+def run_cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "liftjax.cli", *args], cwd=ROOT, capture_output=True, text=True, env=dict(os.environ)
+    )
+
+
+def test_shared_split_never_pretrains_or_validates_on_an_evaluation_person():
+    data = emg.load(None)
+    split = pretraining_set.default_split(data, rule="shared")
+    assert split.target is None and len(split.validation) == 3
+    assert not any(n.startswith("eval/") for n in split.train + split.validation)
+    assert not set(split.train) & set(split.validation)
+    assert pretraining_set.targets(data, "shared") == [n for n in data.people if n.startswith("eval/")]
+
+
+def test_a_padded_bank_never_yields_a_padded_row():
+    """Two people's banks stacked to one shape, the padding set to NaN: no draw through a user's
+    `person` index touches it (every simulated feature is finite), and each person's draws are the
+    ones its own unpadded bank gives."""
+    data = _uneven_people()
+    people = [data.people["eval/Synth1"], data.people["eval/Synth2"]]
+    n_max = max(max(p.windows_per_class()) for p in people)
+    stacked = emg.stack_banks([emg.feature_bank(p, n_max) for p in people])
+    counts = np.asarray(stacked.counts)
+    assert counts[1].max() < n_max  # eval/Synth2 is padded
+    rows = np.arange(n_max)[None, None, :, None]
+    poisoned = stacked.replace(features=jnp.where(rows < counts[:, :, None, None], stacked.features, jnp.nan))
+    actions = jax.random.uniform(KEY, (4000, 3), minval=-1, maxval=1)
+
+    def draw(person, key):
+        return emg.simulate(key, SimUser(bank=poisoned, person=person).own_bank(), actions)
+
+    keys = jax.random.split(KEY, 8)
+    for person in (0, 1):
+        x = jax.jit(jax.vmap(draw, in_axes=(None, 0)))(person, keys)
+        assert bool(jnp.all(jnp.isfinite(x))), f"person {person} drew a padded row"
+        own = emg.simulate(keys[0], emg.feature_bank(people[person]), actions)
+        np.testing.assert_array_equal(np.asarray(x[0]), np.asarray(own))
+
+
+@pytest.mark.slow
+def test_a_grid_over_two_people_equals_the_two_single_person_runs(uneven, tmp_path):
+    """One program over two target people (one of them with a padded bank), cell for cell equal to
+    two runs with one target each; the chunks mix the people."""
+    runs = {}
+    for name, target in (
+        ("grid", "{values: [eval/Synth1, eval/Synth2]}"),
+        ("one", "{value: eval/Synth1}"),
+        ("two", "{value: eval/Synth2}"),
+    ):
+        path = tmp_path / f"{name}.yaml"
+        path.write_text(SWEEP.replace("DATA", str(uneven)).replace("TARGET", target))
+        out = tmp_path / name
+        r = run_cli("sweep", str(path), "--out", str(out), "--chunk", "2")
+        assert r.returncode == 0, r.stderr
+        runs[name] = out
+    plan = json.loads((runs["grid"] / "run.json").read_text())
+    assert len(plan["programs"]) == 1 and plan["programs"][0]["targets"] == ["eval/Synth1", "eval/Synth2"]
+    grid = pd.read_csv(runs["grid"] / "results.csv")
+    assert "target" in grid.columns and grid["cell"].nunique() == 4
+    # one pre-training, shared: the same cache hash in every run
+    assert {p.name for r in runs.values() for p in (r / "pretrained").iterdir()} == {
+        p.name for p in (runs["one"] / "pretrained").iterdir()
+    }
+    num = [c for c in grid.select_dtypes("number").columns if c != "cell"]
+    for name, person in (("one", "eval/Synth1"), ("two", "eval/Synth2")):
+        single = pd.read_csv(runs[name] / "results.csv")
+        part = grid[grid["target"] == person].reset_index(drop=True)
+        assert len(part) == len(single)
+        pd.testing.assert_frame_equal(part[num], single[num], check_exact=True)
+
+
+def test_target_all_and_bad_people_are_checked_before_anything_runs(tmp_path):
+    out = tmp_path / "run"
+    r = run_cli("config", "split=shared", "target=all", "--json")
+    assert r.returncode == 0, r.stderr
+    targets = json.loads(r.stdout)["keys"]["target"]["values"]
+    assert targets == [f"eval/Synth{i}" for i in range(4)]
+    for bad in ("eval/Nobody", "pretrain/Synth0"):  # unknown; a pre-training person under split: shared
+        r = run_cli("sweep", "sweeps/smoke.yaml", "split=shared", f"target={bad}", "--out", str(out))
+        assert r.returncode == 2 and f"target {bad!r}" in r.stderr, r.stderr
+        assert "valid: eval/Synth0, eval/Synth1, eval/Synth2, eval/Synth3 (or all)" in r.stderr
+        assert not out.exists()
