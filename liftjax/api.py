@@ -60,7 +60,7 @@ class Setup:
             raise UserError(f"Setup(): {sorted(traced)} vary per cell: give them to users() or hparams()")
         self.cell = schema.resolve(static)
         if self.cell["target"] == "all":
-            raise UserError("Setup(): target: all stands for many people; a Setup fine-tunes for one (a sweep runs all)")
+            raise UserError("Setup(): target: all stands for many people; a Setup fine-tunes for one (a sweep: all)")
         programs.expand_targets([self.cell])  # a target the split does not allow is refused, with the valid ones
         programs.validate(self.cell)
         self.prepared = programs.prepare(programs.Program(0, [0], self.cell, "both"))
