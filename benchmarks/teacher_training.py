@@ -89,7 +89,7 @@ def main() -> None:
                 }
             )
             print(json.dumps(rows[-1]), flush=True)
-            common.write(f"teacher_training_{args.robot}", {"results": rows})  # after each run: a cut-off keeps its rows
+            common.write(f"teacher_training_{args.robot}", {"results": rows})  # a cut-off run keeps its rows
 
 
 if __name__ == "__main__":
