@@ -100,9 +100,11 @@ def test_yaml_1_1_exponent_is_a_number():
 def test_bad_target_and_colliding_validation_are_refused_before_writing(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["sweep", ROOT_SMOKE, "target=eval/Nobody", "--out", str(out)]) == 2
-    assert "person 'eval/Nobody' not found" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "target 'eval/Nobody' is not a person" in err and "valid: eval/Synth0, eval/Synth1" in err
     assert main(["sweep", ROOT_SMOKE, "validation=[eval/Synth0]", "target=eval/Synth0", "--out", str(out)]) == 2
-    assert "is also a validation person" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "target 'eval/Synth0'" in err and "neither pre-trains nor validates); valid: eval/Synth1" in err
     assert not out.exists()
 
 

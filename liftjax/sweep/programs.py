@@ -212,8 +212,8 @@ def expand_targets(cells: list[dict]) -> list[dict]:
         if c["target"] is not None and c["target"] not in valid:
             source = c["data"] or "the synthetic stand-in"
             raise UserError(
-                f"target {c['target']!r} is not a person the {c['split']} split lets {source} evaluate on; "
-                f"valid: {', '.join(valid)} (or all)"
+                f"target {c['target']!r} is not a person the {c['split']} split lets {source} evaluate on "
+                f"(an evaluation person that neither pre-trains nor validates); valid: {', '.join(valid)} (or all)"
             )
         out.append(c)
     return out
