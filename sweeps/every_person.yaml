@@ -1,6 +1,6 @@
 # LIFT's gain across people: the paper's user-adaptation settings (the original code's, as
-# sweeps/user_adaptation.yaml) at believed noise b in {0, .5, 1} (k = 0, alpha = 1) for every
-# evaluation person of the Myo Armband Dataset (18), 4 seeds, LIFT and copy-the-teacher: 432 cells
+# sweeps/user_adaptation.yaml) at believed noise b in {0, 1} (k = 0, alpha = 1) for every
+# evaluation person of the Myo Armband Dataset (18), 4 seeds, LIFT and copy-the-teacher: 288 cells
 # of 5 sessions x 2,000 samples, 2,000 Adam steps after each session. `split: shared` pre-trains
 # once on the pre-training people (the last 3 of them validate), so no evaluation person
 # pre-trains or selects the decoder, and the target person is a traced axis: one compiled
@@ -20,7 +20,7 @@ parameters:
   seed:
     values: [1001, 123, 10, 56324]
   noise:
-    values: [0.0, 0.5, 1.0]
+    values: [0.0, 1.0]
   noise_slope:
     value: 0.0
   alpha:
