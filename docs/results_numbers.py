@@ -2,7 +2,7 @@
 
     python docs/results_numbers.py --ua docs/results/user_adaptation_results.csv \
         --ti docs/results/teacher_importance_results.csv --ablation docs/results/ablation_results.csv \
-        --paper ../shared/paper/fig3_alpha1.csv
+        --paper ../shared/paper/fig3_alpha1.csv --people docs/results/every_person_results.csv
 
 The tables are `liftjax report`'s (liftjax.report.numbers); the lines after them are the few
 extra cuts the text quotes. "ci95" is the 95% t-interval over the "n" values: seeds, the
@@ -69,12 +69,25 @@ def ablation(df: pd.DataFrame) -> None:
         )
 
 
+def every_person(df: pd.DataFrame) -> None:
+    """LIFT's gain per target person and the spread across people beside the spread across seeds."""
+    print("## every_person")
+    for table in (numbers.gain_by(df, "noise"), numbers.person_spread(df)):
+        print(table.round(4).to_string(), end="\n\n")
+    for b, sub in df.groupby("noise"):
+        print(f"b = {b:g}")
+        print(numbers.gain_by_person(sub).round(4).to_string(), end="\n\n")
+    print("steps per session:", sorted(df[df["session"].astype(str) != "val"]["steps"].unique().tolist()))
+    print("diverged cells:", int(df.groupby("cell")["diverged"].any().sum()), end="\n\n")
+
+
 if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--ua")
     p.add_argument("--ti")
     p.add_argument("--ablation")
     p.add_argument("--paper")
+    p.add_argument("--people", help="every_person's results.csv")
     a = p.parse_args()
     if a.ua:
         user_adaptation(pd.read_csv(a.ua), a.paper)
@@ -82,3 +95,5 @@ if __name__ == "__main__":
         teacher_importance(pd.read_csv(a.ti))
     if a.ablation:
         ablation(pd.read_csv(a.ablation))
+    if a.people:
+        every_person(pd.read_csv(a.people))
