@@ -16,6 +16,29 @@ import pytest  # noqa: E402
 
 from liftjax import envs  # noqa: E402
 
+# A sweep small enough for the CPU: 4 cells, 2 sessions of 100 samples, 8 steps each (the original's
+# W&B format, with its `mi` names).
+TINY = """
+method: grid
+program: train.py
+metric: {name: mae}
+parameters:
+  seed: {values: [1, 2]}
+  noise: {values: [0.0, 1.0]}
+  hidden: {value: [16]}
+  pretrain_epochs: {value: 1}
+  n_augment: {value: 20}
+  episode_length: {value: 50}
+  mi:
+    parameters:
+      num_sessions: {value: 2}
+      n_steps_rollout: {value: 100}
+      max_steps: {value: 8}
+      epochs: {value: 1}
+      batch_size: {value: 16}
+      num_neg_samples: {value: 4}
+"""
+
 
 class Compiled:
     """An env with jitted single and vmapped reset/step."""

@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import TINY
 
 from liftjax import emg
 from liftjax.emg import pretraining_set
@@ -20,27 +21,10 @@ from liftjax.lift.finetune import SimUser
 
 ROOT = Path(__file__).resolve().parents[1]
 KEY = jax.random.PRNGKey(0)
-SWEEP = """
-method: grid
-parameters:
-  split: {value: shared}
-  data: {value: DATA}
-  seed: {values: [1]}
-  target: TARGET
-  noise: {values: [0.0, 1.0]}
-  hidden: {value: [16]}
-  pretrain_epochs: {value: 1}
-  n_augment: {value: 20}
-  episode_length: {value: 50}
-  mi:
-    parameters:
-      num_sessions: {value: 2}
-      n_steps_rollout: {value: 100}
-      max_steps: {value: 8}
-      epochs: {value: 1}
-      batch_size: {value: 16}
-      num_neg_samples: {value: 4}
-"""
+SWEEP = TINY.replace("program: train.py\nmetric: {name: mae}\n", "").replace(
+    "  seed: {values: [1, 2]}\n",
+    "  split: {value: shared}\n  data: {value: DATA}\n  seed: {values: [1]}\n  target: TARGET\n",
+)
 
 
 def _uneven_people() -> EMGData:

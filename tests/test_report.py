@@ -81,25 +81,23 @@ def test_report_user_adaptation(tmp_path, capsys):
     assert "LIFT's gain by believed noise b" in md and "Best cell per α" in md and "Reward gap" in md
 
 
+def validation_rows(pairs) -> pd.DataFrame:
+    """Validation rows of both methods: (keys, copy-the-teacher's MAE, LIFT's) per user type and seed."""
+    base = {"noise": 0.0, "noise_slope": 0.0, "alpha": 1.0, "session": "val"}
+    return pd.DataFrame(
+        [
+            {**base, **keys, "method": method, "mae": mae, "reward": -mae}
+            for keys, copy, lift in pairs
+            for method, mae in (("copy_teacher", copy), ("lift", lift))
+        ]
+    )
+
+
 def test_numbers_against_hand_computation():
     from liftjax.report import numbers
 
-    rows = []
-    for b, seed, copy, lift in [(0.0, 0, 0.30, 0.28), (0.0, 1, 0.30, 0.31), (1.0, 0, 0.40, 0.30), (1.0, 1, 0.50, 0.40)]:
-        for method, mae in (("copy_teacher", copy), ("lift", lift)):
-            rows.append(
-                {
-                    "noise": b,
-                    "noise_slope": 0.0,
-                    "alpha": 1.0,
-                    "seed": seed,
-                    "method": method,
-                    "session": "val",
-                    "mae": mae,
-                    "reward": -mae,
-                }
-            )
-    df = pd.DataFrame(rows)
+    pairs = [(0.0, 0, 0.30, 0.28), (0.0, 1, 0.30, 0.31), (1.0, 0, 0.40, 0.30), (1.0, 1, 0.50, 0.40)]
+    df = validation_rows([({"noise": b, "seed": seed}, copy, lift) for b, seed, copy, lift in pairs])
     gain = numbers.gain_by(df, "noise")
     np.testing.assert_allclose(gain["mean"], [0.005, 0.10])
     np.testing.assert_allclose(gain["lift_better"], [0.5, 1.0])
@@ -167,23 +165,9 @@ def test_report_across_people_and_the_spread_against_hand_computation(tmp_path):
     from liftjax.report import numbers
 
     gains = {("eval/A", 0): 0.10, ("eval/A", 1): 0.06, ("eval/B", 0): -0.02, ("eval/B", 1): 0.00}
-    rows = []
-    for (person, seed), g in gains.items():
-        for method, mae in (("copy_teacher", 0.30), ("lift", 0.30 - g)):
-            rows.append(
-                {
-                    "target": person,
-                    "noise": 1.0,
-                    "noise_slope": 0.0,
-                    "alpha": 1.0,
-                    "seed": seed,
-                    "method": method,
-                    "session": "val",
-                    "mae": mae,
-                    "reward": -mae,
-                }
-            )
-    df = pd.DataFrame(rows)
+    df = validation_rows(
+        [({"target": p, "noise": 1.0, "seed": seed}, 0.30, 0.30 - g) for (p, seed), g in gains.items()]
+    )
     people = numbers.gain_by_person(df)
     np.testing.assert_allclose(people.loc[["eval/A", "eval/B"], "gain"], [0.08, -0.01])
     np.testing.assert_allclose(people.loc["eval/A", "lift_better"], 1.0)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from conftest import TINY
 
 from liftjax import compile_cache
 from liftjax.cli import main
@@ -18,26 +19,6 @@ from liftjax.errors import UserError
 from liftjax.sweep import sweepfile
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = """
-method: grid
-program: train.py
-metric: {name: mae}
-parameters:
-  seed: {values: [1, 2]}
-  noise: {values: [0.0, 1.0]}
-  hidden: {value: [16]}
-  pretrain_epochs: {value: 1}
-  n_augment: {value: 20}
-  episode_length: {value: 50}
-  mi:
-    parameters:
-      num_sessions: {value: 2}
-      n_steps_rollout: {value: 100}
-      max_steps: {value: 8}
-      epochs: {value: 1}
-      batch_size: {value: 16}
-      num_neg_samples: {value: 4}
-"""
 
 
 @pytest.fixture(scope="module")
