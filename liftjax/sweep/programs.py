@@ -195,7 +195,7 @@ def _valid_targets(cell: dict) -> list[str]:
 def _default_target(cell: dict) -> str:
     """Who `target: null` names: the split's target under "target", the first valid one under "shared"."""
     if cell["split"] == "target":
-        return _training_data(cell)[1].target
+        return pretraining_set.default_split(_data(cell["data"]), None, cell["validation"]).target
     return _valid_targets(cell)[0]
 
 
