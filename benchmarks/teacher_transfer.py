@@ -88,6 +88,7 @@ def main() -> None:
     p.add_argument("--peer-python", required=True, help="a Python with gymnasium-robotics and mujoco<3.4")
     p.add_argument("--episodes", type=int, default=200)
     p.add_argument("--checkpoint", default=None, help="teacher checkpoint dir (default: the shipped one)")
+    p.add_argument("--name", default="teacher_transfer", help="result file name (before -<platform>.json)")
     args = p.parse_args()
     params, meta = users.load(args.checkpoint)
     policy = users.Policy.from_meta(meta)
@@ -117,7 +118,7 @@ def main() -> None:
         record("liftjax FetchReach (gripper)", policy.std_floor, sample, ours)
     peer.stdin.close()
     peer.wait()
-    common.write("teacher_transfer", payload)
+    common.write(args.name, payload)
 
 
 if __name__ == "__main__":
