@@ -146,10 +146,10 @@ class SimUser:
     normalised feature bank, which the EMG simulator draws from, and the traced user type.
 
     `bank` is one person's (features (7, n_max, 8)), or several people's stacked (P, 7, n_max, 8),
-    of whom the int `person` (traced) is this user's; with one person's bank `person` is unused."""
+    of whom the int `person` (traced) is this user's; with one person's bank `person` may be None."""
 
     bank: emg.FeatureBank
-    person: jax.Array = 0
+    person: jax.Array | None = None
 
     def own_bank(self) -> emg.FeatureBank:
         """This user's person's bank (7, n_max, 8): `bank` itself, or its row `person` if stacked."""
