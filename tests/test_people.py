@@ -123,3 +123,16 @@ def test_target_all_and_bad_people_are_checked_before_anything_runs(tmp_path):
         assert r.returncode == 2 and f"target {bad!r}" in r.stderr, r.stderr
         assert "valid: eval/Synth0, eval/Synth1, eval/Synth2, eval/Synth3 (or all)" in r.stderr
         assert not out.exists()
+
+
+def test_a_null_target_is_the_splits_default_person_wherever_it_comes_in_the_program():
+    """Under split: shared, `target: null` is the first valid person (eval/Synth0) even in a program
+    whose first cell names another, and each cell draws from its own person's bank."""
+    from liftjax.sweep import programs, schema
+
+    cells = [schema.resolve({"split": "shared", "target": t, "hidden": [16]}) for t in ("eval/Synth2", None)]
+    (prog,) = programs.plan(cells)
+    prepared = programs.prepare(prog)
+    _, user, _ = programs.cell_inputs(cells, prepared)
+    assert prepared.people == ["eval/Synth2", "eval/Synth0"]
+    assert user.person.tolist() == [0, 1] and prepared.bank.features.shape[0] == 2

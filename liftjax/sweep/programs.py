@@ -119,8 +119,7 @@ def plan(cells: list[dict]) -> list[Program]:
 def target_people(cells: list[dict]) -> list[str]:
     """The cells' target people in order of first appearance (null: the cells' default person)."""
     out = []
-    for c in cells:
-        t = c["target"] or _default_target(c)
+    for t in map(_target, cells):
         if t not in out:
             out.append(t)
     return out
@@ -192,8 +191,11 @@ def _valid_targets(cell: dict) -> list[str]:
     return pretraining_set.targets(_data(cell["data"]), cell["split"], cell["validation"])
 
 
-def _default_target(cell: dict) -> str:
-    """Who `target: null` names: the split's target under "target", the first valid one under "shared"."""
+def _target(cell: dict) -> str:
+    """The cell's target person; `target: null` names the split's target under "target", the first
+    valid one under "shared"."""
+    if cell["target"] is not None:
+        return cell["target"]
     if cell["split"] == "target":
         return pretraining_set.default_split(_data(cell["data"]), None, cell["validation"]).target
     return _valid_targets(cell)[0]
@@ -205,11 +207,14 @@ def expand_targets(cells: list[dict]) -> list[dict]:
     split does not allow: unknown, or one that pre-trains or validates."""
     out = []
     for c in cells:
+        if c["target"] is None:
+            out.append(c)
+            continue
         valid = _valid_targets(c)
         if c["target"] == "all":
             out += [{**c, "target": t} for t in valid]
             continue
-        if c["target"] is not None and c["target"] not in valid:
+        if c["target"] not in valid:
             source = c["data"] or "the synthetic stand-in"
             raise UserError(
                 f"target {c['target']!r} is not a person the {c['split']} split lets {source} evaluate on "
@@ -229,18 +234,16 @@ def prepare(prog: Program, progress=None) -> Prepared:
     """The host-side part of a program (no pre-training): data, teacher and the batched function;
     `progress`: make_finetune's progress(round, step) host callback, or None."""
     static = prog.static
-    data, split, ps = _training_data(static)
+    data, _, ps = _training_data(static)
     teacher_params, teacher_meta = users.load(static["teacher"], robot=static["robot"])
     policy = users.Policy.from_meta(teacher_meta)
     cfg = dataclasses.replace(schema.finetune_config(static), finetune_infonce=prog.method != "copy_teacher")
     finetune = make_finetune(cfg, (policy, teacher_params), progress)
-    people = [split.target] if static["split"] == "target" else prog.targets()
-    banks = [data.people[n] for n in people]
-    if static["split"] == "target":
-        bank = emg.feature_bank(banks[0], normalize=ps.normalizer)
-    else:  # padded to one shape; a bank's padding rows are never drawn, so the draws are its own
-        n_max = max(max(p.windows_per_class()) for p in banks)
-        bank = emg.stack_banks([emg.feature_bank(p, n_max, normalize=ps.normalizer) for p in banks])
+    people = prog.targets()  # one under split: target
+    # several: padded to one shape and stacked; a bank's padding rows are never drawn, so the draws are its own
+    n_max = max(max(data.people[n].windows_per_class()) for n in people)
+    banks = [emg.feature_bank(data.people[n], n_max, normalize=ps.normalizer) for n in people]
+    bank = banks[0] if len(banks) == 1 else emg.stack_banks(banks)
     batched = jax.vmap(finetune, in_axes=batch_axes(0, None))
     params = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), schema.loss_config(static)))
     f32 = lambda n: jax.ShapeDtypeStruct((ps.train_x.shape[0], n), jnp.float32)  # noqa: E731
@@ -274,6 +277,5 @@ def pretrained_start(static: dict, out_dir: Path, log=print, reuse: Path | None 
 def cell_inputs(cells: list[dict], prepared: Prepared):
     """(keys, users, hparams) arrays for a list of cells of the prepared program (leading axis = cell)."""
     keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(np.array([c["seed"] for c in cells], np.uint32)))
-    default = prepared.people[0]
-    person = jnp.asarray([prepared.people.index(c["target"] or default) for c in cells], jnp.int32)
+    person = jnp.asarray([prepared.people.index(_target(c)) for c in cells], jnp.int32)
     return keys, schema.traced(SimUser, cells, bank=prepared.bank, person=person), schema.traced(HParams, cells)
