@@ -76,7 +76,7 @@ def main() -> None:
     p.add_argument("--tag", default="", help="suffix of the result file's name (e.g. the critic kernel)")
     args = p.parse_args()
     axes, notes, text = sweepfile.load(args.file, args.overrides)
-    cells = programs.expand_targets(sweepfile.cells(axes))
+    cells = sweepfile.cells(axes)
     sweep = engine.Sweep(cells, sweepfile.labels(axes), notes, text, args.file)
     payload = {"sweep": args.file, "overrides": args.overrides, "cells": len(cells)}
     steps_of = lambda c: sum(schema.finetune_config(c).session_steps(programs.pretrain_rows(c)))  # noqa: E731

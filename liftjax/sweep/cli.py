@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from liftjax.sweep import distributed, engine, programs, sweepfile
+from liftjax.sweep import distributed, engine, sweepfile
 
 
 def configure(p) -> None:
@@ -58,7 +58,7 @@ def configure(p) -> None:
 def _main(args) -> int:
     distributed.initialize(args.coordinator, args.num_processes, args.process_id, auto=args.distributed)
     axes, notes, text = sweepfile.load(args.file, args.overrides)
-    cells = programs.expand_targets(sweepfile.cells(axes))
+    cells = sweepfile.cells(axes)
     sweep = engine.Sweep(cells, sweepfile.labels(axes), notes, text, str(args.file))
     if args.chunk is not None and args.chunk < 1:
         from liftjax.errors import UserError

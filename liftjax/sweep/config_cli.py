@@ -12,7 +12,7 @@ import shutil
 import textwrap
 
 from liftjax.errors import UserError
-from liftjax.sweep import programs, schema, sweepfile
+from liftjax.sweep import schema, sweepfile
 
 
 def configure(p) -> None:
@@ -28,9 +28,9 @@ def resolved(items: list[str]) -> tuple[list[dict], str]:
     """(cells, where they come from) for [FILE] key=value ..."""
     if items and "=" not in items[0]:
         axes, _, _ = sweepfile.load(items[0], items[1:])
-        return programs.expand_targets(sweepfile.cells(axes)), items[0]
+        return sweepfile.cells(axes), items[0]
     axes = sweepfile.apply_overrides({}, items)
-    return programs.expand_targets(sweepfile.cells(axes)), "defaults" + (" and " + " ".join(items) if items else "")
+    return sweepfile.cells(axes), "defaults" + (" and " + " ".join(items) if items else "")
 
 
 def _values(cells: list[dict], key: str) -> list:

@@ -44,7 +44,7 @@ import numpy as np
 import yaml
 
 from liftjax.errors import UserError
-from liftjax.sweep import schema
+from liftjax.sweep import programs, schema
 
 # The original LIFT's names -> liftjax's (documented in docs/sweeps.md).
 ALIASES = {
@@ -394,7 +394,9 @@ def apply_overrides(axes: dict, overrides: list[str]) -> dict:
 
 def cells(axes: dict) -> list[dict]:
     """Every cell of the grid (last axis fastest; a random search's drawn cells in order; per
-    variant, in the file's order), each resolved to the full config; a run_cap keeps the first."""
+    variant, in the file's order), each resolved to the full config; a run_cap keeps the first.
+    A cell of `target: all` then stands for one cell per person (`programs.expand_targets`, which
+    also refuses a target the cell's split does not allow)."""
     grid = {k: v for k, v in axes.items() if k not in (VARIANTS, DRAWN, "run_cap")}
     keys = list(grid)
     out = [
@@ -403,7 +405,7 @@ def cells(axes: dict) -> list[dict]:
         for row in (axes.get(DRAWN) or [{}])
         for combo in itertools.product(*(grid[k] for k in keys))
     ]
-    return out[: axes.get("run_cap")]
+    return programs.expand_targets(out[: axes.get("run_cap")])
 
 
 def labels(axes: dict) -> dict:
