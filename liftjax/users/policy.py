@@ -71,8 +71,7 @@ class Policy:
     `obs` is the env's 16-d observation (unbatched; vmap for batches); actions are in (-1, 1)^3.
     """
 
-    networks: sac_networks.SACNetworks
-    min_std: float = MIN_STD  # added to the softplus std; the checkpoint's own (`Policy.from_meta`)
+    networks: sac_networks.SACNetworks  # their action distribution sets the minimum std
     d_min: float = 0.0
     d_max: float = 0.15
     std_floor: float = STD_FLOOR  # inputs whose normaliser std is below it are left out (0: none)
@@ -80,8 +79,12 @@ class Policy:
     @classmethod
     def from_meta(cls, meta: dict, **kwargs) -> "Policy":
         """The policy a checkpoint's meta describes (its hidden sizes and minimum std)."""
-        min_std = checkpoint_min_std(meta)
-        return cls(make_networks(meta["obs_size"], meta["hidden"], min_std), min_std=min_std, **kwargs)
+        return cls(make_networks(meta["obs_size"], meta["hidden"], checkpoint_min_std(meta)), **kwargs)
+
+    @property
+    def min_std(self) -> float:
+        """The minimum pre-tanh std, added to the softplus std: the networks' distribution's."""
+        return self.networks.parametric_action_distribution._min_std
 
     def gaussian(self, params: PolicyParams, obs: jax.Array, z: jax.Array):
         """(loc, scale) of the pre-tanh Normal for observation (16,) and belief z (2,)."""
@@ -90,8 +93,8 @@ class Policy:
             std=jnp.where(norm.std < self.std_floor, jnp.inf, norm.std)
         )  # left out: (x - mean) / inf = 0
         logits = self.networks.policy_network.apply(norm, params.policy, jnp.concatenate([obs, z]))
-        loc, raw = jnp.split(logits, 2, axis=-1)
-        return loc, jax.nn.softplus(raw) + self.min_std
+        normal = self.networks.parametric_action_distribution.create_dist(logits)  # scale softplus + min_std
+        return normal.loc, normal.scale
 
     def variance_scale(self, obs: jax.Array, alpha: jax.Array) -> jax.Array:
         """rho(s) (3,): 1 at d_min, alpha at d_max or more, per dimension."""
