@@ -8,7 +8,10 @@
 # DATA: the dataset folder or a `liftjax data export` (default ../shared/data/MyoArmbandDataset).
 # DEST: where copies go (default $OUT if set, else runs/gpu_session). WHEELS: a folder of wheels to
 # install first into /tmp/site (for a machine without the JAX/MJX stack; see docs/performance.md).
-# Stages: teacher emg env lift kernel split knockouts kernel-ptx smoke cache ti ua ablation ua-serial.
+# Stages: check teacher emg env lift kernel split knockouts kernel-ptx smoke cache ti ua ablation ua-serial.
+#   check (benchmarks/gpu_check.py, CHECK_LIMIT): the default path compiles, runs and agrees with XLA
+#   on a few cells at the paper's sizes. Every other stage runs it first (once a session); if it
+#   fails, the session stops there with its reason on one line.
 #   ti/ua/ablation: KERNEL=xla|fused|mgpu (the critic path), TAG (a suffix of the result files' and
 #   run folder's names), SERIAL_CELLS (default 2; 0: no serial baseline), SWEEP_ARGS (more overrides
 #   and flags, e.g. "alpha=1.0 --chunk 100"), REUSE (a run folder whose pre-training to reuse),
@@ -28,7 +31,22 @@ fi
 nvidia-smi -L
 touch /tmp/session_start  # only the result files this session writes are copied
 save() { find benchmarks/results -name '*-gpu.json' -newer /tmp/session_start -exec cp {} "$DEST"/ \; ; true; }
+check() {  # once a session: stops the session, with the check's one-line reason, if the default path fails
+  [ -e /tmp/liftjax_check_ok ] && return 0
+  echo "=== check $(date +%T)"
+  timeout "${CHECK_LIMIT:-240}" python3 benchmarks/gpu_check.py --data "$DATA" 2>&1 | grep -v "it/s\|cell/s" | tail -3 > /tmp/liftjax_check.txt
+  rc=${PIPESTATUS[0]}
+  cat /tmp/liftjax_check.txt
+  save
+  if [ "$rc" -ne 0 ]; then
+    echo "=== check failed (exit $rc): session stopped; $(grep '^check:' /tmp/liftjax_check.txt || echo 'timed out or crashed')"
+    exit 1
+  fi
+  touch /tmp/liftjax_check_ok
+}
 for stage in "$@"; do
+  check
+  [ "$stage" = check ] && continue
   echo "=== $stage $(date +%T)"
   case "$stage" in
     teacher)

@@ -343,7 +343,7 @@ def test_engine_program_with_the_mgpu_kernel_lowers_for_cuda(monkeypatch):
     prepared = programs.prepare(prog)
     lowered = engine.sharded(prepared, engine._shardings(False)).trace(*engine.input_shapes(prepared, prog.static, 4))
     text = lowered.lower(lowering_platforms=("cuda",)).as_text()
-    assert "mosaic_gpu" in text.lower()
+    assert "mosaic_gpu" in text.lower() and "nvshmem" not in text  # no device id read inside the kernel
 
 
 def test_auto_picks_the_devices_fastest_correct_path():
@@ -358,3 +358,103 @@ def test_auto_picks_the_devices_fastest_correct_path():
     assert pick(matmul_dtype="float32")["critic_kernel"] == "xla"
     assert pick(critic_kernel="xla")["matmul_dtype"] == "bfloat16"
     assert schema.device_defaults(auto, "cpu")["critic_kernel"] == "xla"
+
+
+def test_mgpu_kernel_inside_the_engines_shard_map_reads_no_device_id():
+    """The kernel's grid axes are its own, never a mesh axis: under the engine's shard_map over
+    "cells", a kernel axis of that name lowered to the device id (NVSHMEM's my_pe, which XLA refuses
+    to compile: `UNIMPLEMENTED: NVSHMEM is not supported in XLA`). Lowered for CUDA on this CPU."""
+    from jax.sharding import Mesh, PartitionSpec
+
+    from liftjax.sweep import engine
+
+    mesh = engine._shardings(False)[0].mesh
+    assert not {mgpu.CELLS, mgpu.PROGRAMS, mgpu.WG} & set(mesh.axis_names)
+    f32, cell = jnp.float32, PartitionSpec("cells")
+    shapes = (
+        ((1, 1, 256, 256), f32),
+        ((1, 1, 256, 256), f32),
+        ((1, 64, 256), jnp.bfloat16),
+        ((1, 1, 4, 256, 256), jnp.bfloat16),
+        ((1, 1, 3, 256), f32),
+    )
+    fn = jax.vmap(mgpu._cells(51, 8, 64, 2, 2), in_axes=(0, 0, None, 0, 0))
+    per_device = jax.shard_map(
+        fn,
+        mesh=Mesh(mesh.devices, mesh.axis_names),
+        in_specs=(cell, cell, PartitionSpec(), cell, cell),
+        out_specs=cell,
+        check_vma=False,
+    )
+    text = (
+        jax.jit(per_device)
+        .trace(*(jax.ShapeDtypeStruct(s, d) for s, d in shapes))
+        .lower(lowering_platforms=("cuda",))
+        .as_text()
+    )
+    assert "mosaic_gpu" in text and "nvshmem" not in text
+
+
+def _tiny_sweep(tmp_path, named_kernel: bool):
+    """TINY's cells as a GPU would resolve them under critic_kernel: auto (the Mosaic GPU kernel
+    picked), or with critic_kernel: mgpu named by the sweep."""
+    from conftest import TINY
+
+    from liftjax.sweep import engine, sweepfile
+
+    (tmp_path / "tiny.yaml").write_text(TINY)
+    overrides = ["hidden=[256,256,256]", *(["critic_kernel=mgpu"] if named_kernel else [])]  # the kernel's sizes
+    axes, notes, text = sweepfile.load(tmp_path / "tiny.yaml", overrides)
+    cells = [{**c, "critic_kernel": "mgpu", "matmul_dtype": "bfloat16"} for c in sweepfile.cells(axes)]
+    return engine.Sweep(cells, sweepfile.labels(axes), notes, text, "tiny.yaml")
+
+
+def _failing_mgpu_compile(monkeypatch):
+    from liftjax.sweep import engine
+
+    monkeypatch.setattr(mgpu, "require_gpu", lambda: None)  # validation passes as on a GPU
+    real = engine._compile
+
+    def compile_(prepared, static, size, shardings):
+        if static["critic_kernel"] == "mgpu":
+            raise RuntimeError("UNIMPLEMENTED: NVSHMEM is not supported in XLA\nmore lines")
+        return real(prepared, static, size, shardings)
+
+    monkeypatch.setattr(engine, "_compile", compile_)
+
+
+@pytest.mark.slow
+def test_a_kernel_that_auto_picked_and_that_fails_to_compile_runs_on_xla(tmp_path, monkeypatch):
+    """critic_kernel: auto never leaves a traceback: the program says so in one line, runs on XLA
+    (the same numbers as a sweep run on XLA from the start) and run.json records the fallback."""
+    import json
+
+    import pandas as pd
+
+    from liftjax.sweep import engine
+
+    _failing_mgpu_compile(monkeypatch)
+    lines = []
+    info = engine.run(_tiny_sweep(tmp_path, False), tmp_path / "out", log=lines.append)
+    fell = [m for m in lines if "failed to compile" in m]
+    assert len(fell) == 1 and "NVSHMEM" in fell[0] and "running it on XLA" in fell[0]
+    (prog,) = json.loads((tmp_path / "out" / "run.json").read_text())["timings"]["programs"]
+    assert prog["critic_fallback"]["from"] == "mgpu" and prog["critic_fallback"]["to"] == "xla"
+    assert info["programs"][0]["critic_kernel"] == "xla"
+    xla = _tiny_sweep(tmp_path, False)
+    xla.cells = [{**c, "critic_kernel": "xla", "matmul_dtype": "bfloat16"} for c in xla.cells]
+    engine.run(xla, tmp_path / "xla", log=lambda m: None)
+    got, want = (pd.read_csv(tmp_path / d / "results.csv") for d in ("out", "xla"))
+    pd.testing.assert_frame_equal(got, want)
+
+
+def test_a_named_kernel_that_fails_to_compile_is_a_user_error(tmp_path, monkeypatch):
+    """critic_kernel: mgpu named by the sweep and failing to compile: a UserError (exit 2) with the
+    reason, and no results written."""
+    from liftjax.sweep import engine
+
+    _failing_mgpu_compile(monkeypatch)
+    monkeypatch.setattr(engine, "_pretrained", lambda *a: None)  # the error comes before any chunk runs
+    with pytest.raises(UserError, match="critic_kernel: mgpu.*failed to compile.*NVSHMEM is not supported"):
+        engine.run(_tiny_sweep(tmp_path, True), tmp_path / "out", log=lambda m: None)
+    assert not (tmp_path / "out" / "results.csv").exists()

@@ -29,7 +29,7 @@ from tqdm import tqdm
 from liftjax import checkpoints, compile_cache, determinism
 from liftjax.errors import UserError
 from liftjax.lift.finetune import batch_axes
-from liftjax.sweep import distributed, programs, progress, schema, tracking
+from liftjax.sweep import distributed, programs, progress, schema, sweepfile, tracking
 
 BYTES_PER_FLOAT = 4
 
@@ -328,7 +328,7 @@ def _execute(
                 prog_t["chunks"].append({"chunk": c, "resumed": True})
             else:
                 start = _pretrained(prog, out, log, reuse_pretrained, starts, shardings[-1], prog_t)
-                compiled = _compiled(prepared[prog.index], compiles[prog.index], prog_t)
+                compiled = _compiled(sweep, prog, prepared, compiles, sizes[prog.index], shardings, prog_t, log)
                 bar.chunk_started(len(ids), round_steps[prog.index])
                 metrics = _run_chunk(
                     sweep,
@@ -399,15 +399,49 @@ def _pretrained(prog, out: Path, log, reuse, starts: dict, replicated, prog_t: d
     return start
 
 
-def _compiled(prepared: programs.Prepared, compiling: Future, prog_t: dict):
-    """The program's compiled function, waiting for its background compile the first time."""
-    if "compile_s" not in prog_t:
-        prog_t["teacher"] = {k: prepared.teacher_meta.get(k) for k in ("robot", "hidden", "training")}
-        t0 = time.perf_counter()
-        compiled, prog_t["compile_s"] = compiling.result()
-        prog_t["compile_wait_s"] = time.perf_counter() - t0
-        return compiled
-    return compiling.result()[0]
+def _compiled(sweep: Sweep, prog, prepared: dict, compiles: dict, size: int, shardings, prog_t: dict, log):
+    """The program's compiled function, waiting for its background compile the first time. A
+    Mosaic GPU program that fails to compile runs on XLA where `critic_kernel: auto` picked the
+    kernel (one line to the log, `critic_fallback` in run.json's timings), and is a UserError where
+    the sweep names the kernel itself."""
+    i = prog.index
+    if "compile_s" in prog_t:
+        return compiles[i].result()[0]
+    prog_t["teacher"] = {k: prepared[i].teacher_meta.get(k) for k in ("robot", "hidden", "training")}
+    t0 = time.perf_counter()
+    try:
+        compiled, prog_t["compile_s"] = compiles[i].result()
+    except Exception as e:  # XLA and Mosaic GPU raise several types
+        if prog.static["critic_kernel"] != "mgpu":
+            raise
+        reason = f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}"[:300]
+        if "mgpu" in named_kernels(sweep):
+            raise UserError(
+                f"program {i}: the Mosaic GPU critic kernel (critic_kernel: mgpu) failed to compile on "
+                f"{jax.devices()[0].device_kind}: {reason}; run with critic_kernel=xla (or auto, which falls back)"
+            ) from e
+        log(f"program {i}: the Mosaic GPU critic kernel failed to compile ({reason}); running it on XLA")
+        prog = _on_xla(sweep, prog)
+        prepared[i] = programs.prepare(prog, prepared[i].progress)
+        compiles[i] = Future()
+        compiles[i].set_result(_compile(prepared[i], prog.static, size, shardings))
+        compiled, prog_t["compile_s"] = compiles[i].result()
+        prog_t["critic_fallback"] = {"from": "mgpu", "to": "xla", "reason": reason}
+    prog_t["compile_wait_s"] = time.perf_counter() - t0
+    return compiled
+
+
+def named_kernels(sweep: Sweep) -> set[str]:
+    """The critic kernels the sweep names itself (an axis, a variant's or a draw's value), as
+    opposed to what `critic_kernel: auto` picked."""
+    return {str(v) for v in sweepfile.labels(sweep.axes).get("critic_kernel", [])}
+
+
+def _on_xla(sweep: Sweep, prog):
+    """The program, and its cells in the sweep, with the XLA critic (what it then runs)."""
+    for c in prog.cells:
+        sweep.cells[c] = {**sweep.cells[c], "critic_kernel": "xla"}
+    return dataclasses.replace(prog, static=sweep.cells[prog.cells[0]])
 
 
 def _run_chunk(

@@ -164,6 +164,7 @@ class Prepared:
     people: list[str]  # the target people the bank holds, in its order
     start_shape: Start  # of jax.ShapeDtypeStruct: what `pretrained_start` returns
     teacher_meta: dict
+    progress: callable = None  # the host callback it was built with (make_finetune's), or None
 
 
 @functools.lru_cache(maxsize=4)
@@ -248,7 +249,7 @@ def prepare(prog: Program, progress=None) -> Prepared:
     params = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), schema.loss_config(static)))
     f32 = lambda n: jax.ShapeDtypeStruct((ps.train_x.shape[0], n), jnp.float32)  # noqa: E731
     start = Start(params, f32(ps.train_x.shape[1]), f32(ps.train_y.shape[1]))
-    return Prepared(batched, bank, people, start, teacher_meta)
+    return Prepared(batched, bank, people, start, teacher_meta, progress)
 
 
 def pretrained_start(static: dict, out_dir: Path, log=print, reuse: Path | None = None) -> tuple[Start, dict]:

@@ -40,6 +40,10 @@ from jax.experimental.pallas import mosaic_gpu as plgpu
 
 JP, H = 64, 256  # candidates per row, width
 PIECE = 64  # columns of a row's tile that the kernel's maths take at a time
+# The kernel's grid and warpgroup axes. Mosaic GPU resolves `lax.axis_index(name)` to a JAX mesh axis
+# before its own grid's, and a mesh axis index is the device id (NVSHMEM, which XLA refuses): these
+# names must never be a mesh axis's (the engine's is "cells"), so they are the kernel's own.
+CELLS, PROGRAMS, WG = "mgpu_kernel_cells", "mgpu_kernel_programs", "mgpu_kernel_wg"
 
 
 def _sig(z):
@@ -79,14 +83,14 @@ def _kernel(*refs, rows, n_valid, kc, slots, wgs, interpret, store_h0):
     load_smem, iota = _layout_ops(interpret)
     n_chunk = H // kc
     steps = 4 * n_chunk  # chunk loads per row; slots divides it, so a step's slot is the same every row
-    c = lax.axis_index("cells")
+    c = lax.axis_index(CELLS)
     hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref = (r.at[c] for r in (hxp_ref, ha_ref, hxn_ref, w_ref, vec_ref))
     logits_ref, h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref = (
         None if r is None else r.at[c] for r in (logits_ref, h0_ref, h1_ref, h2_ref, dz1_ref, dz2_ref, dz0_ref)
     )
-    w = lax.axis_index("wg") if wgs > 1 else 0  # this warpgroup takes rows w, w + wgs, ...
+    w = lax.axis_index(WG) if wgs > 1 else 0  # this warpgroup takes rows w, w + wgs, ...
     buf, side, row_s = bufs.at[w], sides.at[w], rows_o.at[w]
-    row0 = lax.axis_index("programs") * rows
+    row0 = lax.axis_index(PROGRAMS) * rows
     wg = plgpu.Layout.WGMMA
 
     def load(step):  # chunk `step` (static, mod steps) of matrix step // n_chunk into its ring slot
@@ -324,13 +328,13 @@ def _call(hxp, ha, hxn, w_all, vecs, *, n_valid, rows, kc, slots, wgs, interpret
     body = functools.partial(
         _kernel, rows=rows, n_valid=n_valid, kc=kc, slots=slots, wgs=wgs, interpret=interpret, store_h0=store_h0
     )
-    threads = dict(num_threads=wgs, thread_name="wg") if wgs > 1 else {}
+    threads = dict(num_threads=wgs, thread_name=WG) if wgs > 1 else {}
     return plgpu.kernel(
         body,
         out_type=out_shape,
         scratch_types=scratch,
         grid=(cells, batch // rows),
-        grid_names=("cells", "programs"),
+        grid_names=(CELLS, PROGRAMS),
         compiler_params=plgpu.CompilerParams(approx_math=True),
         interpret=interpret,
         **threads,
