@@ -3,12 +3,15 @@
     python benchmarks/gpu_check.py [--data PATH] [key=value ...]
 
 A few cells of sweeps/user_adaptation.yaml at the paper's sizes (the 3 x 256 critic, batch 256,
-2,000-sample sessions; one session of CHECK_STEPS Adam steps, b in {0, .5, 1}, LIFT, one seed)
-run twice through the sweep engine, as `liftjax sweep` runs them: first on the default path
-(critic_kernel and matmul_dtype auto), which must be the Mosaic GPU kernel on a GPU and must not
-have fallen back to XLA, then on XLA bfloat16. It passes when both finish, no cell diverged,
-every MAE is finite and each cell's validation MAE is within TOLERANCE of XLA's (a sanity bar
-against a broken kernel; benchmarks/smoke_agreement.py measures the agreement itself).
+2,000-sample sessions, its pre-training; one session of CHECK_STEPS Adam steps, b in {0, .5, 1},
+LIFT, two seeds) run twice through the sweep engine, as `liftjax sweep` runs them: first on the
+default path (critic_kernel and matmul_dtype auto), which must be the Mosaic GPU kernel on a GPU
+and must not have fallen back to XLA, then on XLA bfloat16 from the same pre-training. It passes
+when both finish, no cell diverged, every MAE is finite, the grid means of the validation MAE
+differ by at most MEAN_BAR and no cell's by more than CELL_BAR (sanity bars against a broken
+kernel: one session's closed loop already spreads single cells; benchmarks/smoke_agreement.py
+measures the agreement itself). `--out DIR` keeps both runs (DIR/default, DIR/xla), so a later
+sweep can reuse the pre-training (`--reuse-pretrained DIR/default`).
 The JSON (benchmarks/results/gpu_check-<platform>.json) records both runs either way; the last
 line is `check: ok ...` or `check: FAILED: <why>`, and the exit status 0 or 1.
 """
@@ -32,27 +35,27 @@ from liftjax.sweep import engine, sweepfile  # noqa: E402
 
 SWEEP = Path(__file__).resolve().parents[1] / "sweeps" / "user_adaptation.yaml"
 CHECK_STEPS = 200
-TOLERANCE = 0.03
+MEAN_BAR, CELL_BAR = 0.02, 0.1
+SEEDS = (1001, 123)
 CELLS = [
-    "seed=1001",
     "noise_slope=0.0",
     "alpha=1.0",
     "copy_teacher=false",
     "n_sessions=1",
     f"max_steps={CHECK_STEPS}",
-    "pretrain_epochs=2",
 ]
 NOISE = (0.0, 0.5, 1.0)
 
 
 def _run(overrides: list[str], out: Path, reuse: Path | None) -> dict:
-    """One engine run of the check's cells (one per b in NOISE): timings, kernel, per-cell val MAE."""
-    sweeps = []
-    for b in NOISE:
-        axes, notes, text = sweepfile.load(SWEEP, [*CELLS, f"noise={b}", *overrides])
-        sweeps.append(sweepfile.cells(axes))
-    cells = [c for cs in sweeps for c in cs]
-    sweep = engine.Sweep(cells, {**sweepfile.labels(axes), "noise": list(NOISE)}, notes, text, str(SWEEP))
+    """One engine run of the check's cells (one per b in NOISE and seed): timings, kernel, per-cell val MAE."""
+    cells = []
+    for seed in SEEDS:
+        for b in NOISE:
+            axes, notes, text = sweepfile.load(SWEEP, [*CELLS, f"seed={seed}", f"noise={b}", *overrides])
+            cells += sweepfile.cells(axes)
+    axes = {**sweepfile.labels(axes), "seed": list(SEEDS), "noise": list(NOISE)}
+    sweep = engine.Sweep(cells, axes, notes, text, str(SWEEP))
     lines: list[str] = []
     t0 = time.perf_counter()
     info = engine.run(sweep, out, reuse_pretrained=reuse, log=lines.append)
@@ -81,15 +84,19 @@ def _verdict(default: dict, xla: dict, gpu: bool) -> str | None:
     for name, run in (("default", default), ("xla", xla)):
         if run["diverged"] or not run["finite"]:
             return f"the {name} run diverged or gave a non-finite MAE"
-    diff = np.abs(np.subtract(default["val_mae"], xla["val_mae"]))
-    if diff.max() > TOLERANCE:
-        return f"validation MAE differs from XLA's by up to {diff.max():.4f} (bar {TOLERANCE})"
+    diff = np.subtract(default["val_mae"], xla["val_mae"])
+    if abs(diff.mean()) > MEAN_BAR or np.abs(diff).max() > CELL_BAR:
+        return (
+            f"validation MAE differs from XLA's by {diff.mean():+.4f} on the mean (bar {MEAN_BAR}), up to "
+            f"{np.abs(diff).max():.4f} in a cell (bar {CELL_BAR})"
+        )
     return None
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", default=None, help="dataset folder or feature export (default: the synthetic stand-in)")
+    p.add_argument("--out", default=None, help="keep both runs here (default: a temporary folder)")
     p.add_argument("overrides", nargs="*", help="more key=value for both runs")
     args = p.parse_args()
     extra = [*([f"data={args.data}"] if args.data else []), *args.overrides]
@@ -97,6 +104,7 @@ def main() -> int:
     payload: dict = {"sweep": str(SWEEP.name), "cells": CELLS, "noise": list(NOISE), "overrides": extra}
     why = None
     with tempfile.TemporaryDirectory() as tmp:
+        tmp = args.out or tmp
         try:
             payload["default"] = _run(extra, Path(tmp) / "default", None)
             payload["xla"] = _run(

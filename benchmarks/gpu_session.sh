@@ -34,7 +34,7 @@ save() { find benchmarks/results -name '*-gpu.json' -newer /tmp/session_start -e
 check() {  # once a session: stops the session, with the check's one-line reason, if the default path fails
   [ -e /tmp/liftjax_check_ok ] && return 0
   echo "=== check $(date +%T)"
-  timeout "${CHECK_LIMIT:-240}" python3 benchmarks/gpu_check.py --data "$DATA" 2>&1 | grep -v "it/s\|cell/s" | tail -3 > /tmp/liftjax_check.txt
+  timeout "${CHECK_LIMIT:-240}" python3 benchmarks/gpu_check.py --data "$DATA" --out runs/gpu_check 2>&1 | grep -v "it/s\|cell/s" | tail -3 > /tmp/liftjax_check.txt
   rc=${PIPESTATUS[0]}
   cat /tmp/liftjax_check.txt
   save

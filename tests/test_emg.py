@@ -172,3 +172,20 @@ def test_real_pretraining_set_counts(mad):
         for k, v in (("train", split.train), ("validation", split.validation))
     }
     assert s.counts()["train"] == n["train"] and s.counts()["validation"] == n["validation"]
+
+
+def test_people_by_name_join_both_sub_datasets_recordings():
+    """people: names (the original's load_all_mad_datasets): a name's recordings in both
+    sub-datasets are one person, under its evaluation name, pre-training rows first; a name in one
+    sub-dataset only keeps its own; recordings leaves the data as it is; a bad rule is named."""
+    data = emg.load(None)
+    joined = dataset.people(data, "names")
+    assert dataset.people(data, "recordings") is data
+    pre, ev, both = data.people["pretrain/Synth0"], data.people["eval/Synth0"], joined.people["eval/Synth0"]
+    assert "pretrain/Synth0" not in joined.people and both.name == "eval/Synth0"
+    np.testing.assert_array_equal(both.features, np.concatenate([pre.features, ev.features]))
+    np.testing.assert_array_equal(both.labels, np.concatenate([pre.labels, ev.labels]))
+    np.testing.assert_array_equal(joined.people["pretrain/Synth9"].features, data.people["pretrain/Synth9"].features)
+    assert len(joined.people) == len({n.partition("/")[2] for n in data.people})
+    with pytest.raises(UserError, match="people 'all' is not one of recordings, names"):
+        dataset.people(data, "all")

@@ -324,3 +324,39 @@ def test_session_schedule():
     assert dataclasses.replace(cfg, aggregate=False).session_sizes() == [2000] * 5
     with pytest.raises(ValueError, match="multiple of episode_length"):
         FinetuneConfig(samples_per_session=150, episode_length=100)
+
+
+def test_decoder_dropout_acts_only_with_a_key():
+    """dropout > 0: the decoder's output changes with the key (a different mask each), and without
+    a key it is the deterministic network, equal to the same params at dropout 0; a rate of 0 ignores
+    the key."""
+    from liftjax.lift.networks import Decoder
+
+    x = jax.random.normal(jax.random.PRNGKey(0), (32, 8))
+    plain, dropped = Decoder((16, 16)), Decoder((16, 16), dropout=0.1)
+    p = plain.init(jax.random.PRNGKey(1), x)
+    k1, k2 = jax.random.PRNGKey(2), jax.random.PRNGKey(3)
+    np.testing.assert_array_equal(dropped.apply(p, x)[0], plain.apply(p, x)[0])
+    np.testing.assert_array_equal(plain.apply(p, x, k1)[0], plain.apply(p, x)[0])
+    a, b = dropped.apply(p, x, k1)[0], dropped.apply(p, x, k2)[0]
+    assert not np.allclose(a, plain.apply(p, x)[0]) and not np.allclose(a, b)
+    np.testing.assert_array_equal(a, dropped.apply(p, x, k1)[0])
+
+
+def test_pretraining_keeps_the_last_epoch_when_asked():
+    """pretrain_select: last returns the last epoch's parameters (the original's; its reported MAE
+    is the last epoch's), best those of the best validation MAE."""
+    cfg = PretrainConfig(epochs=3, batch_size=32, loss=LossConfig(hidden=(16,), n_negatives=4))
+    key = jax.random.PRNGKey(0)
+    x = jax.random.normal(key, (128, 8))
+    y = jnp.tanh(x[:, :3])
+    best, hist = make_pretrain(cfg)(key, x, y, x[:32], y[:32])
+    last, hist_last = make_pretrain(dataclasses.replace(cfg, select="last"))(key, x, y, x[:32], y[:32])
+    np.testing.assert_allclose(hist_last["best_val_mae"], hist["val_mae"][-1])
+    np.testing.assert_allclose(hist["best_val_mae"], hist["val_mae"].min())
+    decoder, _ = networks(cfg.loss)
+    from liftjax.lift.pretrain import decode
+
+    np.testing.assert_allclose(
+        jnp.mean(jnp.abs(decode(decoder, last, x[:32]) - y[:32])), hist["val_mae"][-1], rtol=1e-5
+    )

@@ -157,9 +157,18 @@ def test_original_preset_sets_each_key_and_given_keys_win():
         "copy_teacher_entropy": "over_beta",
         "alpha_apply_range": [0.0, 3.0],
         "schedule": "upsampled",
+        "teacher": "original",
+        "dropout": 0.1,
+        "rollout_dropout": True,
+        "people": "names",
+        "validation": ["eval/Male8", "pretrain/Female4"],
+        "pretrain_lr": 1e-3,
+        "pretrain_batch_size": 512,
+        "pretrain_select": "last",
     }
     default = schema.resolve({})
     assert all(default[k] != v for k, v in schema.PRESETS["original"].items() if k != "schedule")
+    assert schema.loss_config(cell).dropout == 0.1 and schema.pretrain_config(cell).select == "last"
     assert schema.resolve({"preset": "original", "sample_intent": True})["sample_intent"] is True
     assert schema.loss_config(cell).pt_weights == (1.0, 0.1, 1.0)
     assert schema.finetune_config(cell).alpha_apply_range == (0.0, 3.0)
@@ -461,3 +470,18 @@ def test_hints_name_a_key_that_means_the_same_or_none():
         with pytest.raises(UserError) as e:
             sweepfile.canonical(name)
         assert "did you mean" not in str(e.value), name
+
+
+def test_new_pretraining_keys_at_their_defaults_keep_the_pretraining_hash():
+    """people, pretrain_select and dropout enter the pre-training hash only off their defaults: a
+    cell that leaves them there hashes as before they existed (its cached pre-training is reused)."""
+    import hashlib
+
+    from liftjax.sweep import programs, schema
+
+    cell = schema.resolve({})
+    old_keys = [k for k in schema.PRETRAIN_KEYS if k not in ("people", "pretrain_select", "dropout")]
+    blob = json.dumps({k: cell[k] for k in old_keys}, sort_keys=True)
+    assert programs.pretrain_hash(cell) == hashlib.sha256(blob.encode()).hexdigest()[:12]
+    for k, v in (("people", "names"), ("pretrain_select", "last"), ("dropout", 0.1)):
+        assert programs.pretrain_hash({**cell, k: v}) != programs.pretrain_hash(cell)

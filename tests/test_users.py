@@ -178,3 +178,12 @@ def test_sac_settings_are_the_originals_and_a_checkpoint_carries_its_min_std(sho
         params = ts.policy().replace(policy=jax.tree_util.tree_map(lambda v: v * 0 - 100.0, ts.policy().policy))
         _, scale = policy.gaussian(params, obs, jnp.zeros(2))  # softplus(-huge) = 0: the floor alone
         np.testing.assert_allclose(np.asarray(scale), floor, rtol=1e-6)
+
+
+def test_shipped_teachers_load_by_name():
+    """teacher: original and brax name the shipped checkpoints (null is brax's); the original-settings
+    teacher acts with its minimum std of 0.1."""
+    assert checkpoint.resolve(None) == checkpoint.resolve("brax") == checkpoint.DEFAULT
+    _, meta = checkpoint.load("original", robot="gripper")
+    assert meta["config"]["min_std"] == 0.1 and meta["config"]["target_entropy"] == -3.0
+    assert Policy.from_meta(meta).min_std == 0.1

@@ -3,7 +3,8 @@
 Layout (see the dataset's README): <root>/PreTrainingDataset/<Person>/training0/classe_<i>.dat
 and <root>/EvaluationDataset/<Person>/{training0,Test0,Test1}/classe_<i>.dat, each raw
 little-endian int16 with 8 interleaved channels at 200 Hz; gesture class = i % 7.
-People are addressed as "pretrain/<Person>" or "eval/<Person>".
+People are addressed as "pretrain/<Person>" or "eval/<Person>". The two sub-datasets' people of one
+name are different people; `by_name` joins them all the same, as the original code does.
 """
 
 from __future__ import annotations
@@ -86,6 +87,36 @@ class EMGData:
             "feature": "MAV",
             "channels": N_CHANNELS,
         }
+
+
+PEOPLE_RULES = ("recordings", "names")
+
+
+def by_name(data: EMGData) -> EMGData:
+    """The people as the original code (KilianFt/LIFT, `load_all_mad_datasets`) groups them: every
+    recording under one name, in both sub-datasets, is one person (its "Female0" is the pre-training
+    set's Female0 and the evaluation set's together). A joined person keeps the evaluation name
+    where it has one ("eval/Female0" holds both), else its pre-training name; pre-training rows first."""
+    groups: dict[str, list[Person]] = {}
+    for n, p in data.people.items():
+        groups.setdefault(n.partition("/")[2] or n, []).append(p)
+    people = {}
+    for parts in groups.values():
+        names = [p.name for p in parts]
+        name = next((n for n in names if n.startswith("eval/")), names[0])
+        parts = sorted(parts, key=lambda p: not p.name.startswith("pretrain/"))
+        people[name] = Person(
+            name, np.concatenate([p.features for p in parts]), np.concatenate([p.labels for p in parts])
+        )
+    return EMGData(people, data.source, data.synthetic)
+
+
+def people(data: EMGData, rule: str) -> EMGData:
+    """The dataset's people under `rule`: "recordings" (each sub-dataset's person is one, liftjax's)
+    or "names" (`by_name`, the original's)."""
+    if rule not in PEOPLE_RULES:
+        raise UserError(f"people {rule!r} is not one of {', '.join(PEOPLE_RULES)}")
+    return data if rule == "recordings" else by_name(data)
 
 
 def read_recording(path: Path) -> np.ndarray:

@@ -26,6 +26,9 @@ from liftjax.errors import UserError
 N_AUGMENT = 1000
 N_VALIDATION = 3
 SPLITS = ("target", "shared")
+# The original code's validation people (its BaseConfig.val_people, Male8 and Female4, by name;
+# `preset: original`). The synthetic stand-in has no such people: there the rule's own stand in.
+ORIGINAL_VALIDATION = ("eval/Male8", "pretrain/Female4")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +88,8 @@ def default_split(
     target is not part of the split (Split.target None; `targets` lists the people it may be)."""
     if rule not in SPLITS:
         raise UserError(f"split {rule!r} is not one of {', '.join(SPLITS)}")
+    if data.synthetic and validation is not None and tuple(validation) == ORIGINAL_VALIDATION:
+        validation = None
     names = list(data.people)
     if rule == "shared":
         pre = [n for n in names if not n.startswith("eval/")]

@@ -40,7 +40,8 @@ alpha_drift); without drift they stay as given, whatever the ranges.
 
 `metrics` has a leading axis of n_sessions + 1 (the sessions, then the validation): intent MAE
 (decoder mode vs intended action), mean reward, teacher_mae (teacher mode vs the user's mode, as
-the paper's Fig. 5), `steps` (the Adam updates applied after that rollout: Adam's own count,
+the paper's Fig. 5; the decoded action is the decoder's mode, with its dropout drawn where
+`rollout_dropout`), `steps` (the Adam updates applied after that rollout: Adam's own count,
 the schedule's steps less any skipped non-finite one; 0 for the validation),
 the mean training losses of the steps that followed that session's rollout (over the finite
 steps; NaN if none was; zero for the validation), and `diverged`: from the first step whose
@@ -96,6 +97,11 @@ class FinetuneConfig:
     grad_clip: float | None = key(2.0, "global-norm gradient clip", low=0.0)
     aggregate: bool = key(True, "aggregate sessions (false: keep only the latest)")
     sample_intent: bool = key(True, "users sample intended actions (false: the policy mode)")
+    rollout_dropout: bool = key(
+        False,
+        "the decoder's dropout also acts in the sessions' rollouts, validation included (the original's: "
+        "its decoder is never switched to eval mode); needs dropout > 0",
+    )
     noise_drift: tuple = key((0.0, 0.0), "(offset, std) Gaussian drift of b between sessions")
     alpha_drift: tuple = key((0.0, 0.0), "(offset, std) Gaussian drift of alpha between sessions")
     noise_range: tuple = key((0.0, 1.0), "bounds b drifts within")
@@ -223,12 +229,15 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pro
 
         def step(state, key):
             k_act, k_emg = jax.random.split(key)
+            k_drop = None
+            if cfg.rollout_dropout and cfg.loss.dropout > 0:
+                k_emg, k_drop = jax.random.split(k_emg)
             obs = state.obs
             intended = jax.vmap(lambda kk, o: policy.user_action(kk, teacher_params, o, utype, cfg.sample_intent))(
                 jax.random.split(k_act, n_envs), obs
             )
             x = emg.simulate(k_emg, user.bank, intended)
-            decoded = decode(decoder, params, x)
+            decoded = decode(decoder, params, x, k_drop)
             teacher_gap = jax.vmap(
                 lambda o: jnp.abs(policy.teacher_mode(teacher_params, o) - policy.user_mode(teacher_params, o, utype))
             )(obs)

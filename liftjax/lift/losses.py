@@ -38,6 +38,13 @@ LABEL_SIGMA = 0.2
 @dataclasses.dataclass(frozen=True)
 class LossConfig:
     hidden: tuple = key((256, 256, 256), "hidden sizes of decoder and critic")
+    dropout: float = key(
+        0.0,
+        "decoder dropout rate after each hidden layer, in its training (the original's encoder: 0.1; "
+        "the critic has none)",
+        low=0.0,
+        high=0.99,
+    )
     n_negatives: int = key(50, "InfoNCE negatives per row", low=1)
     entropy_weight: float = key(ENTROPY_WEIGHT, "entropy bonus weight in the teacher term", low=0.0)
     label_sigma: float = LABEL_SIGMA
@@ -77,8 +84,12 @@ class LossConfig:
 
 
 def sample_actions(decoder, params, x, key):
-    """z (B, 3) = tanh(mean + std * eps), and log_std (B, 3)."""
-    mean, log_std = decoder.apply(params, x)
+    """z (B, 3) = tanh(mean + std * eps), and log_std (B, 3); the decoder's dropout (if any) is on,
+    drawn from a key of its own."""
+    k_drop = None
+    if decoder.dropout > 0:
+        key, k_drop = jax.random.split(key)
+    mean, log_std = decoder.apply(params, x, k_drop)
     return jnp.tanh(mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)), log_std
 
 

@@ -1,7 +1,9 @@
 """The EMG decoder Q(a|x) and the critic f(x, a) (paper section 2, appendix A.3).
 
 Decoder: MLP (3 x 256 SiLU) -> mean and log-std (clipped to [-20, 2]) of a Normal squashed
-by tanh onto [-1, 1]^3; the decoded action is its mode tanh(mean). Critic: MLP (3 x 256 SiLU)
+by tanh onto [-1, 1]^3; the decoded action is its mode tanh(mean). With `dropout` > 0 and a key
+given to its call, dropout of that rate follows each hidden layer's Dense, before its SiLU (the
+original's placement); without a key it is the deterministic network. Critic: MLP (3 x 256 SiLU)
 on concat(x, a) -> scalar. Its first layer is kept as separate x and a blocks so the InfoNCE
 pair grid W_x x'_j + W_a a_i + b can be formed without materialising concat(x'_j, a_i).
 """
@@ -23,23 +25,31 @@ class MLP(nn.Module):
     hidden: Sequence[int]
     out: int
     dtype: jnp.dtype = jnp.float32  # matmul input dtype (bfloat16 for the fast path)
+    dropout: float = 0.0  # rate after each hidden Dense (before its SiLU) where a key is given
 
     @nn.compact
-    def __call__(self, x):
-        for i, h in enumerate(self.hidden):
-            x = nn.silu(nn.Dense(h, dtype=self.dtype, name=f"hidden_{i}")(x))
+    def __call__(self, x, key=None):
+        drop = self.dropout > 0 and key is not None
+        keys = jax.random.split(key, len(self.hidden)) if drop else [None] * len(self.hidden)
+        for i, (h, k) in enumerate(zip(self.hidden, keys)):
+            x = nn.Dense(h, dtype=self.dtype, name=f"hidden_{i}")(x)
+            if drop:
+                keep = jax.random.bernoulli(k, 1.0 - self.dropout, x.shape)
+                x = jnp.where(keep, x / (1.0 - self.dropout), 0.0).astype(x.dtype)
+            x = nn.silu(x)
         return nn.Dense(self.out, dtype=self.dtype, name="out")(x).astype(jnp.float32)
 
 
 class Decoder(nn.Module):
-    """x (..., 8) -> (mean, log_std), each (..., 3)."""
+    """x (..., 8) -> (mean, log_std), each (..., 3); `key`: a dropout draw (None: none)."""
 
     hidden: Sequence[int] = (256, 256, 256)
     dtype: jnp.dtype = jnp.float32
+    dropout: float = 0.0
 
     @nn.compact
-    def __call__(self, x):
-        out = MLP(self.hidden, 2 * ACTION_SIZE, self.dtype, name="mlp")(x)
+    def __call__(self, x, key=None):
+        out = MLP(self.hidden, 2 * ACTION_SIZE, self.dtype, self.dropout, name="mlp")(x, key)
         mean, log_std = jnp.split(out, 2, axis=-1)
         return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
 

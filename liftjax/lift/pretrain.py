@@ -1,9 +1,11 @@
 """Contrastive pre-training of decoder and critic on labelled EMG (paper section 2.3).
 
 `make_pretrain(cfg)` returns a pure `pretrain(key, train_x, train_y, val_x, val_y)` ->
-(best params, history): Adam (lr 3e-4), batch 128, `epochs` passes over a fresh
-permutation each, keeping the parameters of the epoch with the best validation MAE of the
-decoder's mode. Features must already be normalised.
+(params, history): Adam (lr 3e-4), batch 128, `epochs` passes over a fresh permutation each,
+keeping the parameters of the epoch with the best validation MAE of the decoder's mode
+(`select="best"`, the paper's text) or of the last epoch (`"last"`, the original code's; it keeps
+no checkpoint). The validation MAE is the deterministic decoder's (no dropout), as Lightning
+validates in eval mode. Features must already be normalised.
 """
 
 from __future__ import annotations
@@ -24,13 +26,19 @@ class PretrainConfig:
     epochs: int = key(50, "pre-training epochs", name="pretrain_epochs", low=1)
     learning_rate: float = key(3e-4, "pre-training learning rate", name="pretrain_lr", low=0.0)
     batch_size: int = key(128, "pre-training batch size", name="pretrain_batch_size", low=1)
+    select: str = key(
+        "best",
+        "the pre-trained decoder: best (the epoch of the best validation MAE) or last (the last epoch, the original's)",
+        name="pretrain_select",
+        choices=("best", "last"),
+    )
     grad_clip: float | None = 2.0
     loss: LossConfig = LossConfig()
 
 
 def networks(loss: LossConfig):
     dtype = jnp.dtype(loss.matmul_dtype)
-    return Decoder(tuple(loss.hidden), dtype), Critic(tuple(loss.hidden), dtype)
+    return Decoder(tuple(loss.hidden), dtype, loss.dropout), Critic(tuple(loss.hidden), dtype)
 
 
 def init_params(key, loss: LossConfig, n_features: int = 8) -> dict:
@@ -42,9 +50,10 @@ def init_params(key, loss: LossConfig, n_features: int = 8) -> dict:
     }
 
 
-def decode(decoder, params, x):
-    """The decoded action (mode) tanh(mean) for features x (..., 8)."""
-    return jnp.tanh(decoder.apply(params["decoder"], x)[0])
+def decode(decoder, params, x, key=None):
+    """The decoded action (mode) tanh(mean) for features x (..., 8); `key`: with the decoder's
+    dropout drawn from it (the original's rollouts: its decoder stays in train mode), else without."""
+    return jnp.tanh(decoder.apply(params["decoder"], x, key)[0])
 
 
 def make_pretrain(cfg: PretrainConfig):
@@ -83,7 +92,9 @@ def make_pretrain(cfg: PretrainConfig):
             return (params, opt_state, best, jnp.minimum(mae, best_mae)), log
 
         carry = (params, tx.init(params), params, jnp.inf)
-        (_, _, best, best_mae), history = jax.lax.scan(epoch, carry, jax.random.split(k_loop, cfg.epochs))
+        (last, _, best, best_mae), history = jax.lax.scan(epoch, carry, jax.random.split(k_loop, cfg.epochs))
+        if cfg.select == "last":
+            return last, dict(history, best_val_mae=history["val_mae"][-1])
         return best, dict(history, best_val_mae=best_mae)
 
     return pretrain

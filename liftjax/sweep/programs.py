@@ -125,11 +125,16 @@ def target_people(cells: list[dict]) -> list[str]:
     return out
 
 
+# The pre-training keys hashed whatever their value; the later ones enter the hash only off their
+# defaults, so a cell that leaves them there hashes as before they existed (its cache is reused).
+_FIRST_HASHED = set(schema.PRETRAIN_KEYS) - {"people", "pretrain_select", "dropout"}
+
+
 def pretrain_hash(cell: dict) -> str:
     """A hash of what the pre-training depends on: PRETRAIN_KEYS, where split: shared drops the
     target and adds the split (a split: target cell hashes as before the split key existed)."""
     cell = schema.pretrain_cell(cell)
-    keys = {k: cell[k] for k in schema.PRETRAIN_KEYS}
+    keys = {k: cell[k] for k in schema.PRETRAIN_KEYS if k in _FIRST_HASHED or cell[k] != schema.KEYS[k].default}
     if cell["split"] != "target":
         keys = {**{k: v for k, v in keys.items() if k != "target"}, "split": cell["split"]}
     blob = json.dumps(keys, sort_keys=True)
@@ -168,14 +173,15 @@ class Prepared:
 
 
 @functools.lru_cache(maxsize=4)
-def _data(data_path):
-    return emg.load(data_path)
+def _data(data_path, people="recordings"):
+    """The EMG data with its people grouped by the `people` rule (emg.dataset.people)."""
+    return emg.dataset.people(emg.load(data_path), people)
 
 
 @functools.lru_cache(maxsize=2)
-def _pretraining_set(data_path, target, validation, rule, seed, n_augment):
+def _pretraining_set(data_path, people, target, validation, rule, seed, n_augment):
     """(EMG data, split, PretrainingSet): shared by the programs of one sweep."""
-    data = _data(data_path)
+    data = _data(data_path, people)
     split = pretraining_set.default_split(data, target, None if validation is None else list(validation), rule)
     return data, split, pretrained.training_set(data, split, seed, n_augment)
 
@@ -184,12 +190,18 @@ def _training_data(static: dict):
     validation = None if static["validation"] is None else tuple(static["validation"])
     target = static["target"] if static["split"] == "target" else None
     return _pretraining_set(
-        static["data"], target, validation, static["split"], static["pretrain_seed"], static["n_augment"]
+        static["data"],
+        static["people"],
+        target,
+        validation,
+        static["split"],
+        static["pretrain_seed"],
+        static["n_augment"],
     )
 
 
 def _valid_targets(cell: dict) -> list[str]:
-    return pretraining_set.targets(_data(cell["data"]), cell["split"], cell["validation"])
+    return pretraining_set.targets(_data(cell["data"], cell["people"]), cell["split"], cell["validation"])
 
 
 def _target(cell: dict) -> str:
@@ -198,7 +210,7 @@ def _target(cell: dict) -> str:
     if cell["target"] is not None:
         return cell["target"]
     if cell["split"] == "target":
-        return pretraining_set.default_split(_data(cell["data"]), None, cell["validation"]).target
+        return pretraining_set.default_split(_data(cell["data"], cell["people"]), None, cell["validation"]).target
     return _valid_targets(cell)[0]
 
 

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from liftjax.emg.pretraining_set import ORIGINAL_VALIDATION
 from liftjax.errors import UserError
 from liftjax.keys import key, specs
 from liftjax.lift.finetune import FinetuneConfig, HParams, SimUser
@@ -49,7 +50,19 @@ class EngineKeys:
         choices=("target", "shared"),
     )
     validation: list | None = key(None, "validation people (null: the split's)", kind="names")
-    teacher: str | None = key(None, "teacher checkpoint dir (null: the shipped one)", kind="path")
+    people: str = key(
+        "recordings",
+        "who is a person: recordings (each sub-dataset's person is one; the target's bank is its own "
+        "recordings) or names (the original's: a name's recordings in both sub-datasets are one person, "
+        "eval/Female0 holding pretrain/Female0's too, in the target's bank and in the split)",
+        choices=("recordings", "names"),
+    )
+    teacher: str | None = key(
+        None,
+        "teacher checkpoint dir, or a shipped one by name: brax (brax's SAC settings; null means it) or original "
+        "(the original code's SAC settings)",
+        kind="path",
+    )
     pretrain_seed: int = key(0, "seed of the augmentation and pre-training", low=0, high=2**32 - 1)
     n_augment: int = key(1000, "augmentations per person in the pre-training set", low=0)
     preset: str = key(
@@ -117,6 +130,14 @@ PRESETS = {
         "copy_teacher_entropy": "over_beta",  # entropy_beta / beta_2 outside the beta-weighted term
         "alpha_apply_range": [0.0, 3.0],  # its alpha_apply_range
         "schedule": "upsampled",  # combine_pt_ft_data
+        "teacher": "original",  # its TeacherConfig's SAC settings (scale_lb 0.1, target entropy -3, ...)
+        "dropout": 0.1,  # EncoderConfig.dropout, after each hidden layer of the encoder
+        "rollout_dropout": True,  # its encoder is never put in eval mode, so dropout acts in the rollouts
+        "people": "names",  # load_all_mad_datasets: a name's recordings in both sets are one person
+        "validation": list(ORIGINAL_VALIDATION),  # BaseConfig.val_people (the target held out too)
+        "pretrain_lr": 1e-3,  # PretrainConfig.lr
+        "pretrain_batch_size": 512,  # PretrainConfig.batch_size
+        "pretrain_select": "last",  # enable_checkpointing=False: the last epoch's encoder is saved
     },
 }
 _FLOAT_TEXT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)$")  # 5e-1: a string to YAML 1.1, a number here
@@ -285,12 +306,15 @@ def static_key(cell: dict) -> tuple:
 
 PRETRAIN_KEYS = (
     "data",
+    "people",
     "target",
     "validation",
     "pretrain_seed",
     "pretrain_epochs",
     "pretrain_lr",
     "pretrain_batch_size",
+    "pretrain_select",
+    "dropout",
     "n_augment",
     "hidden",
     "n_negatives",

@@ -12,6 +12,18 @@ from liftjax.errors import UserError
 from liftjax.users.policy import Policy, PolicyParams, make_networks
 
 DEFAULT = Path(__file__).parent / "checkpoints" / "teacher_gripper"
+# Teachers shipped with the package, by name (a checkpoint path works wherever a name does):
+# "brax" (the default: brax's SAC settings, 200k frames) and "original" (the original code's SAC
+# settings, 150k frames of 100-step episodes; of four seeds trained at once, the one of the highest
+# mode success, docs/user_model.md).
+NAMED = {"brax": DEFAULT, "original": Path(__file__).parent / "checkpoints" / "teacher_gripper_original"}
+
+
+def resolve(path: str | Path | None) -> Path:
+    """The checkpoint folder a teacher key or flag names: a shipped teacher's name, a path, or None (the default)."""
+    if path is None:
+        return DEFAULT
+    return NAMED.get(str(path), Path(path))
 
 
 def save(path: str | Path, params: PolicyParams, meta: dict) -> Path:
@@ -31,7 +43,7 @@ def load(path: str | Path | None = None, robot: str | None = None, obs_size: int
 
     Fails with a UserError naming the path if it is missing or corrupt, or was made for
     another robot or observation size."""
-    path = Path(path) if path is not None else DEFAULT
+    path = resolve(path)
 
     def check(meta):
         if robot is not None and meta["robot"] != robot:
