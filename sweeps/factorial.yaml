@@ -4,7 +4,7 @@
 # `teacher` key), the decoder's dropout (0.1 after each hidden layer, acting in the rollouts too, or
 # none) and who the target is (the target's recordings in both sub-datasets by its name, or the
 # evaluation set's person alone: the `people` key). 4 variants of b, k in {0, .5, 1}, alpha = 1,
-# 2 seeds, both methods: 144 cells at the paper's workload (5 x 2,000 steps a cell), 8 programs
+# 4 seeds, both methods: 288 cells at the paper's workload (5 x 2,000 steps a cell), 8 programs
 # (each variant's keys are static). The other four corners of the 2 x 2 x 2 design are variants to
 # add the same way.
 method: grid
@@ -12,7 +12,7 @@ parameters:
   preset:
     value: original
   seed:
-    values: [1001, 123]
+    values: [1001, 123, 10, 56324]
   noise:
     values: [0.0, 0.5, 1.0]
   noise_slope:

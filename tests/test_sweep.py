@@ -181,15 +181,18 @@ def test_original_preset_sets_each_key_and_given_keys_win():
 @pytest.mark.skipif(not REAL_DATA.is_dir(), reason="needs ../shared/data/MyoArmbandDataset")
 def test_shipped_paper_sweeps_train_the_originals_steps(capsys):
     """With the real data, user_adaptation trains 2000 steps after each of its 5 sessions and
-    teacher_importance 20 epochs over the upsampled set in its one session."""
-    for name, steps in (
-        ("user_adaptation", [2000] * 5),
-        ("user_adaptation_sampled", [2000] * 5),
-        ("teacher_importance", [5100]),
+    teacher_importance 20 epochs over the upsampled set in its one session: 20 x ceil(53,541 / 256)
+    under preset: original (its people by name and its validation people), 5,100 under liftjax's."""
+    for name, steps, rows, extra in (
+        ("user_adaptation", [2000] * 5, 53_541, []),
+        ("user_adaptation_sampled", [2000] * 5, 53_541, []),
+        ("teacher_importance", [4200], 53_541, []),
+        ("teacher_importance", [5100], 65_179, ["preset=liftjax", "pretrain_kl_weight=0.1"]),
     ):
-        assert main(["sweep", str(ROOT / "sweeps" / f"{name}.yaml"), f"data={REAL_DATA}", "--dry-run", "--json"]) == 0
+        cmd = ["sweep", str(ROOT / "sweeps" / f"{name}.yaml"), f"data={REAL_DATA}", *extra, "--dry-run", "--json"]
+        assert main(cmd) == 0
         plan = json.loads(capsys.readouterr().out)
-        assert all(p["steps_per_session"] == steps and p["pretraining_rows"] == 65_179 for p in plan["programs"]), name
+        assert all(p["steps_per_session"] == steps and p["pretraining_rows"] == rows for p in plan["programs"]), name
 
 
 def test_paper_sized_copy_teacher_cells_get_their_own_program():
@@ -359,11 +362,13 @@ def test_sharded_over_4_devices_matches_one(tiny, tmp_path):
 
 
 def test_dry_run_says_why_the_synthetic_stand_in_trains_fewer_steps(capsys):
-    """On the synthetic stand-in (14,760 pre-training rows) the upsampled schedule reaches
-    20 x ceil(14,760 / 256) = 1,160 steps, not max_steps: the dry run says so."""
+    """On the synthetic stand-in (8,856 pre-training rows under preset: original) the upsampled
+    schedule reaches 20 x ceil(8,856 / 256) = 700 steps, not max_steps (800 after the last session,
+    whose 10,000 aggregated samples outnumber them): the dry run says so."""
     assert main(["sweep", str(ROOT / "sweeps" / "user_adaptation.yaml"), "--dry-run", "--json"]) == 0
     plan = json.loads(capsys.readouterr().out)
-    assert all(p["steps_per_session"] == [1160] * 5 and "synthetic stand-in" in p["note"] for p in plan["programs"])
+    want = [700] * 4 + [800]
+    assert all(p["steps_per_session"] == want and "synthetic stand-in" in p["note"] for p in plan["programs"])
 
 
 def test_docs_key_table_is_the_schema():
