@@ -2,7 +2,8 @@
 
     python docs/results_numbers.py --ua docs/results/user_adaptation_results.csv \
         --ti docs/results/teacher_importance_results.csv --ablation docs/results/ablation_results.csv \
-        --paper ../shared/paper/fig3_alpha1.csv --people docs/results/every_person_results.csv
+        --paper ../shared/paper/fig3_alpha1.csv --people docs/results/every_person_results.csv \
+        --factorial docs/results/factorial_results.csv
 
 The tables are `liftjax report`'s (liftjax.report.numbers); the lines after them are the few
 extra cuts the text quotes. "ci95" is the 95% t-interval over the "n" values: seeds, the
@@ -69,6 +70,40 @@ def ablation(df: pd.DataFrame) -> None:
         )
 
 
+FACTORIAL_KEYS = ("teacher", "dropout", "rollout_dropout", "people")
+
+
+def factorial(df: pd.DataFrame, paper: str, fig8: str) -> None:
+    """Per variant of sweeps/factorial.yaml (the keys it fixes): the issue's bars on the cells it
+    shares with the paper's Fig. 3 (copy-the-teacher at b = k = 0, LIFT's gain per b row, the mean
+    absolute differences per cell) and the pre-trained decoder's session-0 MAE per b against Fig. 8
+    (the paper's is a mean over k and alpha; ours over the variant's k), each with its interval
+    over seeds where it has one."""
+    print("## factorial")
+    paper_cells = numbers.read_paper(paper)
+    sessions = pd.read_csv(fig8)
+    s0 = sessions[sessions["session"] == 0].groupby("noise_b")["mae"].mean()
+    keys = [k for k in FACTORIAL_KEYS if k in df.columns]
+    for variant, sub in df.groupby(keys, dropna=False):
+        print(dict(zip(keys, variant)))
+        cells = numbers.paper_cells(sub, paper_cells)
+        rows = numbers.paper_rows(sub, cells)
+        print(rows.round(4).to_string())
+        print(numbers.paper_summary(cells).round(4).to_string(index=False))
+        first = sub[sub["session"].astype(str) == "0"]
+        per_seed = first.groupby(["noise", "seed"])["mae"].mean().groupby("noise")
+        ours = (
+            per_seed.mean()
+            .rename("session0")
+            .to_frame()
+            .assign(ci95=per_seed.apply(numbers.ci95), paper=s0.reindex(per_seed.mean().index).values)
+        )
+        print(ours.assign(diff=ours["session0"] - ours["paper"]).round(4).to_string())
+        base = cells[(cells["noise"] == 0) & (cells["noise_slope"] == 0)]
+        print(f"copy-the-teacher at b = k = 0: {float(base['copy_teacher'].iloc[0]):.4f} (paper 0.064, bar 0.09)")
+        print(f"by session: {numbers.by_session(sub, 'mae').round(4).to_dict('index')}", end="\n\n")
+
+
 def every_person(df: pd.DataFrame) -> None:
     """LIFT's gain per target person and the spread across people beside the spread across seeds."""
     print("## every_person")
@@ -88,6 +123,8 @@ if __name__ == "__main__":
     p.add_argument("--ablation")
     p.add_argument("--paper")
     p.add_argument("--people", help="every_person's results.csv")
+    p.add_argument("--factorial", help="sweeps/factorial.yaml's results.csv (with --paper and --fig8)")
+    p.add_argument("--fig8", default="../shared/paper/fig8_sessions.csv")
     a = p.parse_args()
     if a.ua:
         user_adaptation(pd.read_csv(a.ua), a.paper)
@@ -97,3 +134,5 @@ if __name__ == "__main__":
         ablation(pd.read_csv(a.ablation))
     if a.people:
         every_person(pd.read_csv(a.people))
+    if a.factorial:
+        factorial(pd.read_csv(a.factorial), a.paper, a.fig8)

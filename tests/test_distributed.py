@@ -95,3 +95,55 @@ def test_two_processes_equal_one_and_resume_after_a_kill(tmp_path):
     _same(killed, one)
     chunks = json.loads((killed / "run.json").read_text())["timings"]["programs"][0]["chunks"]
     assert any(c.get("resumed") for c in chunks) and not all(c.get("resumed") for c in chunks)
+
+
+@pytest.mark.parametrize(
+    "flags, env, message",
+    [
+        (["--num-processes", "2", "--process-id", "1"], {}, "need the coordinator"),
+        (["--coordinator", "localhost:1", "--num-processes", "0"], {}, "expected at least 1"),
+        (["--coordinator", "localhost:1", "--num-processes", "-2"], {}, "expected at least 1"),
+        (["--coordinator", "localhost:1", "--num-processes", "2", "--process-id", "2"], {}, r"expected 0 \.\.\. 1"),
+        (["--coordinator", "localhost", "--num-processes", "2", "--process-id", "0"], {}, "expected HOST:PORT"),
+        ([], {"LIFTJAX_NUM_PROCESSES": "two", "LIFTJAX_COORDINATOR": "localhost:1"}, "expected an integer"),
+    ],
+)
+def test_bad_multi_process_flags_are_refused_before_anything_runs(tmp_path, flags, env, message):
+    """A process count or id without a coordinator (it would run alone as the primary), a count
+    below 1, an id out of range, a coordinator without a port, a non-integer variable: exit 2 with
+    a message, nothing written."""
+    (tmp_path / "g.yaml").write_text(GRID)
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, "-m", "liftjax.cli", "sweep", str(tmp_path / "g.yaml"), "--out", str(out), *flags],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, **env},
+        timeout=120,
+    )
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    import re
+
+    assert re.search(message, proc.stderr), proc.stderr[-2000:]
+    assert not out.exists()
+
+
+def test_a_coordinator_that_never_answers_times_out_with_a_message(tmp_path):
+    """Process 1 of 2 whose coordinator never starts: it says what it waits for, and after
+    --init-timeout exits 2 naming it, nothing written."""
+    (tmp_path / "g.yaml").write_text(GRID)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # free once closed: nobody listens there
+    out = tmp_path / "out"
+    cmd = ["sweep", str(tmp_path / "g.yaml"), "--out", str(out), "--coordinator", f"127.0.0.1:{port}"]
+    cmd += ["--num-processes", "2", "--process-id", "1", "--init-timeout", "5"]
+    t0 = time.time()
+    proc = subprocess.run(
+        [sys.executable, "-m", "liftjax.cli", *cmd], capture_output=True, text=True, cwd=ROOT, timeout=120
+    )
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "waiting for 2 processes at 127.0.0.1" in proc.stderr and "could not join" in proc.stderr
+    assert time.time() - t0 < 90 and not out.exists()

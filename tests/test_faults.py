@@ -149,7 +149,7 @@ def test_report_drops_a_half_written_row_and_refuses_bad_outputs(tmp_path, capsy
     last = text.rstrip("\n").split("\n")[-1]
     csv.write_text(text + last[: len(last) // 2])  # a cut-off copy of the last row
     assert main(["report", str(tmp_path / "ua")]) == 0
-    assert "1 incomplete rows" in (tmp_path / "ua" / "report" / "report.md").read_text()
+    assert "1 incomplete row of results.csv (a cut-off write)" in (tmp_path / "ua" / "report" / "report.md").read_text()
     blocker = tmp_path / "file"
     blocker.write_text("x")
     assert main(["report", str(tmp_path / "ua"), "--out", str(blocker)]) == 2
@@ -158,6 +158,38 @@ def test_report_drops_a_half_written_row_and_refuses_bad_outputs(tmp_path, capsy
     bad.write_text("{not json")
     assert main(["report", str(tmp_path / "ua"), "--out", str(tmp_path / "rep"), "--user-model", str(bad)]) == 2
     assert "--user-model" in capsys.readouterr().err and not (tmp_path / "rep").exists()
+
+
+def test_repeated_and_non_finite_rows_are_named_not_counted_twice(tmp_path, capsys):
+    """results.csv with every row twice: export and report count each cell once and say so; a cell
+    repeated with other values is refused; an inf or NaN MAE in a cell not marked diverged is left
+    out as what it is (a hand-edited or foreign file), not shown as inf nor called a cut-off write."""
+    import pandas as pd
+
+    cells = grid(noise=[0.0, 1.0], seed=[0, 1], copy_teacher=[False, True])
+    fake_results(tmp_path / "ua", cells, sessions=1)
+    csv = tmp_path / "ua" / "results.csv"
+    once = pd.read_csv(csv)
+    pd.concat([once, once]).to_csv(csv, index=False)
+    assert main(["export", str(tmp_path / "ua"), "--out", str(tmp_path / "runs.csv")]) == 0
+    assert "repeated rows" in capsys.readouterr().err
+    assert len(pd.read_csv(tmp_path / "runs.csv")) == len(cells)
+    assert main(["report", str(tmp_path / "ua")]) == 0
+    text = (tmp_path / "ua" / "report" / "report.md").read_text()
+    assert f"{len(once)} repeated rows" in text and f"{len(cells)} of {len(cells)} cells finished" in text
+    other = once.copy()
+    other.loc[0, "mae"] += 0.5
+    pd.concat([once, other.iloc[:1]]).to_csv(csv, index=False)
+    assert main(["report", str(tmp_path / "ua"), "--out", str(tmp_path / "rep")]) == 2
+    assert "appears more than once with different values" in capsys.readouterr().err
+    assert not (tmp_path / "rep").exists()
+    bad = once.copy()
+    bad.loc[0, "mae"], bad.loc[1, "mae"] = np.inf, np.nan
+    bad.to_csv(csv, index=False)
+    assert main(["report", str(tmp_path / "ua"), "--out", str(tmp_path / "rep2")]) == 0
+    text = (tmp_path / "rep2" / "report.md").read_text()
+    assert "non-finite MAE or reward but not marked diverged" in text and "inf" not in text.split("cells finished")[0]
+    assert "cut-off write" not in text
 
 
 def _mad(root, evaluation=True, values=None):

@@ -5,8 +5,10 @@ from __future__ import annotations
 import html
 import io
 import json
+import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from liftjax.errors import UserError
@@ -90,16 +92,23 @@ REQUIRED = ("cell", "session", "method", "mae", "reward")
 
 
 def read_results(results_dir: str | Path) -> pd.DataFrame:
-    """A sweep directory's results.csv, its incomplete rows (a cut-off write) left out."""
+    """A sweep directory's results.csv, without the rows `_read_results` leaves out (a warning on
+    stderr names each kind)."""
     csv = Path(results_dir) / "results.csv"
     if not csv.is_file():
         raise UserError(f"no results.csv in {results_dir}: not a liftjax sweep directory (or nothing finished yet)")
-    return _read_results(csv)[0]
+    df, dropped = _read_results(csv)
+    for note in dropped:
+        print(f"warning: {csv}: {note}", file=sys.stderr)
+    return df
 
 
-def _read_results(csv: Path) -> tuple[pd.DataFrame, int]:
-    """(results, number of incomplete rows dropped); a file that is not a sweep's results.csv is
-    refused by name, with what is wrong."""
+def _read_results(csv: Path) -> tuple[pd.DataFrame, list[str]]:
+    """(results, what was left out and why, one phrase each). Left out: incomplete rows (a cut-off
+    write), a cell's session repeated with the same values (kept once), and rows whose MAE or
+    reward is not finite although the cell is not marked diverged (a hand-edited or foreign
+    file); a session repeated with other values, and a file that is not a sweep's results.csv,
+    are refused by name, with what is wrong."""
     try:
         df = pd.read_csv(csv)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, ValueError) as e:
@@ -112,11 +121,38 @@ def _read_results(csv: Path) -> tuple[pd.DataFrame, int]:
         if (values.isna() & df[col].notna()).any():
             raise UserError(f"{csv}: column {col!r} holds text where numbers belong: damaged")
         df[col] = values
-    complete = df[list(REQUIRED)].notna().all(axis=1)
-    if complete.all():
-        return df, 0
-    # re-read without the incomplete rows, so a cut-off value leaves no column typed as text
-    return pd.read_csv(io.StringIO(df[complete].to_csv(index=False))), int((~complete).sum())
+    dropped = []
+    ends_clean = csv.read_bytes().endswith(b"\n")
+    if not ends_clean and len(df) and df.iloc[-1].isna().any():  # the last row lost its end: a cut-off write
+        df = df.iloc[:-1]
+        dropped.append("1 incomplete row of results.csv (a cut-off write) was left out")
+    key = df[["cell", "session"]].astype(str)
+    repeated = key.duplicated(keep="first")
+    if repeated.any():
+        clash = key[repeated & ~df.duplicated(keep="first")]
+        if len(clash):
+            cell, session = clash.iloc[0]
+            raise UserError(
+                f"{csv}: cell {cell} session {session} appears more than once with different values: two runs' "
+                "rows in one file; keep one run's (or rerun the sweep into its own folder)"
+            )
+        dropped.append(f"{int(repeated.sum())} repeated rows (the same cell and session twice) counted once")
+        df = df[~repeated]
+    flagged = df["diverged"].astype(str).str.lower().isin(("true", "1", "1.0")) if "diverged" in df else False
+    unflagged = ~np.isfinite(df[["mae", "reward"]].to_numpy(float)).all(axis=1) & ~flagged
+    if unflagged.any():
+        dropped.append(
+            f"{int(unflagged.sum())} rows with a non-finite MAE or reward but not marked diverged (a hand-edited or "
+            "foreign results.csv) were left out"
+        )
+    unnamed = df[["cell", "session", "method"]].isna().any(axis=1) & ~unflagged
+    if unnamed.any():
+        dropped.append(f"{int(unnamed.sum())} rows without a cell, session or method were left out")
+    keep = ~unflagged & ~unnamed
+    if keep.all() and not dropped:
+        return df, dropped
+    # re-read without the rows left out, so a cut-off value leaves no column typed as text
+    return pd.read_csv(io.StringIO(df[keep].to_csv(index=False))), dropped
 
 
 def _read_user_model(path) -> list[dict]:
@@ -191,7 +227,7 @@ def build(
     csv = rdir / "results.csv"
     if not csv.is_file():
         raise UserError(f"no results.csv in {rdir}: not a liftjax sweep directory (or nothing finished yet)")
-    df, incomplete = _read_results(csv)
+    df, dropped = _read_results(csv)
     user_rows = _read_user_model(user_model) if user_model is not None else None
     diverged = sorted(df.loc[df["diverged"].astype(bool), "cell"].unique()) if "diverged" in df else []
     done_all = df
@@ -267,8 +303,8 @@ def build(
         if done == total
         else f" — **partial results**: {total - done} cells are missing; figures show what has finished"
     )
-    if incomplete:
-        status += f". {incomplete} incomplete rows of results.csv (a cut-off write) were left out"
+    for note in dropped:
+        status += f". {note}"
     if diverged:
         status += (
             f". **{len(diverged)} diverged** (non-finite values, intent MAE above 1 or a mean training loss "

@@ -50,13 +50,22 @@ def configure(p) -> None:
     multi.add_argument("--num-processes", type=int, default=None, metavar="N")
     multi.add_argument("--process-id", type=int, default=None, metavar="I", help="0 ... N-1; 0 writes the results")
     multi.add_argument("--distributed", action="store_true", help="JAX's own detection (SLURM, Open MPI, ...)")
+    multi.add_argument(
+        "--init-timeout",
+        type=int,
+        default=distributed.INIT_TIMEOUT_S,
+        metavar="S",
+        help=f"seconds to wait for the coordinator and the other processes (default {distributed.INIT_TIMEOUT_S})",
+    )
     p.add_argument("--dry-run", action="store_true", help="print cells and programs; run nothing")
     p.add_argument("--json", action="store_true", help="with --dry-run: JSON output")
     p.set_defaults(func=_main)
 
 
 def _main(args) -> int:
-    distributed.initialize(args.coordinator, args.num_processes, args.process_id, auto=args.distributed)
+    distributed.initialize(
+        args.coordinator, args.num_processes, args.process_id, auto=args.distributed, timeout_s=args.init_timeout
+    )
     axes, notes, text = sweepfile.load(args.file, args.overrides)
     cells = sweepfile.cells(axes)
     sweep = engine.Sweep(cells, sweepfile.labels(axes), notes, text, str(args.file))

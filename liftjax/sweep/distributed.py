@@ -15,33 +15,101 @@ the local case: the mesh is the local devices, the helpers below do nothing extr
 from __future__ import annotations
 
 import os
+import sys
+import threading
 
 import jax
 import numpy as np
+
+from liftjax.errors import UserError
 
 ENV = {
     "coordinator": "LIFTJAX_COORDINATOR",
     "num_processes": "LIFTJAX_NUM_PROCESSES",
     "process_id": "LIFTJAX_PROCESS_ID",
 }
+INIT_TIMEOUT_S = 300  # how long a process waits for the coordinator and the others (--init-timeout)
+
+
+def _env_int(name: str) -> int | None:
+    raw = os.environ.get(ENV[name])
+    if not raw:
+        return None
+    try:
+        return int(raw)
+    except ValueError:
+        raise UserError(f"{ENV[name]}={raw!r}: expected an integer") from None
+
+
+def check(coordinator: str | None, num_processes: int | None, process_id: int | None, auto: bool) -> None:
+    """UserError for flags that cannot make a run: a process count or id without a coordinator
+    (it would run alone as the primary), a count below 1, an id outside [0, count), a coordinator
+    without a port."""
+    if coordinator is None and not auto:
+        if (num_processes or 1) > 1 or process_id not in (None, 0):
+            raise UserError(
+                "--num-processes / --process-id need the coordinator: --coordinator HOST:PORT (or "
+                f"{ENV['coordinator']}), or --distributed for a cluster's own detection"
+            )
+        return
+    if num_processes is not None and num_processes < 1:
+        raise UserError(f"--num-processes {num_processes}: expected at least 1")
+    if process_id is not None and (process_id < 0 or (num_processes is not None and process_id >= num_processes)):
+        raise UserError(f"--process-id {process_id}: expected 0 ... {(num_processes or 1) - 1} (--num-processes - 1)")
+    if coordinator is not None:
+        host, sep, port = coordinator.rpartition(":")
+        if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise UserError(f"--coordinator {coordinator!r}: expected HOST:PORT, e.g. node0:12355")
 
 
 def initialize(
-    coordinator: str | None = None, num_processes: int | None = None, process_id: int | None = None, auto: bool = False
+    coordinator: str | None = None,
+    num_processes: int | None = None,
+    process_id: int | None = None,
+    auto: bool = False,
+    timeout_s: int = INIT_TIMEOUT_S,
 ) -> bool:
     """Joins the distributed runtime when asked (arguments, else the LIFTJAX_* variables; `auto`:
-    JAX's cluster detection). Must come before the first computation. Returns whether it did."""
+    JAX's cluster detection), waiting at most `timeout_s` for the coordinator and the other
+    processes (then a UserError naming what it waited for). Must come before the first
+    computation. Returns whether it did."""
     coordinator = coordinator or os.environ.get(ENV["coordinator"])
-    if num_processes is None and os.environ.get(ENV["num_processes"]):
-        num_processes = int(os.environ[ENV["num_processes"]])
-    if process_id is None and os.environ.get(ENV["process_id"]):
-        process_id = int(os.environ[ENV["process_id"]])
+    num_processes = _env_int("num_processes") if num_processes is None else num_processes
+    process_id = _env_int("process_id") if process_id is None else process_id
+    check(coordinator, num_processes, process_id, auto)
     if coordinator is None and not auto:
         return False
     # CPU processes reduce over gloo (TCP); GPUs keep NCCL, which this setting does not touch
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
-    jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes, process_id=process_id)
+    what = f"{num_processes or 'all'} processes at {coordinator or 'the cluster coordinator'}"
+    advice = (
+        "start every process with the same --coordinator and --num-processes, and check the host resolves "
+        "and the port is free"
+    )
+    print(f"waiting for {what} (at most {timeout_s} s: --init-timeout)", file=sys.stderr, flush=True)
+    # JAX aborts the process (a C++ fatal error, no exception) when its own deadline passes: the
+    # watchdog says what was awaited and exits 2 first, JAX's deadline set past it
+    watchdog = threading.Timer(timeout_s, _gave_up, (f"could not join {what} within {timeout_s} s: {advice}",))
+    watchdog.daemon = True
+    watchdog.start()
+    try:
+        jax.distributed.initialize(
+            coordinator_address=coordinator,
+            num_processes=num_processes,
+            process_id=process_id,
+            initialization_timeout=timeout_s + 60,
+        )
+    except (RuntimeError, ValueError, jax.errors.JaxRuntimeError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise UserError(f"could not join {what} ({first[:200]}): {advice}") from e
+    finally:
+        watchdog.cancel()
     return True
+
+
+def _gave_up(message: str) -> None:
+    print(f"liftjax sweep: error: {message}", file=sys.stderr, flush=True)
+    os._exit(2)
 
 
 def multi() -> bool:
