@@ -223,11 +223,21 @@ def test_damaged_and_crafted_feature_exports_are_refused(tmp_path, capsys):
             ),
         },
     )
+    np.savez(tmp_path / "one_name.npz", **{**z, "names": np.array([z["names"][0]] * len(z["names"]))})
+    np.savez(tmp_path / "text.npz", **{**z, "features": z["features"].astype(str)})
+    n = len(z["features"])
+    empty = {**z, "features": z["features"][:0], "labels": z["labels"][:0], "lengths": z["lengths"] * 0}
+    np.savez(tmp_path / "empty.npz", **empty)
+    np.savez(tmp_path / "no_rows.npz", **{**z, "lengths": np.array([n, 0])})
     expect = {
         "zero.npz": "not a liftjax EMG feature export",
         "cut.npz": "not a liftjax EMG feature export",
         "labels.npz": "labels outside the 7 classes",
         "nan.npz": "not finite MAV values",
+        "one_name.npz": "under 1 names",
+        "text.npz": "expected numbers",
+        "empty.npz": "people without windows",
+        "no_rows.npz": "people without windows (eval/E0)",
     }
     for name, message in expect.items():
         assert main(["data", "info", "--data", str(tmp_path / name)]) == 2, name
@@ -320,3 +330,38 @@ def test_a_failed_write_leaves_no_temporary_file_and_keeps_the_old_one(tmp_path)
     with pytest.raises(UserError, match="No space left on device"):
         atomic_write(target, full_disk)
     assert target.read_text() == "old" and not (tmp_path / "run.json.tmp").exists()
+
+
+def test_a_persons_missing_recording_folder_is_refused(tmp_path, capsys):
+    """A recording folder that the rest of the sub-dataset has, deleted from one person (or left
+    with fewer files): `data info` and sweeps refuse the dataset, naming the person and the folder,
+    instead of going on with fewer windows."""
+    import shutil
+
+    rng = np.random.default_rng(0)
+    root = tmp_path / "MAD"
+    for person in ("E0", "E1", "E2"):
+        for trial in ("training0", "Test0"):
+            folder = root / "EvaluationDataset" / person / trial
+            folder.mkdir(parents=True)
+            for i in range(7):
+                rng.integers(-128, 128, (400, 8)).astype("<i2").tofile(folder / f"classe_{i}.dat")
+    assert main(["data", "info", "--data", str(root)]) == 0
+    capsys.readouterr()
+    (root / "EvaluationDataset" / "E1" / "Test0" / "classe_3.dat").unlink()
+    assert main(["data", "info", "--data", str(root)]) == 2
+    assert "'eval/E1': recording folder Test0 holds 6 recordings" in capsys.readouterr().err
+    shutil.rmtree(root / "EvaluationDataset" / "E1" / "Test0")
+    assert main(["data", "info", "--data", str(root)]) == 2
+    assert "'eval/E1': recording folder Test0 is missing" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [("teacher=/nonexistent/teacher", "/nonexistent/teacher"), ("batch_size=4000000", "GiB")],
+)
+def test_the_dry_run_refuses_what_the_run_would(tmp_path, capsys, override, message):
+    """A missing teacher checkpoint and a cell too large for the device: the dry run exits 2 as
+    the run does, naming it."""
+    assert main(["sweep", ROOT_SMOKE, override, "--dry-run"]) == 2
+    assert message in capsys.readouterr().err

@@ -212,7 +212,39 @@ def load(root: str | Path, people: list[str] | None = None) -> EMGData:
         data = load_export(root)
         return data if people is None else EMGData(dict(zip(people, data.select(people))), data.source)
     names = people if people is not None else list_people(root)
+    check_layout(root, list_people(root))
     return EMGData({n: load_person(root, n) for n in names}, source=str(root))
+
+
+def _recordings(root: Path, name: str) -> dict[str, int]:
+    """A person's recording folders and the classe_<i>.dat files in each."""
+    subset, _, person = name.partition("/")
+    pdir = root / SUBSETS[subset] / person
+    return {d.name: len(_class_files(d)) for d in sorted(pdir.iterdir()) if d.is_dir()}
+
+
+def check_layout(root: Path, names: list[str]) -> None:
+    """UserError where a person's recordings fall short of the rest of their sub-dataset: a
+    recording folder (training0, Test0, Test1) that the others have is missing, or holds fewer
+    classe_<i>.dat files than theirs (a partial copy of the dataset would otherwise load with
+    fewer windows and no word)."""
+    for subset in SUBSETS:
+        people = {n: _recordings(root, n) for n in names if n.startswith(f"{subset}/")}
+        if len(people) < 2:
+            continue
+        folders = sorted({f for r in people.values() for f in r}, key=str)
+        for folder in folders:
+            counts = [r[folder] for r in people.values() if folder in r]
+            usual = max(set(counts), key=counts.count)
+            if len(counts) * 2 < len(people):  # a folder most people lack is theirs alone, not a gap
+                continue
+            for n, r in people.items():
+                if folder not in r or r[folder] < usual:
+                    what = "is missing" if folder not in r else f"holds {r[folder]} recordings"
+                    raise UserError(
+                        f"person {n!r}: recording folder {folder} {what}, where the other {subset} people's hold "
+                        f"{usual}: the dataset at {root} is incomplete; restore it from a full copy"
+                    )
 
 
 def export(data: EMGData, path: str | Path) -> Path:
@@ -257,7 +289,17 @@ def load_export(path: Path) -> EMGData:
     except Exception as e:  # numpy raises BadZipFile, EOFError, OSError, ValueError, KeyError ... for a damaged file
         raise UserError(f"{path}: not a liftjax EMG feature export ({type(e).__name__}: {e})") from e
     problem = None
-    if feats.ndim != 2 or feats.shape[1] != N_CHANNELS or len(labels) != len(feats):
+    if not np.issubdtype(feats.dtype, np.number) or np.issubdtype(feats.dtype, np.complexfloating):
+        problem = f"features of dtype {feats.dtype}, expected numbers"
+    elif len(set(names)) != len(names):
+        twice = sorted({n for n in names if names.count(n) > 1})
+        problem = (
+            f"{len(names)} people's rows under {len(set(names))} names ({', '.join(map(str, twice[:3]))} repeated)"
+        )
+    elif len(feats) == 0 or (lengths == 0).any():
+        empty = [n for n, k in zip(names, lengths) if k == 0]
+        problem = f"people without windows ({', '.join(map(str, empty[:3]))})" if empty else "no windows at all"
+    elif feats.ndim != 2 or feats.shape[1] != N_CHANNELS or len(labels) != len(feats):
         problem = f"features of shape {feats.shape} and {len(labels)} labels, expected (n, {N_CHANNELS}) and n"
     elif len(names) != len(lengths) or lengths.sum() != len(feats) or (lengths < 0).any():
         problem = f"{len(names)} people with lengths summing to {lengths.sum()} for {len(feats)} windows"

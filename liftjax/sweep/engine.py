@@ -92,7 +92,13 @@ class Sweep:
         return programs.plan(self.cells)
 
     def dry_run(self) -> dict:
+        """The plan, after every check the run makes before its first write (config, data, teacher,
+        drift ranges, memory), so a dry run that passes promises a run that starts."""
         progs = self.programs()
+        for p in progs:
+            programs.validate(p.static)
+            chunk_size([self.cells[i] for i in p.cells], jax.device_count(), None)
+        programs.validate_cells(self.cells)
         return {
             "cells": len(self.cells),
             "axes": {k: v for k, v in self.axes.items()},
