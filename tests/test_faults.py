@@ -365,3 +365,35 @@ def test_the_dry_run_refuses_what_the_run_would(tmp_path, capsys, override, mess
     the run does, naming it."""
     assert main(["sweep", ROOT_SMOKE, override, "--dry-run"]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_huge_grids_alias_bombs_and_deep_nesting_are_refused_at_once(tmp_path, capsys):
+    """A grid of 10^9 cells, a random search of run_cap 10^9, a YAML alias bomb and a file nested
+    thousands deep: each refused in seconds with a message, nothing built; --max-cells lifts the cap."""
+    import time
+
+    values = "{values: [" + ", ".join(str(i / 1000) for i in range(1000)) + "]}"
+    huge = f"parameters:\n  noise: {values}\n  noise_slope: {values}\n  lr: {values}\n"
+    drawn = "method: random\nrun_cap: 1000000000\nparameters:\n  noise: {min: 0.0, max: 1.0}\n"
+    bomb = (
+        "a: &a [x, x, x, x, x, x, x, x, x]\n"
+        + "".join(
+            f"{c}: &{c} [*{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}]\n"
+            for p, c in zip("abcdefgh", "bcdefghi")
+        )
+        + "parameters: {noise: {values: *i}}\n"
+    )
+    deep = "parameters: " + "[" * 5000 + "]" * 5000 + "\n"
+    cases = {"huge": (huge, "1,000,000,000 cells"), "drawn": (drawn, "1,000,000,000 cells")}
+    cases |= {"bomb": (bomb, "YAML aliases"), "deep": (deep, "nested too deeply")}
+    for name, (text, message) in cases.items():
+        (tmp_path / f"{name}.yaml").write_text(text)
+        t0 = time.perf_counter()
+        assert main(["sweep", str(tmp_path / f"{name}.yaml"), "--dry-run"]) == 2, name
+        assert message in capsys.readouterr().err, name
+        assert time.perf_counter() - t0 < 30, name
+    small = "parameters:\n  noise: {values: [0.0, 0.5, 1.0]}\n  seed: {values: [1, 2]}\n"
+    (tmp_path / "small.yaml").write_text(small)
+    assert main(["sweep", str(tmp_path / "small.yaml"), "--dry-run", "--max-cells", "5"]) == 2
+    assert "6 cells, more than the 5" in capsys.readouterr().err
+    assert main(["sweep", str(tmp_path / "small.yaml"), "--dry-run", "--max-cells", "6"]) == 0

@@ -57,6 +57,13 @@ def configure(p) -> None:
         metavar="S",
         help=f"seconds to wait for the coordinator and the other processes (default {distributed.INIT_TIMEOUT_S})",
     )
+    p.add_argument(
+        "--max-cells",
+        type=int,
+        default=sweepfile.MAX_CELLS,
+        metavar="N",
+        help=f"refuse a sweep of more cells, before building them (default {sweepfile.MAX_CELLS:,})",
+    )
     p.add_argument("--dry-run", action="store_true", help="print cells and programs; run nothing")
     p.add_argument("--json", action="store_true", help="with --dry-run: JSON output")
     p.set_defaults(func=_main)
@@ -66,8 +73,8 @@ def _main(args) -> int:
     distributed.initialize(
         args.coordinator, args.num_processes, args.process_id, auto=args.distributed, timeout_s=args.init_timeout
     )
-    axes, notes, text = sweepfile.load(args.file, args.overrides)
-    cells = sweepfile.cells(axes)
+    axes, notes, text = sweepfile.load(args.file, args.overrides, args.max_cells)
+    cells = sweepfile.cells(axes, args.max_cells)
     sweep = engine.Sweep(cells, sweepfile.labels(axes), notes, text, str(args.file))
     if args.chunk is not None and args.chunk < 1:
         from liftjax.errors import UserError

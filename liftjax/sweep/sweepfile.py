@@ -204,12 +204,46 @@ def _checked(key: str, values: list, full: str, problems: _Problems) -> None:
             problems.append(f"{full} ({e})" if full != key else str(e))
 
 
-def parse(text: str, source: str = "sweep file") -> tuple[dict, list[str]]:
-    """(axes: canonical key -> list of values, notes); UserError listing every problem."""
+MAX_CELLS = 100_000  # cells a sweep may have before it is refused (--max-cells lifts it)
+MAX_VALUES = 1_000_000  # values a sweep file may hold with its YAML aliases expanded (an alias bomb: billions)
+
+
+def _too_big(doc, limit: int) -> bool:
+    """Whether `doc` holds more than `limit` values once every alias is expanded (a walk that stops there)."""
+    stack, seen = [doc], 0
+    while stack:
+        node = stack.pop()
+        seen += 1
+        if seen > limit:
+            return True
+        if isinstance(node, dict):
+            stack += list(node.keys()) + list(node.values())
+        elif isinstance(node, list):
+            stack += node
+    return False
+
+
+def too_many(n: int, max_cells: int, source: str) -> UserError:
+    return UserError(
+        f"{source}: {n:,} cells, more than the {max_cells:,} a sweep may have: narrow its axes or run_cap, "
+        "or raise the cap with --max-cells"
+    )
+
+
+def parse(text: str, source: str = "sweep file", max_cells: int = MAX_CELLS) -> tuple[dict, list[str]]:
+    """(axes: canonical key -> list of values, notes); UserError listing every problem. A file of
+    more than MAX_VALUES values with its aliases expanded, nested past Python's recursion limit, or
+    drawing more than `max_cells` random cells is refused before it is expanded."""
     try:
         doc = yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as e:
         raise UserError(f"{source}: not valid YAML ({e})") from e
+    except RecursionError:
+        raise UserError(f"{source}: nested too deeply to be a sweep file") from None
+    if _too_big(doc, MAX_VALUES):
+        raise UserError(
+            f"{source}: more than {MAX_VALUES:,} values once its YAML aliases (*name) are expanded: write them out"
+        )
     if not isinstance(doc, dict):
         raise UserError(f"{source}: expected a mapping at the top level")
     problems = _Problems()
@@ -244,6 +278,8 @@ def parse(text: str, source: str = "sweep file") -> tuple[dict, list[str]]:
     fixed = _program(doc.get("program"), keys, specs, notes, problems)
     axes: dict = {}
     if method == "random" and run_cap is not None:
+        if run_cap > max_cells:
+            raise too_many(run_cap, max_cells, source)
         axes[DRAWN] = _draw(specs, keys, run_cap, text, problems)
     elif method == "grid":
         for full, key in keys.items():
@@ -392,20 +428,31 @@ def apply_overrides(axes: dict, overrides: list[str]) -> dict:
     return axes
 
 
-def cells(axes: dict) -> list[dict]:
+def count(axes: dict) -> int:
+    """How many cells `cells(axes)` builds (before `target: all` expands), counted without building them."""
+    grid = [len(v) for k, v in axes.items() if k not in (VARIANTS, DRAWN, "run_cap")]
+    n = math.prod(grid) * len(axes.get(VARIANTS) or {"": 0}) * len(axes.get(DRAWN) or [None])
+    return min(n, axes.get("run_cap") or n)
+
+
+def cells(axes: dict, max_cells: int = MAX_CELLS) -> list[dict]:
     """Every cell of the grid (last axis fastest; a random search's drawn cells in order; per
     variant, in the file's order), each resolved to the full config; a run_cap keeps the first.
     A cell of `target: all` then stands for one cell per person (`programs.expand_targets`, which
-    also refuses a target the cell's split does not allow)."""
+    also refuses a target the cell's split does not allow). More than `max_cells` is refused
+    before any is built."""
+    if count(axes) > max_cells:
+        raise too_many(count(axes), max_cells, "the sweep")
     grid = {k: v for k, v in axes.items() if k not in (VARIANTS, DRAWN, "run_cap")}
     keys = list(grid)
-    out = [
-        schema.resolve({**dict(zip(keys, combo)), **row, **fixed})
+    combos = (
+        {**dict(zip(keys, combo)), **row, **fixed}
         for fixed in (axes.get(VARIANTS) or {"": {}}).values()
         for row in (axes.get(DRAWN) or [{}])
         for combo in itertools.product(*(grid[k] for k in keys))
-    ]
-    return programs.expand_targets(out[: axes.get("run_cap")])
+    )
+    out = [schema.resolve(c) for c in itertools.islice(combos, axes.get("run_cap"))]
+    return programs.expand_targets(out)
 
 
 def labels(axes: dict) -> dict:
@@ -419,7 +466,7 @@ def labels(axes: dict) -> dict:
     return grid
 
 
-def load(path: str | Path, overrides: list[str] = ()) -> tuple[dict, list[str], str]:
+def load(path: str | Path, overrides: list[str] = (), max_cells: int = MAX_CELLS) -> tuple[dict, list[str], str]:
     path = Path(path)
     if not path.is_file():
         raise UserError(f"sweep file not found: {path}")
@@ -427,5 +474,5 @@ def load(path: str | Path, overrides: list[str] = ()) -> tuple[dict, list[str], 
         text = path.read_text()
     except UnicodeDecodeError as e:
         raise UserError(f"{path}: not a text file (a sweep file is YAML)") from e
-    axes, notes = parse(text, str(path))
+    axes, notes = parse(text, str(path), max_cells)
     return apply_overrides(axes, list(overrides)), notes, text
