@@ -55,14 +55,40 @@ def checkpointer() -> ocp.StandardCheckpointer:
 
 
 def write(path: str | Path, tree: Any, meta: dict) -> Path:
+    """Writes the checkpoint; a write that fails (a full disk, a read-only folder) is a UserError
+    naming the path, and leaves no orbax temporary folder or partial meta.json behind (the
+    directory then reads as an unfinished write, computed again)."""
     path = Path(path).expanduser().resolve()
-    path.mkdir(parents=True, exist_ok=True)
-    with checkpointer() as ckpt:
-        ckpt.save(path / PARAMS, jax.device_get(tree), force=True)
     tmp = path / (META + ".tmp")
-    tmp.write_text(json.dumps({**meta, "versions": versions()}, indent=2) + "\n")
-    os.replace(tmp, path / META)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with checkpointer() as ckpt:
+            ckpt.save(path / PARAMS, jax.device_get(tree), force=True)
+        tmp.write_text(json.dumps({**meta, "versions": versions()}, indent=2) + "\n")
+        os.replace(tmp, path / META)
+    except Exception as e:  # orbax wraps the OSError of a full disk in several types
+        _clean_failed_write(path, tmp)
+        cause = next((c for c in _causes(e) if isinstance(c, OSError)), e)
+        text = str(cause).strip()
+        reason = getattr(cause, "strerror", None) or (text.splitlines()[0] if text else type(cause).__name__)
+        raise UserError(f"cannot write the checkpoint {path}: {reason}") from e
     return path
+
+
+def _causes(e: BaseException):
+    while e is not None:
+        yield e
+        e = e.__cause__ or e.__context__
+
+
+def _clean_failed_write(path: Path, tmp: Path) -> None:
+    import shutil
+
+    tmp.unlink(missing_ok=True)
+    (path / META).unlink(missing_ok=True)
+    for part in path.glob("*.orbax-checkpoint-tmp*"):
+        shutil.rmtree(part, ignore_errors=True)
+    shutil.rmtree(path / PARAMS, ignore_errors=True)
 
 
 def read_meta(path: Path, what: str, required: tuple[str, ...]) -> dict:

@@ -397,3 +397,24 @@ def test_huge_grids_alias_bombs_and_deep_nesting_are_refused_at_once(tmp_path, c
     assert main(["sweep", str(tmp_path / "small.yaml"), "--dry-run", "--max-cells", "5"]) == 2
     assert "6 cells, more than the 5" in capsys.readouterr().err
     assert main(["sweep", str(tmp_path / "small.yaml"), "--dry-run", "--max-cells", "6"]) == 0
+
+
+def test_a_full_disk_during_a_checkpoint_write_names_it_and_cleans_up(tmp_path, monkeypatch):
+    """orbax failing on a full disk mid-save (its temporary folder already made): a UserError naming
+    the checkpoint and the reason, no temporary folder or meta.json left, so the chunk reads as never
+    written and is computed again on resume."""
+    import errno
+
+    import orbax.checkpoint as ocp
+
+    from liftjax import checkpoints
+    from liftjax.errors import UserError
+
+    def full(self, path, *a, **k):
+        (path.parent / f"{path.name}.orbax-checkpoint-tmp-123").mkdir()
+        raise RuntimeError("save failed") from OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(ocp.StandardCheckpointer, "save", full)
+    with pytest.raises(UserError, match=r"cannot write the checkpoint .*c0: No space left on device"):
+        checkpoints.write(tmp_path / "c0", {"x": np.zeros(2)}, {"cells": [0]})
+    assert list((tmp_path / "c0").iterdir()) == []

@@ -318,6 +318,22 @@ def test_damaged_chunk_is_computed_again(tiny, reference, tmp_path):
 
 
 @pytest.mark.slow
+def test_a_chunk_holding_another_chunks_arrays_is_computed_again(tiny, reference, tmp_path):
+    """Two chunks' params folders swapped, each meta.json kept: the arrays name their cells, so
+    both are computed again on resume, and the results are the uninterrupted run's."""
+    run = tmp_path / "run"
+    shutil.copytree(reference, run)
+    a, b = run / "chunks" / "p0_c1" / "params", run / "chunks" / "p0_c2" / "params"
+    a.rename(run / "swap")
+    b.rename(a)
+    (run / "swap").rename(b)
+    r = run_cli("sweep", str(tiny), "--out", str(run), "--chunk", "1")
+    assert r.returncode == 0, r.stderr
+    assert (r.stderr + r.stdout).count("not its own: computing it again") == 2
+    pd.testing.assert_frame_equal(pd.read_csv(run / "results.csv"), pd.read_csv(reference / "results.csv"))
+
+
+@pytest.mark.slow
 def test_reuse_pretrained_from_another_run(tiny, reference, tmp_path):
     out = tmp_path / "reused"
     r = run_cli("sweep", str(tiny), "--out", str(out), "--chunk", "4", "--reuse-pretrained", str(reference))

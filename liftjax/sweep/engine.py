@@ -503,8 +503,12 @@ def _run_info(sweep: Sweep, serial: bool, timings: dict) -> dict:
     }
 
 
+CELL_IDS = "cell_ids"  # the chunk's cell indices, stored beside its metrics: the arrays name their own cells
+
+
 def _save_chunk(path: Path, ids: list[int], metrics: dict) -> None:
-    checkpoints.write(path, {k: v.astype(np.float32) for k, v in metrics.items()}, {"cells": ids})
+    arrays = {k: v.astype(np.float32) for k, v in metrics.items()}
+    checkpoints.write(path, {**arrays, CELL_IDS: np.asarray(ids, np.int64)}, {"cells": ids})
 
 
 def _saved_chunk(path: Path, ids: list[int], log) -> dict | None:
@@ -531,5 +535,9 @@ def _saved_chunk(path: Path, ids: list[int], log) -> dict | None:
             raise ValueError(f"arrays of {len(ids)} cells expected")
     except Exception as e:  # orbax raises many types for a damaged directory
         log(f"sweep chunk {path} is damaged ({type(e).__name__}): computing it again")
+        return None
+    held = tree.pop(CELL_IDS, None)  # chunks written before the arrays named their cells have none
+    if held is not None and held.tolist() != ids:
+        log(f"sweep chunk {path} holds the arrays of cells {held.tolist()[:3]}..., not its own: computing it again")
         return None
     return {k: v if k != "diverged" else v > 0.5 for k, v in tree.items()}
