@@ -418,3 +418,21 @@ def test_a_full_disk_during_a_checkpoint_write_names_it_and_cleans_up(tmp_path, 
     with pytest.raises(UserError, match=r"cannot write the checkpoint .*c0: No space left on device"):
         checkpoints.write(tmp_path / "c0", {"x": np.zeros(2)}, {"cells": [0]})
     assert list((tmp_path / "c0").iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "spec, message",
+    [
+        ("{distribution: normal, mu: 0.5, sigma: -1}", "sigma must be >= 0"),
+        ("{distribution: normal, mu: zero, sigma: 1}", "mu must be a finite number"),
+        ("{min: 0, max: 100000000000000000000000}", "out of range"),
+        ("{distribution: uniform, min: 0.0, max: .inf}", "max must be a finite number"),
+        ("{distribution: q_uniform, min: 0.0, max: 1.0, q: -0.1}", "q must be > 0"),
+        ("{distribution: uniform, min: [0], max: 1.0}", "min must be a finite number"),
+    ],
+)
+def test_bad_distribution_parameters_are_named(tmp_path, capsys, spec, message):
+    (tmp_path / "r.yaml").write_text(f"method: random\nrun_cap: 4\nparameters:\n  noise: {spec}\n")
+    assert main(["sweep", str(tmp_path / "r.yaml"), "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "noise" in err and "Traceback" not in err

@@ -338,8 +338,22 @@ def _draw(specs: dict, keys: dict, n: int, text: str, problems: _Problems) -> li
     return [{k: v[i] for k, v in draws.items()} for i in range(n)]
 
 
+def _number(full: str, name: str, value, integer: bool = False):
+    """A distribution parameter checked: a finite number (an integer within int64 where `integer`)."""
+    kind = int if integer else (int, float)
+    if isinstance(value, bool) or not isinstance(value, kind) or not math.isfinite(value):
+        raise UserError(f"{full}: {name} must be a finite {'integer' if integer else 'number'}, got {value!r}")
+    if integer and not -(2**62) <= value <= 2**62:
+        raise UserError(f"{full}: {name} {value} is out of range (|{name}| <= 2**62)")
+    return value
+
+
 def _sampler(full: str, spec: dict):
-    """rng -> one value of the parameter, as W&B's random search draws it."""
+    """rng -> one value of the parameter, as W&B's random search draws it; parameters of the wrong
+    type or out of range (a negative sigma or q, a non-finite bound, an integer beyond int64) are
+    UserErrors naming the parameter."""
+    if "q" in spec and _number(full, "q", spec["q"]) <= 0:
+        raise UserError(f"{full}: q must be > 0, got {spec['q']!r}")
     if "value" in spec:
         return lambda rng: spec["value"]
     if "values" in spec:
@@ -362,14 +376,19 @@ def _sampler(full: str, spec: dict):
     if dist == "categorical":
         return _sampler(full, {"values": spec.get("values")})
     if dist in ("normal", "q_normal", "log_normal"):
-        mu, sigma = float(spec.get("mu", 0.0)), float(spec.get("sigma", 1.0))
+        mu, sigma = _number(full, "mu", spec.get("mu", 0.0)), _number(full, "sigma", spec.get("sigma", 1.0))
+        if sigma < 0:
+            raise UserError(f"{full}: sigma must be >= 0, got {sigma!r}")
         base = (
             (lambda rng: float(np.exp(rng.normal(mu, sigma))))
             if dist == "log_normal"
             else (lambda rng: float(rng.normal(mu, sigma)))
         )
         return _quantised(base, spec) if dist == "q_normal" else base
-    if lo is None or hi is None or not lo <= hi:
+    if lo is None or hi is None:
+        raise UserError(f"{full}: distribution {dist!r} needs min <= max (got min {lo!r}, max {hi!r})")
+    lo, hi = (_number(full, n, v, dist == "int_uniform") for n, v in (("min", lo), ("max", hi)))
+    if not lo <= hi:
         raise UserError(f"{full}: distribution {dist!r} needs min <= max (got min {lo!r}, max {hi!r})")
     if dist == "int_uniform":
         return lambda rng: int(rng.integers(int(lo), int(hi) + 1))
