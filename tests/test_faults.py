@@ -436,3 +436,22 @@ def test_bad_distribution_parameters_are_named(tmp_path, capsys, spec, message):
     assert main(["sweep", str(tmp_path / "r.yaml"), "--dry-run"]) == 2
     err = capsys.readouterr().err
     assert message in err and "noise" in err and "Traceback" not in err
+
+
+def test_a_reformatted_or_deleted_cells_json_gets_a_recovery_message(tmp_path, capsys):
+    """cells.json reformatted with the same content resumes (content is compared, not bytes);
+    deleted from a folder with results, the run says what is wrong and how to recover."""
+    from liftjax.errors import UserError
+    from liftjax.sweep import engine, sweepfile
+
+    axes, notes, text = sweepfile.load(ROOT_SMOKE)
+    sweep = engine.Sweep(sweepfile.cells(axes), sweepfile.labels(axes), notes, text, ROOT_SMOKE)
+    out = tmp_path / "run"
+    engine._claim(out, sweep)
+    ident = out / "cells.json"
+    ident.write_text(json.dumps(json.loads(ident.read_text()), indent=4))
+    engine._claim(out, sweep)  # the same content: no error
+    ident.unlink()
+    (out / "results.csv").write_text("cell,session,method,mae,reward\n")
+    with pytest.raises(UserError, match="no cells.json .*restore cells.json"):
+        engine._claim(out, sweep)

@@ -133,10 +133,19 @@ def _claim(out: Path, sweep: Sweep) -> None:
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out} is a file, not a folder; choose another --out (nothing was written)")
     if ident.is_file():
-        if ident.read_text() != _identity(sweep):
-            raise UserError(f"{out} holds results of a different sweep; choose another --out (nothing was written)")
+        if not _same_cells(ident, sweep):
+            raise UserError(
+                f"{out} holds results of a different sweep (its cells.json lists other cells); choose another --out "
+                "(nothing was written)"
+            )
         return
     if out.exists() and any(out.iterdir()):
+        if (out / "chunks").is_dir() or (out / "results.csv").is_file():
+            raise UserError(
+                f"{out} holds a sweep's results but no cells.json (deleted?), so which cells they are cannot be "
+                f"checked: restore cells.json (the run's run.json lists them under resolved_cells), or choose another "
+                "--out (nothing was written)"
+            )
         raise UserError(f"{out} exists and is not a liftjax sweep directory; choose another --out")
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -146,10 +155,18 @@ def _claim(out: Path, sweep: Sweep) -> None:
     atomic_write(ident, lambda p: p.write_text(_identity(sweep)))
 
 
+def _same_cells(ident: Path, sweep: Sweep) -> bool:
+    """Whether cells.json lists this sweep's cells: its content, however it is formatted."""
+    try:
+        return json.loads(ident.read_text()) == json.loads(_identity(sweep))
+    except (ValueError, UnicodeDecodeError):
+        return False
+
+
 def _check_claim(out: Path, sweep: Sweep) -> None:
     """A process other than the primary: the folder the primary claimed holds this sweep."""
     ident = out / "cells.json"
-    if not ident.is_file() or ident.read_text() != _identity(sweep):
+    if not ident.is_file() or not _same_cells(ident, sweep):
         raise UserError(
             f"{out}: the primary process (0) did not claim it for this sweep: is --out on a file "
             "system every process shares, and the same sweep file and overrides given to each?"
