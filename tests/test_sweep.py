@@ -506,3 +506,17 @@ def test_new_pretraining_keys_at_their_defaults_keep_the_pretraining_hash():
     assert programs.pretrain_hash(cell) == hashlib.sha256(blob.encode()).hexdigest()[:12]
     for k, v in (("people", "names"), ("pretrain_select", "last"), ("dropout", 0.1)):
         assert programs.pretrain_hash({**cell, k: v}) != programs.pretrain_hash(cell)
+
+
+def test_comma_separated_overrides_replace_an_axis_with_several_values(capsys):
+    """key=v1,v2 (Hydra's multirun syntax) replaces or adds a grid axis with those values; commas
+    inside brackets stay one value; `liftjax config` shows the result; an empty value is refused."""
+    axes = sweepfile.apply_overrides({"seed": [0]}, ["seed=1001,123", "noise=0,0.5,1", "hidden=[32,32]"])
+    assert axes == {"seed": [1001, 123], "noise": [0, 0.5, 1], "hidden": [[32, 32]]}
+    assert len(sweepfile.cells(axes)) == 6
+    smoke = str(ROOT / "sweeps" / "smoke.yaml")
+    assert main(["config", smoke, "seed=1001,123", "noise=0,0.5,1"]) == 0
+    out = capsys.readouterr().out
+    assert "12 cells" in out and "2 values: [1001, 123]" in out and "3 values: [0.0, 0.5, 1.0]" in out
+    with pytest.raises(UserError, match="an empty value between commas"):
+        sweepfile.apply_overrides({}, ["seed=1,,2"])

@@ -423,8 +423,27 @@ def _variants(spec, axes: dict, source: str) -> dict:
     return out
 
 
+def _top_level_parts(raw: str) -> list[str]:
+    """raw split at the commas outside brackets and quotes ("0,0.5,1" -> 3 parts; "[256,256]" -> 1)."""
+    parts, depth, quote, start = [], 0, None, 0
+    for i, ch in enumerate(raw):
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            parts.append(raw[start:i])
+            start = i + 1
+    return parts + [raw[start:]]
+
+
 def apply_overrides(axes: dict, overrides: list[str]) -> dict:
-    """key=value strings (YAML values) replace an axis with that single value."""
+    """key=value strings (YAML values) replace an axis with that value; key=v1,v2,... (commas
+    outside brackets, Hydra's multirun syntax) with those values, as a grid axis."""
     axes = dict(axes)
     given: dict[str, str] = {}
     for item in overrides:
@@ -432,14 +451,16 @@ def apply_overrides(axes: dict, overrides: list[str]) -> dict:
         if not sep or not key:
             raise UserError(f"override {item!r}: expected key=value")
         try:
-            value = yaml.safe_load(raw)
+            values = [yaml.safe_load(part) for part in _top_level_parts(raw)]
         except yaml.YAMLError as e:
             raise UserError(f"override {item!r}: bad value ({e})") from e
+        if len(values) > 1 and any(v is None for v in values):
+            raise UserError(f"override {item!r}: an empty value between commas")
         name = canonical(key.strip())
         if name in given:
             raise UserError(f"override {item!r}: {name!r} is already set by {given[name]!r}; give it once")
         given[name] = item
-        axes[name] = [value]
+        axes[name] = values
         if axes.get(DRAWN):
             axes[DRAWN] = [{k: x for k, x in row.items() if k != name} for row in axes[DRAWN]]
         if VARIANTS in axes:
