@@ -455,3 +455,38 @@ def test_a_reformatted_or_deleted_cells_json_gets_a_recovery_message(tmp_path, c
     (out / "results.csv").write_text("cell,session,method,mae,reward\n")
     with pytest.raises(UserError, match="no cells.json .*restore cells.json"):
         engine._claim(out, sweep)
+
+
+def test_unwritable_report_and_export_destinations_and_tracker_records(tmp_path, capsys, monkeypatch):
+    """report --out whose folder cannot be made, export onto a file system that refuses writes
+    (its cleanup refused too): exit 2 naming the place, no traceback; a tracker whose tracking.json
+    cannot be written warns and goes on."""
+    import os
+
+    from liftjax.sweep import tracking
+
+    cells = grid(noise=[0.0, 1.0], seed=[0, 1], copy_teacher=[False, True])
+    fake_results(tmp_path / "ua", cells, sessions=1)
+    blocker = tmp_path / "blocker"
+    blocker.write_text("x")
+    assert main(["report", str(tmp_path / "ua"), "--out", str(blocker / "sub")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write the report at" in err and "Traceback" not in err
+    real_replace, real_unlink = os.replace, Path.unlink
+
+    def refuse(*a, **k):
+        raise OSError(30, "Read-only file system")
+
+    monkeypatch.setattr(os, "replace", refuse)
+    monkeypatch.setattr(Path, "unlink", refuse)
+    assert main(["export", str(tmp_path / "ua"), "--out", str(tmp_path / "t.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "Read-only file system" in err and "t.csv" in err and "Traceback" not in err
+    monkeypatch.setattr(os, "replace", real_replace)
+    monkeypatch.setattr(Path, "unlink", real_unlink)
+    t = tracking.Trackers([], tmp_path / "ro", "g")
+    warned = []
+    monkeypatch.setattr(os, "replace", refuse)
+    t.log(0, {}, "lift", [], [], warn=warned.append)
+    t.log(1, {}, "lift", [], [], warn=warned.append)
+    assert len(warned) == 1 and "the sweep goes on" in warned[0]

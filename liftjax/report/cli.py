@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+from liftjax.errors import UserError
 from liftjax.report.build import build
 
 
@@ -20,7 +23,11 @@ def configure(p) -> None:
 
 
 def _main(args) -> int:
-    out = build(args.results, args.out, args.user_model, args.paper)
+    try:
+        out = build(args.results, args.out, args.user_model, args.paper)
+    except OSError as e:  # a read-only or full file system, a folder that cannot be made
+        where = e.filename or args.out or Path(args.results) / "report"
+        raise UserError(f"cannot write the report at {where}: {e.strerror or e}") from e
     if args.paper:  # the comparison's tables close report.md
         md = (out / "report.md").read_text()
         print(md[md.index("## Against the paper") :])

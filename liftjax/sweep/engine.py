@@ -76,7 +76,10 @@ def atomic_write(path: Path, write) -> None:
         write(tmp)
         os.replace(tmp, path)
     except OSError as e:
-        tmp.unlink(missing_ok=True)
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:  # a read-only file system refuses the cleanup too: there is nothing to clean
+            pass
         raise UserError(f"cannot write {path}: {e.strerror or e} (the previous version, if any, is intact)") from e
 
 

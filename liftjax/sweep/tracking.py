@@ -57,6 +57,7 @@ class Trackers:
             raise UserError(f"--log {bad[0]!r}: expected one of {', '.join(KINDS)}")
         self.kinds, self.out, self.group, self.project = list(dict.fromkeys(kinds)), Path(out), group, project
         self._record = self.out / "tracking.json"
+        self._record_warned = False
         self._logged = {k: set() for k in KINDS}
         if self._record.is_file():
             try:
@@ -93,7 +94,12 @@ class Trackers:
         from liftjax.sweep.engine import atomic_write
 
         record = {k: sorted(v) for k, v in self._logged.items()}
-        atomic_write(self._record, lambda p: p.write_text(json.dumps(record)))
+        try:
+            atomic_write(self._record, lambda p: p.write_text(json.dumps(record)))
+        except UserError as e:  # the record only spares a resume from logging a cell twice
+            if not self._record_warned:
+                warn(f"{e}: the sweep goes on; a resumed sweep may log these cells again")
+                self._record_warned = True
 
     def _wandb(self, cell_id, cell, method, rows, metric_names) -> None:
         wandb = self._modules["wandb"]
