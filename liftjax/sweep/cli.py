@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from liftjax.sweep import distributed, engine, sweepfile
+from liftjax.sweep.limits import INIT_TIMEOUT_S, MAX_CELLS
 
 
 def configure(p) -> None:
@@ -53,16 +53,16 @@ def configure(p) -> None:
     multi.add_argument(
         "--init-timeout",
         type=int,
-        default=distributed.INIT_TIMEOUT_S,
+        default=INIT_TIMEOUT_S,
         metavar="S",
-        help=f"seconds to wait for the coordinator and the other processes (default {distributed.INIT_TIMEOUT_S})",
+        help=f"seconds to wait for the coordinator and the other processes (default {INIT_TIMEOUT_S})",
     )
     p.add_argument(
         "--max-cells",
         type=int,
-        default=sweepfile.MAX_CELLS,
+        default=MAX_CELLS,
         metavar="N",
-        help=f"refuse a sweep of more cells, before building them (default {sweepfile.MAX_CELLS:,})",
+        help=f"refuse a sweep of more cells, before building them (default {MAX_CELLS:,})",
     )
     p.add_argument("--dry-run", action="store_true", help="print cells and programs; run nothing")
     p.add_argument("--json", action="store_true", help="with --dry-run: JSON output")
@@ -70,6 +70,8 @@ def configure(p) -> None:
 
 
 def _main(args) -> int:
+    from liftjax.sweep import distributed, engine, sweepfile  # JAX loads here, not for --help
+
     distributed.initialize(
         args.coordinator, args.num_processes, args.process_id, auto=args.distributed, timeout_s=args.init_timeout
     )

@@ -22,13 +22,13 @@ import jax
 import numpy as np
 
 from liftjax.errors import UserError
+from liftjax.sweep.limits import INIT_TIMEOUT_S
 
 ENV = {
     "coordinator": "LIFTJAX_COORDINATOR",
     "num_processes": "LIFTJAX_NUM_PROCESSES",
     "process_id": "LIFTJAX_PROCESS_ID",
 }
-INIT_TIMEOUT_S = 300  # how long a process waits for the coordinator and the others (--init-timeout)
 
 
 def _env_int(name: str) -> int | None:

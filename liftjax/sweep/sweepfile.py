@@ -45,6 +45,7 @@ import yaml
 
 from liftjax.errors import UserError
 from liftjax.sweep import programs, schema
+from liftjax.sweep.limits import MAX_CELLS
 
 # The original LIFT's names -> liftjax's (documented in docs/sweeps.md).
 ALIASES = {
@@ -204,7 +205,6 @@ def _checked(key: str, values: list, full: str, problems: _Problems) -> None:
             problems.append(f"{full} ({e})" if full != key else str(e))
 
 
-MAX_CELLS = 100_000  # cells a sweep may have before it is refused (--max-cells lifts it)
 MAX_VALUES = 1_000_000  # values a sweep file may hold with its YAML aliases expanded (an alias bomb: billions)
 
 
