@@ -190,3 +190,20 @@ def test_report_across_people_and_the_spread_against_hand_computation(tmp_path):
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "person_gains.png" in md and "LIFT's gain per person" in md and "Spread across people and seeds" in md
     assert (tmp_path / "rep" / "person_gains.png").read_bytes()[:4] == PNG
+
+
+def test_method_panels_share_one_colour_scale_and_the_gain_is_centred(tmp_path, monkeypatch):
+    """The two methods' MAE panels use one colour scale (0.182 and 0.177 are told apart), the
+    gain panel a diverging one centred on 0; small values keep their digits."""
+    from liftjax.report import figures
+
+    cells = grid(noise=[0.0, 1.0], noise_slope=[0.0, 1.0], seed=[0, 1], copy_teacher=[False, True])
+    fake_results(tmp_path / "ua", cells, sessions=1)
+    df = pd.read_csv(tmp_path / "ua" / "results.csv")
+    shown = []
+    monkeypatch.setattr(figures, "save", lambda fig, path: shown.append(fig))
+    figures.method_heatmaps(df, "mae", 1.0, tmp_path / "m.png")
+    (fig,) = shown
+    clims = [ax.images[0].get_clim() for ax in fig.axes if ax.images]
+    assert clims[0] == clims[1] and clims[2][0] == -clims[2][1]
+    assert figures.number(0.00042) == "0.00042" and figures.number(0.182) == "0.182"

@@ -48,19 +48,33 @@ def save(fig, path) -> None:
     plt.close(fig)
 
 
+def number(v: float) -> str:
+    """v with enough decimals that a small value (a reward gain of 0.0004) is not printed as 0.000:
+    3 decimals from 0.01 up, else 2 significant digits."""
+    if not np.isfinite(v) or v == 0 or abs(v) >= 0.01:
+        return f"{v:.3f}"
+    return f"{v:.2g}" if abs(v) >= 1e-4 else f"{v:.1e}"
+
+
 def _cell_text(mean: float, ci: float, n) -> str:
     if not np.isfinite(ci):
-        return f"{mean:.3f}" + (f"\nn={int(n)}" if n is not None and np.isfinite(n) else "")
-    return f"{mean:.3f}\n±{ci:.3f}"
+        return number(mean) + (f"\nn={int(n)}" if n is not None and np.isfinite(n) else "")
+    return f"{number(mean)}\n±{number(ci)}"
 
 
-def _heatmap(ax, table: pd.DataFrame, rows: str, cols: str, title: str, cbar: str, cmap: str, center=False):
-    """Means over rows x cols with each cell's interval, or its count where it has none."""
+def _heatmap(
+    ax, table: pd.DataFrame, rows: str, cols: str, title: str, cbar: str, cmap: str, center=False, limits=None
+):
+    """Means over rows x cols with each cell's interval, or its count where it has none. `center`:
+    a diverging scale centred on 0; `limits`: (vmin, vmax) shared with other panels."""
     piv = table.pivot(index=rows, columns=cols, values="mean").sort_index(ascending=False)
     ci = table.pivot(index=rows, columns=cols, values="ci95").reindex_like(piv)
     count = table.pivot(index=rows, columns=cols, values="n").reindex_like(piv) if "n" in table else None
-    vmax = np.nanmax(np.abs(piv.values)) if center else None
-    im = ax.imshow(piv.values, cmap=cmap, aspect="auto", vmin=-vmax if center else None, vmax=vmax)
+    vmin, vmax = limits if limits is not None else (None, None)
+    if center:
+        vmax = np.nanmax(np.abs(piv.values)) or 1.0
+        vmin = -vmax
+    im = ax.imshow(piv.values, cmap=cmap, aspect="auto", vmin=vmin, vmax=vmax)
     ax.set_xticks(range(len(piv.columns)), [f"{c:g}" for c in piv.columns])
     ax.set_yticks(range(len(piv.index)), [f"{r:g}" for r in piv.index])
     for i in range(piv.shape[0]):
@@ -86,6 +100,8 @@ def method_heatmaps(df: pd.DataFrame, metric: str, alpha: float, path) -> None:
     name, unit = METRICS[metric]
     fig, axes = plt.subplots(1, 3, figsize=(18, 5.4))
     tables = {m: summarise(val[val["method"] == m], ["noise", "noise_slope"], metric) for m in ("copy_teacher", "lift")}
+    means = pd.concat([t["mean"] for t in tables.values()])
+    limits = (float(means.min()), float(means.max()))  # one colour scale for both methods' panels
     for ax, m, title in zip(axes, ("copy_teacher", "lift"), ("copy-the-teacher", "LIFT")):
         _heatmap(
             ax,
@@ -95,6 +111,7 @@ def method_heatmaps(df: pd.DataFrame, metric: str, alpha: float, path) -> None:
             f"{title}: {name} (α = {alpha:g})",
             unit,
             "viridis_r" if metric == "mae" else "viridis",
+            limits=limits,
         )
     # improvement per seed pair: baseline - LIFT for MAE (positive = LIFT better), LIFT - baseline for reward
     key = ["noise", "noise_slope", "seed"]
