@@ -207,3 +207,19 @@ def test_method_panels_share_one_colour_scale_and_the_gain_is_centred(tmp_path, 
     clims = [ax.images[0].get_clim() for ax in fig.axes if ax.images]
     assert clims[0] == clims[1] and clims[2][0] == -clims[2][1]
     assert figures.number(0.00042) == "0.00042" and figures.number(0.182) == "0.182"
+
+
+def test_report_states_its_provenance(tmp_path):
+    """report.md and report.html say which data (the synthetic stand-in in bold), sweep file,
+    device, commit and date the numbers come from."""
+    cells = grid(noise=[0.0, 1.0], seed=[0, 1], copy_teacher=[False, True])
+    fake_results(tmp_path / "ua", cells, sessions=1)
+    run = {"source": "sweeps/x.yaml", "device_kind": "NVIDIA H200", "commit": "abc123", "data": ["synthetic"]}
+    (tmp_path / "ua" / "run.json").write_text(json.dumps({**run, "timings": {"total_s": 3.0, "started": 0}}))
+    assert main(["report", str(tmp_path / "ua")]) == 0
+    md = (tmp_path / "ua" / "report" / "report.md").read_text()
+    assert (
+        "Data: **the synthetic EMG stand-in**. Sweep file `sweeps/x.yaml`, device NVIDIA H200, commit abc123" in md
+        and "3.0 s over every invocation" in md
+    )
+    assert "synthetic EMG stand-in" in (tmp_path / "ua" / "report" / "report.html").read_text()

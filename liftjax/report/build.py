@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime
 import html
 import io
 import json
@@ -200,6 +201,26 @@ def _paper_tables(df: pd.DataFrame, paper_path) -> list[tuple[str, str, pd.DataF
     ]
 
 
+def _provenance(run: dict, df: pd.DataFrame) -> str:
+    """Where the numbers come from: the data (real or the synthetic stand-in), the sweep file, the
+    device, the commit and the date (run.json's; what a results.csv alone holds where it has none)."""
+    data = run.get("data") or sorted({str(c.get("data") or "synthetic") for c in run.get("resolved_cells", [])})
+    if not data and "data" in df:
+        data = sorted({str(d) for d in df["data"].fillna("synthetic")})
+    synthetic = data is not None and all(d == "synthetic" for d in data)
+    started = run.get("timings", {}).get("started")
+    when = (
+        datetime.datetime.fromtimestamp(started, datetime.timezone.utc).strftime("%Y-%m-%d") if started else "unknown"
+    )
+    data_text = "**the synthetic EMG stand-in**" if synthetic else (", ".join(map(str, data)) if data else "unknown")
+    timings = run.get("timings", {})
+    seconds = timings.get("all_invocations_s", timings.get("total_s", float("nan")))
+    return (
+        f"Data: {data_text}. Sweep file `{run.get('source', 'unknown')}`, device {run.get('device_kind', 'unknown')}, "
+        f"commit {run.get('commit') or 'unknown'}, run {when}; {seconds:.1f} s over every invocation."
+    )
+
+
 def _slug(title: str) -> str:
     """An ASCII file name for a table's title ("LIFT's gain by expertise α" -> lift_s_gain_by_expertise_alpha)."""
     for greek, name in (("α", "alpha"), ("β", "beta"), ("λ", "lambda")):
@@ -312,12 +333,8 @@ def build(
             "left out of every table and figure"
         )
     md = [f"# liftjax report: {rdir}", "", status, ""]
-    if run:
-        md += [
-            f"Sweep file `{run.get('source')}`, device {run.get('device_kind')}, "
-            f"{run.get('timings', {}).get('total_s', float('nan')):.1f} s.",
-            "",
-        ]
+    provenance = _provenance(run, df)
+    md += [provenance, ""]
     if not sections:
         md += ["No figure applies: the sweep varies neither noise (with both methods) nor β × λ.", ""]
     md += ["## Validation means by method", "", summary.to_markdown(), ""]
@@ -334,6 +351,7 @@ def build(
     body = [
         f"<h1>liftjax report: {html.escape(str(rdir))}</h1>",
         f"<p>{html.escape(status.replace('**', ''))}</p>",
+        f"<p>{html.escape(provenance.replace('**', '').replace('`', ''))}</p>",
         "<h2>Validation means by method</h2>",
         summary.to_html(),
     ]

@@ -379,6 +379,8 @@ def _execute(
                 _track(trackers, sweep, ids, rows[prog.index, c], list(metrics), log)
     bar.close()
     timings["total_s"] = time.perf_counter() - t_start
+    # every invocation's wall time, the earlier ones' from the run.json they left (a resume adds to it)
+    timings["all_invocations_s"] = _earlier_seconds(out) + timings["total_s"]
     info = _run_info(sweep, serial, timings)
     if distributed.primary():
         atomic_write(out / "run.json", lambda p: p.write_text(json.dumps(info, indent=2, default=str) + "\n"))
@@ -514,6 +516,8 @@ def _run_info(sweep: Sweep, serial: bool, timings: dict) -> dict:
         "programs": [p.describe(sweep.cells) for p in sweep.programs()],
         "serial": serial,
         "versions": checkpoints.versions(),
+        "commit": _commit(),
+        "data": sorted({str(c["data"] or "synthetic") for c in sweep.cells}),
         "python": platform.python_version(),
         "devices": [str(d) for d in jax.devices()],
         "device_kind": jax.devices()[0].device_kind,
@@ -524,6 +528,34 @@ def _run_info(sweep: Sweep, serial: bool, timings: dict) -> dict:
 
 
 CELL_IDS = "cell_ids"  # the chunk's cell indices, stored beside its metrics: the arrays name their own cells
+
+
+def _earlier_seconds(out: Path) -> float:
+    """The wall time of the runs into `out` before this one (0 for a new folder or an unreadable run.json)."""
+    try:
+        t = json.loads((out / "run.json").read_text())["timings"]
+        return float(t.get("all_invocations_s", t["total_s"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0.0
+
+
+def _commit() -> str | None:
+    """The liftjax checkout's git commit (with "+changes" if its tree differs), or None outside one."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True
+        )
+        if head.returncode != 0:
+            return None
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--", "liftjax"], capture_output=True, text=True
+        )
+        return head.stdout.strip() + ("+changes" if dirty.stdout.strip() else "")
+    except OSError:
+        return None
 
 
 def _save_chunk(path: Path, ids: list[int], metrics: dict) -> None:
