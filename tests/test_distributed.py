@@ -147,3 +147,18 @@ def test_a_coordinator_that_never_answers_times_out_with_a_message(tmp_path):
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert "waiting for 2 processes at 127.0.0.1" in proc.stderr and "could not join" in proc.stderr
     assert time.time() - t0 < 90 and not out.exists()
+
+
+def test_a_coordinator_port_in_use_is_refused(tmp_path):
+    """Process 0 whose --coordinator port is taken on this machine: exit 2 naming the port."""
+    (tmp_path / "g.yaml").write_text(GRID)
+    with socket.socket() as s:
+        s.bind(("", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        cmd = ["sweep", str(tmp_path / "g.yaml"), "--out", str(tmp_path / "out"), "--coordinator", f"127.0.0.1:{port}"]
+        cmd += ["--num-processes", "2", "--process-id", "0"]
+        proc = subprocess.run(
+            [sys.executable, "-m", "liftjax.cli", *cmd], capture_output=True, text=True, cwd=ROOT, timeout=120
+        )
+    assert proc.returncode == 2 and f"port {port} is in use" in proc.stderr, proc.stderr[-2000:]

@@ -60,6 +60,22 @@ def check(coordinator: str | None, num_processes: int | None, process_id: int | 
         host, sep, port = coordinator.rpartition(":")
         if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
             raise UserError(f"--coordinator {coordinator!r}: expected HOST:PORT, e.g. node0:12355")
+        if process_id in (None, 0) and not _port_free(int(port)):  # process 0 serves the coordinator there
+            raise UserError(
+                f"--coordinator {coordinator}: port {port} is in use on this machine, where process 0 serves the "
+                "coordinator: choose a free port"
+            )
+
+
+def _port_free(port: int) -> bool:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("", port))
+        except OSError:
+            return False
+    return True
 
 
 def initialize(
