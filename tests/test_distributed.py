@@ -130,22 +130,23 @@ def test_bad_multi_process_flags_are_refused_before_anything_runs(tmp_path, flag
     assert not out.exists()
 
 
-def test_a_coordinator_that_never_answers_times_out_with_a_message(tmp_path):
-    """Process 1 of 2 whose coordinator never starts: it says what it waits for, and after
-    --init-timeout exits 2 naming it, nothing written."""
+@pytest.mark.parametrize("host", ["127.0.0.1", "no-such-host.invalid"])
+def test_a_coordinator_that_never_answers_times_out_with_a_message(tmp_path, host):
+    """Process 1 of 2 whose coordinator never starts, or whose host does not resolve: it says what
+    it waits for, and after --init-timeout exits 2 naming it, nothing written."""
     (tmp_path / "g.yaml").write_text(GRID)
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]  # free once closed: nobody listens there
     out = tmp_path / "out"
-    cmd = ["sweep", str(tmp_path / "g.yaml"), "--out", str(out), "--coordinator", f"127.0.0.1:{port}"]
+    cmd = ["sweep", str(tmp_path / "g.yaml"), "--out", str(out), "--coordinator", f"{host}:{port}"]
     cmd += ["--num-processes", "2", "--process-id", "1", "--init-timeout", "5"]
     t0 = time.time()
     proc = subprocess.run(
         [sys.executable, "-m", "liftjax.cli", *cmd], capture_output=True, text=True, cwd=ROOT, timeout=120
     )
     assert proc.returncode == 2, proc.stderr[-2000:]
-    assert "waiting for 2 processes at 127.0.0.1" in proc.stderr and "could not join" in proc.stderr
+    assert f"waiting for 2 processes at {host}" in proc.stderr and "could not join" in proc.stderr
     assert time.time() - t0 < 90 and not out.exists()
 
 
