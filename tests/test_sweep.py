@@ -236,6 +236,8 @@ def test_results_and_run_json(reference):
     # the Adam updates each session applied, counted by the optimiser: max_steps (8) binds
     assert (df["steps"] == df["session"].astype(str).map(lambda s: 0 if s == "val" else 8)).all()
     assert df["mae"].between(0, 2).all() and not df["diverged"].any()
+    val = df["session"].astype(str) == "val"
+    assert df.loc[val, ["loss", "kl", "sl"]].isna().all().all() and df.loc[~val, ["loss", "kl"]].notna().all().all()
     run = json.loads((reference / "run.json").read_text())
     assert run["cells"] == 4 and "jax" in run["versions"] and run["devices"] and run["timings"]["total_s"] > 0
     assert (reference / "sweep.yaml").read_text() == TINY

@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from liftjax import checkpoints, compile_cache, determinism
 from liftjax.errors import UserError
-from liftjax.lift.finetune import batch_axes
+from liftjax.lift.finetune import LOSS_KEYS, batch_axes
 from liftjax.sweep import distributed, programs, progress, schema, sweepfile, tracking
 
 BYTES_PER_FLOAT = 4
@@ -193,10 +193,17 @@ def _rows(sweep: Sweep, cell_ids: list[int], metrics: dict) -> list[dict]:
             },
         }
         for s in range(n_sess):
-            row = dict(base, session="val" if s == n_sess - 1 else s)
+            val = s == n_sess - 1
+            row = dict(base, session="val" if val else s)
             for name, v in metrics.items():
                 row[name if name not in ("b", "alpha") else f"{name}_actual"] = (
-                    bool(v[j, s]) if name == "diverged" else int(v[j, s]) if name == "steps" else float(v[j, s])
+                    bool(v[j, s])
+                    if name == "diverged"
+                    else int(v[j, s])
+                    if name == "steps"
+                    else None
+                    if val and name in LOSS_KEYS  # nothing trains after the validation rollout: no losses
+                    else float(v[j, s])
                 )
             rows.append(row)
     return rows
