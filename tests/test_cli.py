@@ -111,20 +111,22 @@ def test_tracking_logs_each_cell_once_and_export_gives_one_row_per_cell(tmp_path
     runs = sorted((out / "wandb").glob("offline-run-*/run-*.wandb"))
     assert len(runs) == 2
     blob = runs[0].read_bytes() + runs[1].read_bytes()
-    for text in (b"run-cell0", b"run-cell1", b"encoder_mae", b"encoder_reward", b"teacher_mae", b"noise"):
+    for text in (b"noise=0,lift", b"noise=1,lift", b"encoder_mae", b"encoder_reward", b"teacher_mae", b"noise"):
         assert text in blob, text
     df = pd.read_csv(out / "results.csv")
     for cell in (0, 1):
-        scalars = _tensorboard_scalars(out / "tensorboard" / f"cell_{cell:04d}")
+        scalars = _tensorboard_scalars(out / "tensorboard" / f"noise={float(cell):g},lift")
         rows = df[df["cell"] == cell].set_index(df[df["cell"] == cell]["session"].astype(str))
         assert [s for s, _ in scalars["mae"]] == [0, 1] and scalars["encoder_mae"] == scalars["mae"]
         assert scalars["mae"][1][1] == pytest.approx(rows.loc["1", "mae"], rel=1e-6)
         assert scalars["val/encoder_mae"][0][1] == pytest.approx(rows.loc["val", "mae"], rel=1e-6)
+        hparams = _tensorboard_scalars(out / "tensorboard" / f"noise={float(cell):g},lift" / "hparams")
+        assert hparams["hparam/mae"][0][1] == pytest.approx(rows.loc["val", "mae"], rel=1e-6)  # the HParams tab
     # the same command again: the sweep resumes, nothing is logged twice
     r = subprocess.run([sys.executable, "-m", "liftjax.cli", *args], capture_output=True, text=True, cwd=ROOT, env=env)
     assert r.returncode == 0, r.stderr
     assert len(list((out / "wandb").glob("offline-run-*"))) == 2
-    assert len(list((out / "tensorboard" / "cell_0000").glob("events.out.tfevents.*"))) == 1
+    assert len(list((out / "tensorboard" / "noise=0,lift").glob("events.out.tfevents.*"))) == 1
 
     assert main(["export", str(out)]) == 0
     table = pd.read_csv(out / "cells.csv")

@@ -298,7 +298,9 @@ def run(
         programs.validate(p.static)
     programs.validate_cells(sweep.cells)
     primary = distributed.primary()
-    trackers = tracking.Trackers(list(track), out, out.resolve().name, project) if track and primary else None
+    trackers = (
+        tracking.Trackers(list(track), out, out.resolve().name, project, _varying(sweep)) if track and primary else None
+    )
     if primary:
         _claim(out, sweep)
         lock = _lock(out)
@@ -535,6 +537,11 @@ def _run_info(sweep: Sweep, serial: bool, timings: dict) -> dict:
 
 
 CELL_IDS = "cell_ids"  # the chunk's cell indices, stored beside its metrics: the arrays name their own cells
+
+
+def _varying(sweep: Sweep) -> tuple[str, ...]:
+    """The keys whose value differs between the sweep's cells, in the axes' order."""
+    return tuple(k for k in sweep.axes if len({json.dumps(c.get(k), default=str) for c in sweep.cells}) > 1)
 
 
 def _earlier_seconds(out: Path) -> float:

@@ -9,7 +9,9 @@ original's sweeps read it (their `metric:` is `encoder_mae` or `encoder_reward`)
 W&B: offline unless a login is configured (WANDB_API_KEY or `wandb login`); W&B's own
 WANDB_MODE wins over both; runs go to OUT/wandb (`wandb sync OUT/wandb/offline-run-*` uploads
 offline runs later); W&B's console lines are silenced (WANDB_SILENT=false shows them).
-TensorBoard: event files in OUT/tensorboard/cell_NNNN (`tensorboard --logdir OUT/tensorboard`).
+TensorBoard: event files in OUT/tensorboard/<run name> (`tensorboard --logdir OUT/tensorboard`), the
+cell's keys and its validation metrics through the HParams plugin (its tab compares cells).
+A run is named by the cell's swept values and method (`noise=0.5,seed=123,lift`) in both trackers.
 A cell is logged once: OUT/tracking.json lists the cells each tracker has logged, so a resumed
 sweep logs only the cells it computes or had not logged.
 """
@@ -48,14 +50,19 @@ def _metrics(row: dict, metric_names: list[str]) -> dict:
     return out
 
 
+def _short(value) -> str:
+    return f"{value:g}" if isinstance(value, float) else json.dumps(value) if isinstance(value, list) else str(value)
+
+
 class Trackers:
     """The chosen trackers of one sweep output folder; `log(cell_id, cell, rows)` logs one cell."""
 
-    def __init__(self, kinds: list[str], out: Path, group: str, project: str = "liftjax"):
+    def __init__(self, kinds: list[str], out: Path, group: str, project: str = "liftjax", swept: tuple = ()):
         bad = [k for k in kinds if k not in KINDS]
         if bad:
             raise UserError(f"--log {bad[0]!r}: expected one of {', '.join(KINDS)}")
         self.kinds, self.out, self.group, self.project = list(dict.fromkeys(kinds)), Path(out), group, project
+        self.swept = [k for k in swept if k != "copy_teacher"]  # the method ends every name
         self._record = self.out / "tracking.json"
         self._record_warned = False
         self._logged = {k: set() for k in KINDS}
@@ -101,12 +108,18 @@ class Trackers:
                 warn(f"{e}: the sweep goes on; a resumed sweep may log these cells again")
                 self._record_warned = True
 
+    def name(self, cell_id: int, cell: dict, method: str) -> str:
+        """The run's name: the cell's swept values and its method (`noise=0.5,seed=123,lift`); the cell
+        number where nothing else is swept."""
+        parts = [f"{k}={_short(cell[k])}" for k in self.swept if k in cell]
+        return ",".join(parts + [method]) if parts else f"cell{cell_id},{method}"
+
     def _wandb(self, cell_id, cell, method, rows, metric_names) -> None:
         wandb = self._modules["wandb"]
         run = wandb.init(
             project=self.project,
             group=self.group,
-            name=f"{self.group}-cell{cell_id}",
+            name=self.name(cell_id, cell, method),
             job_type=method,
             config={**cell, "method": method, "cell": cell_id},
             dir=str(self.out),
@@ -120,9 +133,18 @@ class Trackers:
         run.finish()
 
     def _tensorboard(self, cell_id, cell, method, rows, metric_names) -> None:
-        writer = self._modules["tensorboard"].SummaryWriter(str(self.out / "tensorboard" / f"cell_{cell_id:04d}"))
+        writer = self._modules["tensorboard"].SummaryWriter(
+            str(self.out / "tensorboard" / self.name(cell_id, cell, method))
+        )
         try:
             writer.add_text("config", json.dumps({**cell, "method": method, "cell": cell_id}, default=str))
+            hparams = {k: v if isinstance(v, (int, float, str, bool)) else json.dumps(v) for k, v in cell.items()}
+            val = _metrics(rows[-1], [m for m in metric_names if m in ROLLOUT_METRICS])
+            writer.add_hparams(
+                {**hparams, "method": method, "cell": cell_id},
+                {f"hparam/{k}": float(v) for k, v in val.items()},
+                name="hparams",
+            )
             for row in rows[:-1]:
                 for name, value in _metrics(row, metric_names).items():
                     writer.add_scalar(name, value, int(row["session"]))
