@@ -4,6 +4,7 @@ minute on 2 CPU cores; drop the size keys for the paper's settings, add data=PAT
 
 from liftjax import api
 
+print("pre-training the decoder on the synthetic EMG stand-in...", flush=True)
 setup = api.Setup(
     n_sessions=2,
     samples_per_session=200,
@@ -16,6 +17,7 @@ setup = api.Setup(
 )
 users = api.users(noise=[0.0, 0.5, 1.0] * 2)
 methods = api.hparams(beta=0.5, lam=0.5, copy_teacher=[0, 0, 0, 1, 1, 1])
+print(f"compiling and fine-tuning {len(users['noise'])} user types in one call (about a minute)...", flush=True)
 metrics = setup.finetune(users, methods, seeds=0)
 
 for i, b in enumerate(users["noise"]):
