@@ -522,3 +522,16 @@ def test_comma_separated_overrides_replace_an_axis_with_several_values(capsys):
     assert "12 cells" in out and "2 values: [1001, 123]" in out and "3 values: [0.0, 0.5, 1.0]" in out
     with pytest.raises(UserError, match="an empty value between commas"):
         sweepfile.apply_overrides({}, ["seed=1,,2"])
+
+
+def test_the_dry_run_states_the_cost(capsys):
+    """--dry-run --json: cell-steps, critic FLOPs, memory per cell and chunk size per program, and
+    fine-tuning estimates scaled from the measured sweeps in benchmarks/results/, each naming its JSON."""
+    assert main(["sweep", str(ROOT / "sweeps" / "smoke.yaml"), "--dry-run", "--json"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert plan["cell_steps"] == 4 * 900 and plan["critic_flops"] > 0
+    assert all(p["bytes_per_cell"] > 0 and p["chunk"] >= 1 for p in plan["programs"])
+    gpu = [e for e in plan["estimates"] if e["device"].startswith("gpu")]
+    assert gpu and all((ROOT / "benchmarks" / "results" / e["json"]).is_file() and e["fine_tuning_s"] > 0 for e in gpu)
+    assert main(["sweep", str(ROOT / "sweeps" / "smoke.yaml"), "--dry-run"]) == 0
+    assert "estimate: ~" in capsys.readouterr().out

@@ -96,6 +96,19 @@ def _main(args) -> int:
                 )
                 if p["note"]:
                     print(f"    note: {p['note']}")
+            print(f"  {plan['cell_steps']:,} cell-steps, {plan['critic_flops'] / 1e12:,.0f} TFLOP of critic work")
+            for p in plan["programs"]:
+                print(
+                    f"  program {p['program']}: ~{p['bytes_per_cell'] / 2**20:,.0f} MiB a cell, chunks of {p['chunk']}"
+                )
+            for e in sorted(plan["estimates"], key=lambda e: e["fine_tuning_s"]):
+                print(
+                    f"  estimate: ~{e['fine_tuning_s']:,.0f} s of fine-tuning on {e['device']} with critic "
+                    f"{e['critic_kernel']} (scaled by FLOPs from benchmarks/results/{e['json']}; compile, "
+                    "pre-training and host work not included)"
+                )
+            if not plan["estimates"]:
+                print("  estimate: none (no measured sweep in benchmarks/results/ of a liftjax checkout)")
             for n in notes:
                 print(f"  note: {n}")
         return 0

@@ -29,7 +29,8 @@ from tqdm import tqdm
 from liftjax import checkpoints, compile_cache, determinism
 from liftjax.errors import UserError
 from liftjax.lift.finetune import LOSS_KEYS, batch_axes
-from liftjax.sweep import distributed, programs, progress, schema, sweepfile, tracking
+from liftjax.lift.losses import critic_flops
+from liftjax.sweep import distributed, estimate, programs, progress, schema, sweepfile, tracking
 
 BYTES_PER_FLOAT = 4
 
@@ -102,10 +103,32 @@ class Sweep:
             programs.validate(p.static)
             chunk_size([self.cells[i] for i in p.cells], jax.device_count(), None)
         programs.validate_cells(self.cells)
+        n_dev = jax.device_count()
+        flops = sum(
+            critic_flops(
+                schema.loss_config(self.cells[p.cells[0]]),
+                self.cells[p.cells[0]]["batch_size"],
+                1 if p.method == "copy_teacher" else 2,
+            )
+            * sum(p.round_steps())
+            * len(p.cells)
+            for p in progs
+        )
+        costs = [
+            {
+                "program": p.index,
+                "bytes_per_cell": max(cell_bytes(self.cells[i]) for i in p.cells),
+                "chunk": chunk_size([self.cells[i] for i in p.cells], n_dev, None),
+            }
+            for p in progs
+        ]
         return {
             "cells": len(self.cells),
             "axes": {k: v for k, v in self.axes.items()},
-            "programs": [p.describe(self.cells) for p in progs],
+            "programs": [{**p.describe(self.cells), **c} for p, c in zip(progs, costs)],
+            "cell_steps": sum(len(p.cells) * sum(p.round_steps()) for p in progs),
+            "critic_flops": flops,
+            "estimates": estimate.estimates(flops, estimate.measured_rates()),
             "notes": self.notes,
             "devices": [str(d) for d in jax.devices()],
         }
