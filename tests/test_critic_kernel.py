@@ -281,17 +281,21 @@ def test_mgpu_kernel_lowers_for_the_gpu(tuning):
     _lower_mgpu(tuning)
 
 
-def _lower_mgpu(tuning):
+def _lower_mgpu(tuning, cells: int = 3, wrap=None) -> str:
+    """The kernel vmapped over `cells` cells (optionally wrapped, e.g. in a shard_map), lowered for
+    CUDA on this CPU: its text."""
     f32 = jnp.float32
     shapes = (
-        ((3, 1, 256, 256), f32),
-        ((3, 1, 256, 256), f32),
+        ((cells, 1, 256, 256), f32),
+        ((cells, 1, 256, 256), f32),
         ((1, 64, 256), jnp.bfloat16),
-        ((3, 1, 4, 256, 256), jnp.bfloat16),
-        ((3, 1, 3, 256), f32),
+        ((cells, 1, 4, 256, 256), jnp.bfloat16),
+        ((cells, 1, 3, 256), f32),
     )
     fn = jax.vmap(mgpu._cells(51, *tuning), in_axes=(0, 0, None, 0, 0))
-    jax.jit(fn).trace(*(jax.ShapeDtypeStruct(s, d) for s, d in shapes)).lower(lowering_platforms=("cuda",))
+    fn = wrap(fn) if wrap is not None else fn
+    traced = jax.jit(fn).trace(*(jax.ShapeDtypeStruct(s, d) for s, d in shapes))
+    return traced.lower(lowering_platforms=("cuda",)).as_text()
 
 
 def test_knockouts_patch_the_kernel_and_it_still_lowers(monkeypatch, tmp_path):
@@ -364,33 +368,18 @@ def test_mgpu_kernel_inside_the_engines_shard_map_reads_no_device_id():
     """The kernel's grid axes are its own, never a mesh axis: under the engine's shard_map over
     "cells", a kernel axis of that name lowered to the device id (NVSHMEM's my_pe, which XLA refuses
     to compile: `UNIMPLEMENTED: NVSHMEM is not supported in XLA`). Lowered for CUDA on this CPU."""
-    from jax.sharding import Mesh, PartitionSpec
+    from jax.sharding import PartitionSpec
 
     from liftjax.sweep import engine
 
     mesh = engine._shardings(False)[0].mesh
     assert not {mgpu.CELLS, mgpu.PROGRAMS, mgpu.WG} & set(mesh.axis_names)
-    f32, cell = jnp.float32, PartitionSpec("cells")
-    shapes = (
-        ((1, 1, 256, 256), f32),
-        ((1, 1, 256, 256), f32),
-        ((1, 64, 256), jnp.bfloat16),
-        ((1, 1, 4, 256, 256), jnp.bfloat16),
-        ((1, 1, 3, 256), f32),
-    )
-    fn = jax.vmap(mgpu._cells(51, 8, 64, 2, 2), in_axes=(0, 0, None, 0, 0))
-    per_device = jax.shard_map(
-        fn,
-        mesh=Mesh(mesh.devices, mesh.axis_names),
-        in_specs=(cell, cell, PartitionSpec(), cell, cell),
-        out_specs=cell,
-        check_vma=False,
-    )
-    text = (
-        jax.jit(per_device)
-        .trace(*(jax.ShapeDtypeStruct(s, d) for s, d in shapes))
-        .lower(lowering_platforms=("cuda",))
-        .as_text()
+    cell = PartitionSpec("cells")
+    in_specs = (cell, cell, PartitionSpec(), cell, cell)
+    text = _lower_mgpu(
+        (8, 64, 2, 2),
+        cells=1,
+        wrap=lambda fn: jax.shard_map(fn, mesh=mesh, in_specs=in_specs, out_specs=cell, check_vma=False),
     )
     assert "mosaic_gpu" in text and "nvshmem" not in text
 

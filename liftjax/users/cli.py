@@ -138,7 +138,11 @@ def configure(p) -> None:
     t.add_argument("--out", required=True, help="checkpoint directory to write (OUT/seed_S for several)")
     t.set_defaults(func=_train)
     e = tsub.add_parser("eval", help="success, distance, return, action size and teacher MAE of a user")
-    e.add_argument("--checkpoint", default=None, help="checkpoint dir (default: the shipped teacher)")
+    e.add_argument(
+        "--checkpoint",
+        default=None,
+        help="checkpoint dir, or a shipped teacher's name: brax (the default) or original (its SAC settings)",
+    )
     e.add_argument(
         "--robot", choices=sorted(envs.fetch_reach.ROBOTS), default=None, help="robot (default: the checkpoint's)"
     )
