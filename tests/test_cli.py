@@ -139,8 +139,11 @@ def test_tracking_logs_each_cell_once_and_export_gives_one_row_per_cell(tmp_path
     assert main(["export", str(out), "--out", str(tmp_path / "cells.txt")]) == 2
 
 
-def test_sweep_help_loads_no_jax():
-    """`liftjax sweep --help` builds its parser without importing JAX (it answers at once)."""
-    code = "import sys; from liftjax.cli import command_parser; command_parser('sweep'); print('jax' in sys.modules)"
+@pytest.mark.parametrize("command", ["sweep", "config", "report", "export"])
+def test_help_loads_no_jax(command):
+    """`liftjax sweep|config|report|export --help` build their parsers without importing JAX,
+    pandas or matplotlib (they answer at once)."""
+    heavy = "[m for m in ('jax', 'pandas', 'matplotlib') if m in sys.modules]"
+    code = f"import sys; from liftjax.cli import command_parser; command_parser({command!r}); print({heavy})"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
-    assert r.returncode == 0 and r.stdout.strip() == "False", r.stderr
+    assert r.returncode == 0 and r.stdout.strip() == "[]", (r.stdout, r.stderr)

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 
-from liftjax import emg
-
 
 def configure(p) -> None:
     dsub = p.add_subparsers(dest="data_command", metavar="ACTION", required=True)
@@ -22,6 +20,8 @@ def configure(p) -> None:
 
 
 def _info(args) -> int:
+    from liftjax import emg  # JAX loads here, not for --help
+
     out = emg.load(args.data).info()
     if args.json:
         print(json.dumps(out))
@@ -37,6 +37,7 @@ def _info(args) -> int:
 
 
 def _export(args) -> int:
+    from liftjax import emg
     from liftjax.emg import dataset
 
     path = dataset.export(emg.load(args.data), args.out)

@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from liftjax.errors import UserError
-from liftjax.report.build import build
 
 
 def configure(p) -> None:
@@ -23,6 +22,8 @@ def configure(p) -> None:
 
 
 def _main(args) -> int:
+    from liftjax.report.build import build  # pandas and matplotlib load here, not for --help
+
     try:
         out = build(args.results, args.out, args.user_model, args.paper)
     except OSError as e:  # a read-only or full file system, a folder that cannot be made

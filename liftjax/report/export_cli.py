@@ -12,13 +12,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import pandas as pd
-
 from liftjax.errors import UserError
-from liftjax.lift.finetune import LOSS_KEYS
-from liftjax.report.build import read_results
-from liftjax.sweep.engine import atomic_write
-from liftjax.sweep.tracking import ORIGINAL_NAMES, ROLLOUT_METRICS
 
 SUFFIXES = (".csv", ".json", ".parquet")
 
@@ -31,11 +25,20 @@ def configure(p) -> None:
 
 def cell_table(results_dir: str | Path):
     """The one-row-per-cell DataFrame of a sweep directory."""
+    import pandas as pd  # the heavy imports load here, not for --help
+
+    from liftjax.lift.finetune import LOSS_KEYS
+    from liftjax.report.build import read_results
+    from liftjax.sweep.tracking import ORIGINAL_NAMES, ROLLOUT_METRICS
+
+    def is_metric(column: str) -> bool:
+        return column in ROLLOUT_METRICS or column in LOSS_KEYS or column == "steps"
+
     results_dir = Path(results_dir)
     df = read_results(results_dir)
     meta = {"cell", "session", "method"}
     metrics = [c for c in ROLLOUT_METRICS if c in df]
-    labels = [c for c in df.columns if c not in meta and not _is_metric(c)]
+    labels = [c for c in df.columns if c not in meta and not is_metric(c)]
     val = df[df["session"].astype(str) == "val"].set_index("cell")
     sessions = df[df["session"].astype(str) != "val"]
     table = pd.DataFrame(index=val.index)
@@ -57,16 +60,14 @@ def cell_table(results_dir: str | Path):
     return table.reset_index()
 
 
-def _is_metric(column: str) -> bool:
-    return column in ROLLOUT_METRICS or column in LOSS_KEYS or column == "steps"
-
-
 def _main(args) -> int:
     out = Path(args.out) if args.out else Path(args.results) / "cells.csv"
     if out.suffix not in SUFFIXES:
         raise UserError(f"--out {out}: expected a file ending in {', '.join(SUFFIXES)}")
     if out.is_dir():
         raise UserError(f"--out {out} is a folder; name a file")
+    from liftjax.sweep.engine import atomic_write
+
     table = cell_table(args.results)
     if out.suffix == ".csv":
         atomic_write(out, lambda p: table.to_csv(p, index=False))

@@ -12,7 +12,6 @@ import shutil
 import textwrap
 
 from liftjax.errors import UserError
-from liftjax.sweep import schema, sweepfile
 
 
 def configure(p) -> None:
@@ -26,6 +25,8 @@ def configure(p) -> None:
 
 def resolved(items: list[str]) -> tuple[list[dict], str]:
     """(cells, where they come from) for [FILE] key=value ..."""
+    from liftjax.sweep import sweepfile  # JAX loads here, not for --help
+
     if items and "=" not in items[0]:
         axes, _, _ = sweepfile.load(items[0], items[1:])
         return sweepfile.cells(axes), items[0]
@@ -42,6 +43,8 @@ def _values(cells: list[dict], key: str) -> list:
 
 
 def _main(args) -> int:
+    from liftjax.sweep import schema
+
     cells, source = resolved(args.items)
     if args.cell is not None:
         if not 0 <= args.cell < len(cells):
