@@ -99,11 +99,18 @@ class Sweep:
         """The plan, after every check the run makes before its first write (config, data, teacher,
         drift ranges, memory), so a dry run that passes promises a run that starts."""
         progs = self.programs()
+        costs = []
         for p in progs:
             programs.validate(p.static)
-            chunk_size([self.cells[i] for i in p.cells], jax.device_count(), None)
+            cells = [self.cells[i] for i in p.cells]
+            costs.append(
+                {
+                    "program": p.index,
+                    "bytes_per_cell": max(cell_bytes(c) for c in cells),
+                    "chunk": chunk_size(cells, jax.device_count(), None),  # refuses a cell too large
+                }
+            )
         programs.validate_cells(self.cells)
-        n_dev = jax.device_count()
         flops = sum(
             critic_flops(
                 schema.loss_config(self.cells[p.cells[0]]),
@@ -114,14 +121,6 @@ class Sweep:
             * len(p.cells)
             for p in progs
         )
-        costs = [
-            {
-                "program": p.index,
-                "bytes_per_cell": max(cell_bytes(self.cells[i]) for i in p.cells),
-                "chunk": chunk_size([self.cells[i] for i in p.cells], n_dev, None),
-            }
-            for p in progs
-        ]
         return {
             "cells": len(self.cells),
             "axes": {k: v for k, v in self.axes.items()},
@@ -219,17 +218,19 @@ def _rows(sweep: Sweep, cell_ids: list[int], metrics: dict) -> list[dict]:
             val = s == n_sess - 1
             row = dict(base, session="val" if val else s)
             for name, v in metrics.items():
-                row[name if name not in ("b", "alpha") else f"{name}_actual"] = (
-                    bool(v[j, s])
-                    if name == "diverged"
-                    else int(v[j, s])
-                    if name == "steps"
-                    else None
-                    if val and name in LOSS_KEYS  # nothing trains after the validation rollout: no losses
-                    else float(v[j, s])
-                )
+                row[name if name not in ("b", "alpha") else f"{name}_actual"] = _value(name, v[j, s], val)
             rows.append(row)
     return rows
+
+
+def _value(name: str, v, validation: bool):
+    """A metric as results.csv holds it: diverged a bool, steps an int, the losses empty in the
+    validation row (nothing trains after that rollout), the rest floats."""
+    if name == "diverged":
+        return bool(v)
+    if name == "steps":
+        return int(v)
+    return None if validation and name in LOSS_KEYS else float(v)
 
 
 def _track(trackers, sweep: Sweep, ids: list[int], rows: list[dict], metric_names: list[str], log) -> None:
