@@ -98,35 +98,46 @@ def test_two_processes_equal_one_and_resume_after_a_kill(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "flags, env, message",
+    "args, env, message",
     [
-        (["--num-processes", "2", "--process-id", "1"], {}, "need the coordinator"),
-        (["--coordinator", "localhost:1", "--num-processes", "0"], {}, "expected at least 1"),
-        (["--coordinator", "localhost:1", "--num-processes", "-2"], {}, "expected at least 1"),
-        (["--coordinator", "localhost:1", "--num-processes", "2", "--process-id", "2"], {}, r"expected 0 \.\.\. 1"),
-        (["--coordinator", "localhost", "--num-processes", "2", "--process-id", "0"], {}, "expected HOST:PORT"),
-        ([], {"LIFTJAX_NUM_PROCESSES": "two", "LIFTJAX_COORDINATOR": "localhost:1"}, "expected an integer"),
+        ((None, 2, 1), {}, "need the coordinator"),
+        (("localhost:1", 0, None), {}, "expected at least 1"),
+        (("localhost:1", -2, None), {}, "expected at least 1"),
+        (("localhost:1", 2, 2), {}, r"expected 0 \.\.\. 1"),
+        (("localhost", 2, 0), {}, "expected HOST:PORT"),
+        (
+            (None, None, None),
+            {"LIFTJAX_NUM_PROCESSES": "two", "LIFTJAX_COORDINATOR": "localhost:1"},
+            "expected an integer",
+        ),
     ],
 )
-def test_bad_multi_process_flags_are_refused_before_anything_runs(tmp_path, flags, env, message):
+def test_bad_multi_process_flags_are_refused(monkeypatch, args, env, message):
     """A process count or id without a coordinator (it would run alone as the primary), a count
-    below 1, an id out of range, a coordinator without a port, a non-integer variable: exit 2 with
-    a message, nothing written."""
+    below 1, an id out of range, a coordinator without a port, a non-integer variable: a UserError
+    before the runtime is touched."""
+    from liftjax.errors import UserError
+    from liftjax.sweep import distributed
+
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    with pytest.raises(UserError, match=message):
+        distributed.initialize(*args)
+
+
+def test_a_process_without_a_coordinator_exits_2_before_writing(tmp_path):
+    """The command line: `--num-processes 2 --process-id 1` alone exits 2 with the message, nothing written."""
     (tmp_path / "g.yaml").write_text(GRID)
     out = tmp_path / "out"
     proc = subprocess.run(
-        [sys.executable, "-m", "liftjax.cli", "sweep", str(tmp_path / "g.yaml"), "--out", str(out), *flags],
+        [sys.executable, "-m", "liftjax.cli", "sweep", str(tmp_path / "g.yaml"), "--out", str(out)]
+        + ["--num-processes", "2", "--process-id", "1"],
         capture_output=True,
         text=True,
         cwd=ROOT,
-        env={**os.environ, **env},
         timeout=120,
     )
-    assert proc.returncode == 2, proc.stderr[-2000:]
-    assert "Traceback" not in proc.stderr
-    import re
-
-    assert re.search(message, proc.stderr), proc.stderr[-2000:]
+    assert proc.returncode == 2 and "need the coordinator" in proc.stderr and "Traceback" not in proc.stderr
     assert not out.exists()
 
 
