@@ -31,6 +31,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
+from liftjax.errors import first_line  # noqa: E402
 from liftjax.sweep import engine, sweepfile  # noqa: E402
 
 SWEEP = Path(__file__).resolve().parents[1] / "sweeps" / "user_adaptation.yaml"
@@ -112,7 +113,7 @@ def main() -> int:
             )
             why = _verdict(payload["default"], payload["xla"], gpu)
         except Exception as e:  # a compile or run that raised: the reason, in one line, and the traceback in the JSON
-            why = f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}"[:400]
+            why = first_line(e)[:400]
             payload["traceback"] = traceback.format_exc()
     payload["ok"] = why is None
     payload["why"] = why

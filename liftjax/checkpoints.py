@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib.metadata
 import json
 import os
+import shutil
 from pathlib import Path
 from typing import Any, Callable
 
@@ -82,8 +83,6 @@ def _causes(e: BaseException):
 
 
 def _clean_failed_write(path: Path, tmp: Path) -> None:
-    import shutil
-
     tmp.unlink(missing_ok=True)
     (path / META).unlink(missing_ok=True)
     for part in path.glob("*.orbax-checkpoint-tmp*"):

@@ -211,8 +211,9 @@ def load(root: str | Path, people: list[str] | None = None) -> EMGData:
     if root.suffix == ".npz":
         data = load_export(root)
         return data if people is None else EMGData(dict(zip(people, data.select(people))), data.source)
-    names = people if people is not None else list_people(root)
-    check_layout(root, list_people(root))
+    everyone = list_people(root)
+    check_layout(root, everyone)
+    names = people if people is not None else everyone
     return EMGData({n: load_person(root, n) for n in names}, source=str(root))
 
 

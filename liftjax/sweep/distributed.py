@@ -21,7 +21,7 @@ import threading
 import jax
 import numpy as np
 
-from liftjax.errors import UserError
+from liftjax.errors import UserError, first_line
 from liftjax.sweep.limits import INIT_TIMEOUT_S
 
 ENV = {
@@ -116,8 +116,7 @@ def initialize(
             initialization_timeout=timeout_s + 60,
         )
     except (RuntimeError, ValueError, jax.errors.JaxRuntimeError) as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise UserError(f"could not join {what} ({first[:200]}): {advice}") from e
+        raise UserError(f"could not join {what} ({first_line(e)[:200]}): {advice}") from e
     finally:
         watchdog.cancel()
     return True

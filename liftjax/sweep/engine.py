@@ -27,7 +27,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm import tqdm
 
 from liftjax import checkpoints, compile_cache, determinism
-from liftjax.errors import UserError
+from liftjax.errors import UserError, first_line
 from liftjax.lift.finetune import LOSS_KEYS, batch_axes
 from liftjax.lift.losses import critic_flops
 from liftjax.sweep import distributed, estimate, programs, progress, schema, sweepfile, tracking
@@ -475,7 +475,7 @@ def _compiled(sweep: Sweep, prog, prepared: dict, compiles: dict, size: int, sha
     except Exception as e:  # XLA and Mosaic GPU raise several types
         if prog.static["critic_kernel"] != "mgpu":
             raise
-        reason = f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}"[:300]
+        reason = first_line(e)[:300]
         if "mgpu" in named_kernels(sweep):
             raise UserError(
                 f"program {i}: the Mosaic GPU critic kernel (critic_kernel: mgpu) failed to compile on "
@@ -560,9 +560,6 @@ def _run_info(sweep: Sweep, serial: bool, timings: dict) -> dict:
     }
 
 
-CELL_IDS = "cell_ids"  # the chunk's cell indices, stored beside its metrics: the arrays name their own cells
-
-
 def _varying(sweep: Sweep) -> tuple[str, ...]:
     """The keys whose value differs between the sweep's cells, in the axes' order."""
     return tuple(k for k in sweep.axes if len({json.dumps(c.get(k), default=str) for c in sweep.cells}) > 1)
@@ -594,6 +591,9 @@ def _commit() -> str | None:
         return head.stdout.strip() + ("+changes" if dirty.stdout.strip() else "")
     except OSError:
         return None
+
+
+CELL_IDS = "cell_ids"  # the chunk's cell indices, stored beside its metrics: the arrays name their own cells
 
 
 def _save_chunk(path: Path, ids: list[int], metrics: dict) -> None:
