@@ -12,6 +12,13 @@ them) except the traced ones, which `users` and `hparams` give per cell. It load
 the teacher and pre-trains the decoder once (cached under `cache`, as a sweep caches it), and
 compiles the batched fine-tuning on the first call for each batch size. `results(DIR)` reads a
 sweep's results.csv into pandas.
+
+A sweep run with `--save decoders` keeps each cell's fine-tuned decoder:
+
+    decoder = api.load_decoder("runs/smoke", cell=1)  # after the last session
+    decoder(features)                # raw MAV features (n, 8) -> actions (n, 3), the mode
+    decoder.distribution(features)   # Q(a|x), a distrax distribution
+    api.evaluate("runs/smoke", cell=1)["mae"]  # its validation rollout again: results.csv's val MAE
 """
 
 from __future__ import annotations
@@ -23,10 +30,11 @@ import numpy as np
 
 from liftjax.errors import UserError
 from liftjax.keys import specs
-from liftjax.lift.finetune import HParams, SimUser
-from liftjax.sweep import programs, schema
+from liftjax.lift.decoder import Decoder
+from liftjax.lift.finetune import HParams, SimUser, make_rollout, validation_key
+from liftjax.sweep import decoders, programs, schema
 
-__all__ = ["Setup", "hparams", "results", "users"]
+__all__ = ["Setup", "evaluate", "hparams", "load_decoder", "results", "users"]
 
 
 def _columns(caller: str, cls, values: dict) -> dict:
@@ -64,7 +72,8 @@ class Setup:
         programs.expand_targets([self.cell])  # a target the split does not allow is refused, with the valid ones
         programs.validate(self.cell)
         self.prepared = programs.prepare(programs.Program(0, [0], self.cell, "both"))
-        self.start, self.pretrained = programs.pretrained_start(self.cell, Path(cache), log=lambda msg: None)
+        self.start, pre = programs.pretrained_start(self.cell, Path(cache), log=lambda msg: None)
+        self.pretrained = pre.meta
         self._compiled = jax.jit(self.prepared.batched)
 
     def finetune(self, users: dict, hparams: dict | None = None, seeds=0) -> dict:
@@ -91,3 +100,33 @@ def results(sweep_dir: str | Path):
     from liftjax.report.build import read_results
 
     return read_results(sweep_dir)
+
+
+def load_decoder(sweep_dir: str | Path, cell: int, session: int = -1) -> Decoder:
+    """Cell `cell`'s fine-tuned decoder after session `session` (0-based; -1: the last saved), from a
+    sweep run with `--save decoders` (or `last-decoders`): a callable from raw MAV features (..., 8)
+    to actions (..., 3), with `.distribution(features)`, `.normalizer`, `.params` and `.meta` (the
+    cell's config)."""
+    return decoders.load(sweep_dir, cell, session)
+
+
+def evaluate(sweep_dir: str | Path, cell: int, session: int = -1, seed: int | None = None, **user) -> dict:
+    """A rollout of cell `cell`'s saved decoder (after `session`) with the cell's simulated user, as the
+    sweep's validation rolled out: with the cell's seed and user this is its validation round again
+    (results.csv's `val` row, up to float rounding). `seed` and `user` (noise, noise_slope, alpha)
+    change the draw or the user type. Returns the rollout's mae, reward and teacher_mae as floats."""
+    from liftjax.users import Policy
+    from liftjax.users import load as load_teacher
+
+    decoder = decoders.load(sweep_dir, cell, session)
+    config = {**decoder.meta["config"], **{k: float(v) for k, v in _columns("evaluate", SimUser, user).items()}}
+    if seed is not None:
+        config["seed"] = int(seed)
+    prepared = programs.prepare(programs.Program(0, [0], config, "both"))
+    keys, cells, _ = programs.cell_inputs([config], prepared)
+    one = SimUser(bank=prepared.bank, person=cells.person[0], b=cells.b[0], k=cells.k[0], alpha=cells.alpha[0])
+    cfg = schema.finetune_config(config)
+    teacher_params, teacher_meta = load_teacher(config["teacher"], robot=config["robot"])
+    rollout = make_rollout(cfg, (Policy.from_meta(teacher_meta), teacher_params))
+    _, stats = jax.jit(rollout)(validation_key(keys[0], cfg), decoder.params, one.replace(bank=one.own_bank()))
+    return {k: float(v) for k, v in stats.items()}

@@ -22,6 +22,7 @@ COMMANDS = {
     "config": ("liftjax.sweep.config_cli", "print the cells a sweep file (or key=value) resolves to, with defaults"),
     "report": ("liftjax.report.cli", "figures, report.md and report.html from a sweep's results"),
     "export": ("liftjax.report.export_cli", "a sweep's results as one row per cell (the W&B runs table's shape)"),
+    "decode": ("liftjax.sweep.decode_cli", "decode a file of EMG features with a saved (fine-tuned) decoder"),
     "teacher": ("liftjax.users.cli", "train or evaluate the conditioned SAC user/teacher policy"),
     "data": ("liftjax.emg.cli", "EMG datasets (Myo Armband Dataset or the synthetic stand-in)"),
     "demo": ("liftjax.demo", "roll out FetchReach with a reaching controller (no data needed)"),

@@ -91,6 +91,84 @@ def _tensorboard_scalars(folder: Path) -> dict:
     return out
 
 
+def _wandb_records(run_file: Path) -> list:
+    """The records of an offline W&B run file (LevelDB log framing: a 7-byte file header, then
+    32 KiB blocks of records, each a crc u32, a length u16 and a type u8: full, first, middle, last)."""
+    from wandb.proto import wandb_internal_pb2
+
+    data, pos, block, parts, out = run_file.read_bytes(), 7, 32768, b"", []
+    while pos + 7 <= len(data):
+        if block - pos % block < 7:  # a block's tail too short for a header is padding
+            pos += block - pos % block
+            continue
+        _, length, kind = struct.unpack("<IHB", data[pos : pos + 7])
+        chunk, pos = data[pos + 7 : pos + 7 + length], pos + 7 + length
+        if kind in (1, 2):
+            parts = chunk
+        elif kind in (3, 4):
+            parts += chunk
+        if kind in (1, 4):
+            out.append(wandb_internal_pb2.Record.FromString(parts))
+    return out
+
+
+def _wandb_summary(run_file: Path) -> dict:
+    """The run's final summary as W&B builds it: every summary update in the file, in order."""
+    summary = {}
+    for record in _wandb_records(run_file):
+        if record.WhichOneof("record_type") == "summary":
+            for item in record.summary.update:
+                summary[item.key or ".".join(item.nested_key)] = json.loads(item.value_json)
+    return summary
+
+
+def _wandb_history(run_file: Path) -> list[dict]:
+    rows = []
+    for record in _wandb_records(run_file):
+        if record.WhichOneof("record_type") == "history":
+            rows.append(
+                {item.key or ".".join(item.nested_key): json.loads(item.value_json) for item in record.history.item}
+            )
+    return rows
+
+
+def test_wandb_summary_is_the_validation_and_a_cut_off_run_leaves_no_orphan(tmp_path):
+    """A cell's W&B run (offline) read back: its history holds the sessions, its summary the
+    validation rollout (not the last session's). A process killed while it logged leaves a run
+    folder behind; logging the cell again (the resume) replaces it: one folder, whole."""
+    from liftjax.sweep import tracking
+
+    rows = [
+        {"session": 0, "mae": 0.3, "reward": -0.05, "loss": 1.0},
+        {"session": 1, "mae": 0.2, "reward": -0.04, "loss": 0.5},
+        {"session": "val", "mae": 0.25, "reward": -0.045, "loss": None},
+    ]
+    (tmp_path / "cells.json").write_text("[]")
+    cut = (
+        "import os, wandb\nfrom liftjax.sweep import tracking\n"
+        "wandb.Run.log = lambda *a, **k: os._exit(9)\n"
+        f"tracking.Trackers(['wandb'], {str(tmp_path)!r}, 'g').log(0, {{'noise': 0.0}}, 'lift', {rows!r}, "
+        "['mae', 'reward', 'loss'])"
+    )
+    env = {**os.environ, "WANDB_MODE": "offline"}
+    assert _python(cut, env=env).returncode == 9
+    run_id = tracking.Trackers([], tmp_path, "g").run_id(0)
+    assert len(list((tmp_path / "wandb").glob(f"offline-run-*-{run_id}"))) == 1  # the orphan
+    os.environ["WANDB_MODE"] = "offline"
+    try:
+        tracking.Trackers(["wandb"], tmp_path, "g").log(0, {"noise": 0.0}, "lift", rows, ["mae", "reward", "loss"])
+    finally:
+        del os.environ["WANDB_MODE"]
+    folders = list((tmp_path / "wandb").glob("offline-run-*"))
+    assert len(folders) == 1 and folders[0].name.endswith(run_id)
+    run_file = next(folders[0].glob("run-*.wandb"))
+    history = _wandb_history(run_file)
+    assert [(h["_step"], h["mae"], h["encoder_mae"]) for h in history] == [(0, 0.3, 0.3), (1, 0.2, 0.2)]
+    summary = _wandb_summary(run_file)
+    assert summary["mae"] == summary["encoder_mae"] == 0.25 and summary["reward"] == -0.045
+    assert json.loads((tmp_path / "tracking.json").read_text())["wandb"] == [0]
+
+
 @pytest.mark.slow
 def test_tracking_logs_each_cell_once_and_export_gives_one_row_per_cell(tmp_path):
     """--log wandb (offline: W&B's files) and --log tensorboard (event files read back): one run
@@ -114,6 +192,9 @@ def test_tracking_logs_each_cell_once_and_export_gives_one_row_per_cell(tmp_path
     for text in (b"noise=0,lift", b"noise=1,lift", b"encoder_mae", b"encoder_reward", b"teacher_mae", b"noise"):
         assert text in blob, text
     df = pd.read_csv(out / "results.csv")
+    val_mae = df[df["session"].astype(str) == "val"].set_index("cell")["mae"]
+    summaries = sorted((_wandb_summary(r) for r in runs), key=lambda s: s["b_actual"])
+    assert [s["mae"] for s in summaries] == pytest.approx(list(val_mae), rel=1e-6)  # the validation, as export says
     for cell in (0, 1):
         scalars = _tensorboard_scalars(out / "tensorboard" / f"noise={float(cell):g},lift")
         rows = df[df["cell"] == cell].set_index(df[df["cell"] == cell]["session"].astype(str))

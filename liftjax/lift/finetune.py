@@ -207,22 +207,25 @@ def _drift(key, value, drift, bounds):
     return jnp.clip(value + offset + std * jax.random.normal(key), *bounds)
 
 
-def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], progress=None):
-    """`finetune` for `cfg` and the teacher (policy, its params). progress: None, or a host function
-    progress(round, step) that the compiled program calls every PROGRESS_EVERY gradient steps (once
-    per batch of cells, not per cell; a program with it is left out of JAX's persistent
-    compilation cache)."""
+KEEP = ("sessions", "last")  # make_finetune's `keep`: the parameters after every session, or the last
+
+
+def _user_policy(cfg: FinetuneConfig, policy: Policy) -> Policy:
+    return dataclasses.replace(policy, d_min=cfg.alpha_apply_range[0], d_max=cfg.alpha_apply_range[1])
+
+
+def make_rollout(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
+    """`rollout(key, params, user) -> ((obs (n, 16), x (n, 8), intended (n, 3)), stats)`: one
+    session of `cfg.samples_per_session` steps, the user `user` (a SimUser with its own bank)
+    acting through the decoder `params` (pure, jit-able). stats: intent MAE, reward, teacher_mae.
+    `validation_key(key, cfg)` is the key finetune(key, ...) gives its validation rollout."""
     policy, teacher_params = teacher
-    policy = dataclasses.replace(policy, d_min=cfg.alpha_apply_range[0], d_max=cfg.alpha_apply_range[1])
+    policy = _user_policy(cfg, policy)
     env = envs.make("FetchReach", robot=cfg.robot, episode_length=cfg.episode_length)
     decoder, _ = networks(cfg.loss)
-    tx = optim.make(cfg.grad_clip)
     n_envs = cfg.samples_per_session // cfg.episode_length
-    capacity = cfg.samples_per_session * (cfg.n_sessions if cfg.aggregate else 1)
-    teacher_log_prob = lambda obs, a: policy.teacher_log_prob(teacher_params, obs, a)  # noqa: E731
 
     def rollout(key, params, user: SimUser):
-        """One session: (obs (n, 16), x (n, 8), intended (n, 3)) and its MAE/reward stats."""
         k_reset, k_run = jax.random.split(key)
         state = jax.vmap(env.reset)(jax.random.split(k_reset, n_envs))
         utype = UserType(user.k, user.b, user.alpha)
@@ -254,6 +257,32 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pro
             "teacher_mae": jnp.mean(teacher_gap),
         }
         return (flat(obs), flat(x), flat(intended)), stats
+
+    return rollout
+
+
+def validation_key(key, cfg: FinetuneConfig):
+    """The rollout key of finetune(key, ...)'s validation round."""
+    return jax.random.split(key, cfg.n_sessions + 1)[-1]
+
+
+def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], progress=None, keep: str | None = None):
+    """`finetune` for `cfg` and the teacher (policy, its params). progress: None, or a host function
+    progress(round, step) that the compiled program calls every PROGRESS_EVERY gradient steps (once
+    per batch of cells, not per cell; a program with it is left out of JAX's persistent
+    compilation cache). keep: None, or "sessions" / "last": the metrics then hold "params" too,
+    the decoder and critic parameters after each session's training (a leading axis of
+    n_sessions) or after the last one's (a leading axis of 1): what the next rollout, and after
+    the last session the validation, decodes with."""
+    if keep not in (None, *KEEP):
+        raise ValueError(f"keep: expected None or one of {KEEP}, got {keep!r}")
+    policy, teacher_params = teacher
+    policy = _user_policy(cfg, policy)
+    decoder, _ = networks(cfg.loss)
+    tx = optim.make(cfg.grad_clip)
+    capacity = cfg.samples_per_session * (cfg.n_sessions if cfg.aggregate else 1)
+    teacher_log_prob = lambda obs, a: policy.teacher_log_prob(teacher_params, obs, a)  # noqa: E731
+    rollout = make_rollout(cfg, teacher)
 
     def train_session(key, params, buf_x, buf_obs, n_valid, n_train, n_steps, hp, pt_x, pt_y, round_index):
         """n_steps guarded Adam steps on a random n_train share of the first n_valid buffer rows
@@ -310,7 +339,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pro
         pt_x, pt_y = jnp.asarray(start.pt_x), jnp.asarray(start.pt_y)
         keys = jax.random.split(key, cfg.n_sessions + 1)
         # (rollout, training, b drift, alpha drift) keys per round; the validation rolls out with its own key
-        round_keys = jax.vmap(lambda k: jax.random.split(k, 4))(keys).at[-1, 0].set(keys[-1])
+        round_keys = jax.vmap(lambda k: jax.random.split(k, 4))(keys).at[-1, 0].set(validation_key(key, cfg))
 
         def session(carry, xs):
             params, buf_x, buf_obs, diverged, b, alpha = carry
@@ -337,6 +366,8 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pro
             diverged = diverged | div | (losses["loss"] > MAX_LOSS)
             losses = {k: jnp.where(xs["validation"] > 0, 0, v) for k, v in losses.items()}
             out = {**stats, **losses, "diverged": diverged, "b": b, "alpha": alpha}
+            if keep == "sessions":
+                out["params"] = params
             b = _drift(k_drift_b, b, cfg.noise_drift, cfg.noise_range)
             alpha = _drift(k_drift_a, alpha, cfg.alpha_drift, cfg.alpha_range)
             return (params, buf_x, buf_obs, diverged, b, alpha), out
@@ -350,6 +381,11 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pro
             jnp.asarray(user.alpha, jnp.float32),
         )
         xs = {"keys": round_keys, **{k: jnp.asarray(v, jnp.int32) for k, v in schedule(pt_x.shape[0]).items()}}
-        return jax.lax.scan(session, init, xs)[1]
+        (params, *_), metrics = jax.lax.scan(session, init, xs)
+        if keep == "sessions":  # the validation round trains nothing: its parameters are the last session's
+            metrics["params"] = jax.tree_util.tree_map(lambda p: p[: cfg.n_sessions], metrics["params"])
+        elif keep == "last":
+            metrics["params"] = jax.tree_util.tree_map(lambda p: p[None], params)
+        return metrics
 
     return finetune

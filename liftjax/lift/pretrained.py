@@ -46,7 +46,7 @@ def run(data: emg.EMGData, split, ps, cfg: PretrainConfig, seed: int, n_augment:
         "split": dataclasses.asdict(split),
         "counts": ps.counts(),
         "n_augment": n_augment,
-        "loss": _loss_meta(cfg.loss),
+        "loss": loss_meta(cfg.loss),
         "epochs": cfg.epochs,
         "learning_rate": cfg.learning_rate,
         "batch_size": cfg.batch_size,
@@ -68,8 +68,14 @@ def training_set(data: emg.EMGData, split, seed: int, n_augment: int):
     return pretraining_set.build(_keys(seed)[0], data, split, n_augment)
 
 
-def _loss_meta(loss: LossConfig) -> dict:
+def loss_meta(loss: LossConfig) -> dict:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(loss).items()}
+
+
+def loss_of(meta: dict) -> LossConfig:
+    """The LossConfig (network sizes, dtype, dropout) a checkpoint's meta.json records."""
+    loss = meta["loss"]
+    return LossConfig(**{**loss, "hidden": tuple(loss["hidden"]), "pt_weights": tuple(loss["pt_weights"])})
 
 
 def save(path, pre: Pretrained) -> Path:
@@ -81,11 +87,8 @@ def load(path, loss: LossConfig | None = None) -> Pretrained:
     """A pre-trained checkpoint; with `loss`, its network sizes must match."""
 
     def template(meta):
-        lc = LossConfig(
-            **{**meta["loss"], "hidden": tuple(meta["loss"]["hidden"]), "pt_weights": tuple(meta["loss"]["pt_weights"])}
-        )
         return {
-            "params": init_params(jax.random.PRNGKey(0), lc),
+            "params": init_params(jax.random.PRNGKey(0), loss_of(meta)),
             "normalizer": {"mean": np.zeros(8, np.float32), "std": np.zeros(8, np.float32)},
         }
 

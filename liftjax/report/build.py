@@ -221,6 +221,11 @@ def _provenance(run: dict, df: pd.DataFrame) -> str:
     )
 
 
+def _footer(run: dict, df: pd.DataFrame) -> str:
+    """The provenance as one plain line for a figure's footer."""
+    return _provenance(run, df).replace("**", "").replace("`", "")
+
+
 def _slug(title: str) -> str:
     """An ASCII file name for a table's title ("LIFT's gain by expertise α" -> lift_s_gain_by_expertise_alpha)."""
     for greek, name in (("α", "alpha"), ("β", "beta"), ("λ", "lambda")):
@@ -260,6 +265,7 @@ def build(
     out.mkdir(parents=True, exist_ok=True)
     done, total = _missing(rdir, done_all)
     run = json.loads((rdir / "run.json").read_text()) if (rdir / "run.json").is_file() else {}
+    footer = _footer(run, df)
     sections: list[tuple[str, str, list[str]]] = []  # (title, text, figure files)
 
     def varies(col):
@@ -271,7 +277,7 @@ def build(
             files = []
             for metric in ("mae", "reward"):
                 f = f"{metric}_heatmaps_alpha{alpha:g}.png"
-                figures.method_heatmaps(df, metric, alpha, out / f)
+                figures.method_heatmaps(df, metric, alpha, out / f, footer)
                 files.append(f)
             sections.append(
                 (
@@ -282,7 +288,7 @@ def build(
                     files,
                 )
             )
-        figures.sessions_plot(df, out / "sessions.png")
+        figures.sessions_plot(df, out / "sessions.png", footer)
         sections.append(
             (
                 "Over sessions",
@@ -291,7 +297,7 @@ def build(
             )
         )
     if varies("target") and {"lift", "copy_teacher"} <= methods:
-        figures.person_gains(df, out / "person_gains.png")
+        figures.person_gains(df, out / "person_gains.png", footer)
         sections.append(
             (
                 "Across people",
@@ -301,14 +307,14 @@ def build(
             )
         )
     if varies("beta") and varies("lam"):
-        figures.beta_lambda_heatmap(df, out / "beta_lambda.png")
+        figures.beta_lambda_heatmap(df, out / "beta_lambda.png", footer)
         sections.append(
             ("Teacher importance", "Validation MAE of LIFT over β × λ (paper Fig. 2).", ["beta_lambda.png"])
         )
     tables = _tables(df, varies("noise"), varies("beta"))
     tables += paper_tables
     if user_rows is not None:
-        figures.user_model_plots(user_rows, out / "user_model.png")
+        figures.user_model_plots(user_rows, out / "user_model.png", footer)
         sections.append(
             (
                 "User model",

@@ -39,10 +39,14 @@ def summarise(df: pd.DataFrame, by: list[str], metric: str) -> pd.DataFrame:
     return pd.DataFrame({"mean": g.mean(), "ci95": g.apply(ci95), "n": g.count()}).reset_index()
 
 
-def save(fig, path) -> None:
-    """The figure as PNG (for the report's pages) and as SVG and PDF beside it (for papers)."""
+def save(fig, path, footer: str = "") -> None:
+    """The figure as PNG (for the report's pages) and as SVG and PDF beside it (for papers);
+    `footer`: a line of provenance (data, sweep file, device, commit, date) along its bottom edge."""
     from pathlib import Path
 
+    if footer:
+        fig.tight_layout(rect=(0, 0.04, 1, 1))  # room for the line below the axes
+        fig.text(0.005, 0.005, footer, fontsize=6, color="0.35", ha="left", va="bottom")
     for suffix in FORMATS:
         fig.savefig(Path(path).with_suffix(suffix), dpi=150)
     plt.close(fig)
@@ -94,7 +98,7 @@ def _heatmap(
     plt.colorbar(im, ax=ax, label=cbar, shrink=0.85)
 
 
-def method_heatmaps(df: pd.DataFrame, metric: str, alpha: float, path) -> None:
+def method_heatmaps(df: pd.DataFrame, metric: str, alpha: float, path, footer: str = "") -> None:
     """Copy-the-teacher, LIFT and the improvement over noise b x slope k (Fig. 3/6/7)."""
     val = validation(df)[lambda v: v["alpha"] == alpha]
     name, unit = METRICS[metric]
@@ -132,10 +136,10 @@ def method_heatmaps(df: pd.DataFrame, metric: str, alpha: float, path) -> None:
         ax.set_xlabel("noise slope k")
         ax.set_ylabel("noise bias b")
     fig.tight_layout()
-    save(fig, path)
+    save(fig, path, footer)
 
 
-def sessions_plot(df: pd.DataFrame, path) -> None:
+def sessions_plot(df: pd.DataFrame, path, footer: str = "") -> None:
     """MAE and reward against session for each noise b, LIFT vs copy-the-teacher (Fig. 8)."""
     d = df.copy()
     n_sess = int(pd.to_numeric(d["session"], errors="coerce").max()) + 1
@@ -164,10 +168,10 @@ def sessions_plot(df: pd.DataFrame, path) -> None:
         ax.set_title(f"{METRICS[metric][0]} over sessions (solid LIFT, dashed copy-the-teacher)", fontsize=10)
     axes[1].legend(fontsize=9, ncol=2)
     fig.tight_layout()
-    save(fig, path)
+    save(fig, path, footer)
 
 
-def beta_lambda_heatmap(df: pd.DataFrame, path) -> None:
+def beta_lambda_heatmap(df: pd.DataFrame, path, footer: str = "") -> None:
     """Validation MAE over teacher weight beta x pre-training weight lambda (Fig. 2)."""
     val = validation(df)[lambda v: v["method"] == "lift"]
     fig, ax = plt.subplots(figsize=(8.5, 6))
@@ -183,10 +187,10 @@ def beta_lambda_heatmap(df: pd.DataFrame, path) -> None:
     ax.set_xlabel("pre-training weight λ")
     ax.set_ylabel("teacher weight β")
     fig.tight_layout()
-    save(fig, path)
+    save(fig, path, footer)
 
 
-def user_model_plots(rows: list[dict], path) -> None:
+def user_model_plots(rows: list[dict], path, footer: str = "") -> None:
     """Reward, action magnitude and user-teacher MAE over believed b x k (Fig. 4/5)."""
     t = pd.DataFrame(rows)
     fig, axes = plt.subplots(1, 3, figsize=(18, 5.4))
@@ -203,10 +207,10 @@ def user_model_plots(rows: list[dict], path) -> None:
         ax.set_xlabel("believed noise slope k")
         ax.set_ylabel("believed noise bias b")
     fig.tight_layout()
-    save(fig, path)
+    save(fig, path, footer)
 
 
-def person_gains(df: pd.DataFrame, path) -> None:
+def person_gains(df: pd.DataFrame, path, footer: str = "") -> None:
     """LIFT's validation-MAE gain over copy-the-teacher per target person and believed noise b:
     the seed mean with its 95% t-interval (a sweep over people)."""
     val = validation(df)
@@ -231,4 +235,4 @@ def person_gains(df: pd.DataFrame, path) -> None:
     ax.set_title("LIFT's gain per person (seed means ± 95% t-interval)", fontsize=12)
     ax.legend(fontsize=9)
     fig.tight_layout()
-    save(fig, path)
+    save(fig, path, footer)

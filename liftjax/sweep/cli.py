@@ -40,6 +40,13 @@ def configure(p) -> None:
         help="progress in cell-steps with an ETA, moved per chunk, or also every 100 gradient steps from inside "
         "the compiled program (steps: such programs are not kept in the compilation cache)",
     )
+    p.add_argument(
+        "--save",
+        choices=("decoders", "last-decoders"),
+        default=None,
+        help="also keep each cell's fine-tuned decoder (with the critic and the normaliser) after every session, "
+        "or after the last only, in OUT/decoders (`liftjax decode`, liftjax.api.load_decoder); resumable",
+    )
     multi = p.add_argument_group(
         "multi-process (docs/scale-out.md)",
         "one sweep over many processes or hosts: start the same command in each, with the coordinator "
@@ -124,6 +131,7 @@ def _main(args) -> int:
         track=tuple(args.log),
         project=args.wandb_project,
         progress_mode=args.progress,
+        save=args.save,
     )
     print(f"{info['cells']} cells done in {info['timings']['total_s']:.1f} s -> {out}/results.csv")
     return 0

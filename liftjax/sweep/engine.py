@@ -4,6 +4,7 @@ Output directory layout:
   sweep.yaml          the sweep file as given          run.json     config, versions, timings
   cells.json          every resolved cell (the sweep's identity; another sweep is refused)
   chunks/pP_cC/       orbax checkpoint of one completed chunk's metrics
+  decoders/pP_cC/     its cells' fine-tuned decoders, with --save (liftjax/sweep/decoders.py)
   pretrained/HASH/    cached pre-training          results.csv (+ .parquet)  one row per cell x session
 """
 
@@ -30,7 +31,7 @@ from liftjax import checkpoints, compile_cache, determinism
 from liftjax.errors import UserError, first_line
 from liftjax.lift.finetune import LOSS_KEYS, batch_axes
 from liftjax.lift.losses import critic_flops
-from liftjax.sweep import distributed, estimate, programs, progress, schema, sweepfile, tracking
+from liftjax.sweep import decoders, distributed, estimate, programs, progress, schema, sweepfile, tracking
 
 BYTES_PER_FLOAT = 4
 
@@ -307,12 +308,17 @@ def run(
     track: tuple[str, ...] = (),
     project: str = "liftjax",
     progress_mode: str = "chunks",
+    save: str | None = None,
 ) -> dict:
     """Runs (or resumes) a sweep into `out`. Every program with chunks left is compiled in the
     background from the start, while the pre-training and the earlier programs run. `track`:
     "wandb" and/or "tensorboard", each cell logged as a run (liftjax/sweep/tracking.py; W&B
-    `project`). progress_mode: "chunks" or "steps" (liftjax/sweep/progress.py)."""
+    `project`). progress_mode: "chunks" or "steps" (liftjax/sweep/progress.py). save: None,
+    "decoders" (every cell's decoder after every session) or "last-decoders" (after the last),
+    into out/decoders (liftjax/sweep/decoders.py)."""
     out = Path(out)
+    if save is not None and save not in decoders.SAVE:
+        raise UserError(f"--save {save!r}: expected one of {', '.join(decoders.SAVE)}")
     progs = sweep.programs()
     if serial and distributed.multi():
         raise UserError("--serial runs the cells one at a time in one process; start one process for it")
@@ -333,18 +339,29 @@ def run(
         _check_claim(out, sweep)
         lock = None
     try:
-        return _execute(sweep, out, progs, sizes, serial, log, reuse_pretrained, trackers, progress_mode)
+        keep = decoders.SAVE.get(save)
+        return _execute(sweep, out, progs, sizes, serial, log, reuse_pretrained, trackers, progress_mode, keep)
     finally:
         if lock is not None:
             lock.close()
 
 
 def _execute(
-    sweep: Sweep, out: Path, progs: list, sizes: dict, serial: bool, log, reuse_pretrained, trackers, progress_mode
+    sweep: Sweep,
+    out: Path,
+    progs: list,
+    sizes: dict,
+    serial: bool,
+    log,
+    reuse_pretrained,
+    trackers,
+    progress_mode,
+    keep,
 ) -> dict:
     """run's work once the folder is claimed and locked, in named steps: place the cells on the
-    devices, find the saved chunks, compile in the background, then each chunk (pre-training
-    first where its program needs it), results.csv after each, run.json at the end."""
+    devices, find the saved chunks (with their decoders where `keep` asks for them), compile in
+    the background, then each chunk (pre-training first where its program needs it),
+    results.csv after each, run.json at the end."""
     shardings = _shardings(serial)
     chunks = {p.index: [p.cells[i : i + sizes[p.index]] for i in range(0, len(p.cells), sizes[p.index])] for p in progs}
     log = log or (lambda msg: tqdm.write(msg))
@@ -355,6 +372,13 @@ def _execute(
         for p in progs
         for c, ids in enumerate(chunks[p.index])
     }
+    if keep is not None:
+        for (p, c), m in saved.items():
+            path = decoders.chunk_path(out, p, c)
+            n_sessions = sweep.cells[chunks[p][c][0]]["n_sessions"]
+            if m is not None and not decoders.has_chunk(path, chunks[p][c], decoders.sessions_kept(keep, n_sessions)):
+                log(f"program {p} chunk {c + 1}: no saved decoders in {path}: computing it again to save them")
+                saved[p, c] = None
     prog_ts = {
         p.index: {"program": p.index, "method": p.method, "cells": len(p.cells), "chunk": sizes[p.index], "chunks": []}
         for p in progs
@@ -375,7 +399,7 @@ def _execute(
             f"program {p.index} ({p.method}, {len(p.cells)} cells): critic {p.static['critic_kernel']}, "
             f"{p.static['matmul_dtype']} matmuls"
         )
-    prepared, compiles = _start_compiles(todo, sizes, shardings, prog_ts, on_steps)
+    prepared, compiles = _start_compiles(todo, sizes, shardings, prog_ts, on_steps, keep)
     starts: dict[str, tuple] = {}  # pre-training hash -> (Start on the devices, meta)
     # rows by chunk, the saved ones from the start: results.csv never holds fewer cells than before
     rows = {key: _rows(sweep, chunks[key[0]][key[1]], m) for key, m in saved.items() if m is not None}
@@ -386,7 +410,7 @@ def _execute(
                 metrics = saved[prog.index, c]
                 prog_t["chunks"].append({"chunk": c, "resumed": True})
             else:
-                start = _pretrained(prog, out, log, reuse_pretrained, starts, shardings[-1], prog_t)
+                start, normalizer = _pretrained(prog, out, log, reuse_pretrained, starts, shardings[-1], prog_t)
                 compiled = _compiled(sweep, prog, prepared, compiles, sizes[prog.index], shardings, prog_t, log)
                 bar.chunk_started(len(ids), round_steps[prog.index])
                 metrics = _run_chunk(
@@ -403,6 +427,7 @@ def _execute(
                     log,
                     len(chunks[prog.index]),
                     prog_t,
+                    normalizer,
                 )
                 bar.chunk_done(len(ids), len(ids) * per_cell[prog.index])
             rows[prog.index, c] = _rows(sweep, ids, metrics)
@@ -433,31 +458,32 @@ def _chunk_path(out: Path, prog: int, chunk: int) -> Path:
     return out / "chunks" / f"p{prog}_c{chunk}"
 
 
-def _start_compiles(todo: list, sizes: dict, shardings, prog_ts: dict, on_steps=None) -> tuple[dict, dict]:
+def _start_compiles(todo: list, sizes: dict, shardings, prog_ts: dict, on_steps, keep) -> tuple[dict, dict]:
     """Each program's host-side preparation, then its compile in the background."""
     prepared, compiles = {}, {}
     for p in todo:
         t0 = time.perf_counter()
-        prepared[p.index] = programs.prepare(p, on_steps)
+        prepared[p.index] = programs.prepare(p, on_steps, keep)
         compiles[p.index] = _background(_compile, prepared[p.index], p.static, sizes[p.index], shardings)
         prog_ts[p.index]["prepare_s"] = time.perf_counter() - t0
     return prepared, compiles
 
 
 def _pretrained(prog, out: Path, log, reuse, starts: dict, replicated, prog_t: dict):
-    """The program's Start on the devices: pre-trained (or loaded) once per pre-training hash."""
+    """(the program's Start on the devices, its normaliser): pre-trained (or loaded) once per
+    pre-training hash."""
     name = programs.pretrain_hash(prog.static)
     if name not in starts:
         t0 = time.perf_counter()
         if distributed.primary():  # pre-trains (or loads) and caches; the others then load its cache
-            start, meta = programs.pretrained_start(prog.static, out, log, reuse)
+            start, pre = programs.pretrained_start(prog.static, out, log, reuse)
         distributed.barrier(f"liftjax-pretrained-{name}")
         if not distributed.primary():
-            start, meta = programs.pretrained_start(prog.static, out, log, reuse)
-        starts[name] = (distributed.put(start, replicated), meta)
+            start, pre = programs.pretrained_start(prog.static, out, log, reuse)
+        starts[name] = (distributed.put(start, replicated), pre.meta, pre.normalizer)
         prog_t["pretrain_s"] = time.perf_counter() - t0
-    start, prog_t["pretrained"] = starts[name]
-    return start
+    start, prog_t["pretrained"], normalizer = starts[name]
+    return start, normalizer
 
 
 def _compiled(sweep: Sweep, prog, prepared: dict, compiles: dict, size: int, shardings, prog_t: dict, log):
@@ -483,7 +509,7 @@ def _compiled(sweep: Sweep, prog, prepared: dict, compiles: dict, size: int, sha
             ) from e
         log(f"program {i}: the Mosaic GPU critic kernel failed to compile ({reason}); running it on XLA")
         prog = _on_xla(sweep, prog)
-        prepared[i] = programs.prepare(prog, prepared[i].progress)
+        prepared[i] = programs.prepare(prog, prepared[i].progress, prepared[i].keep)
         compiles[i] = Future()
         compiles[i].set_result(_compile(prepared[i], prog.static, size, shardings))
         compiled, prog_t["compile_s"] = compiles[i].result()
@@ -519,16 +545,29 @@ def _run_chunk(
     log,
     n_chunks: int,
     prog_t: dict,
+    normalizer,
 ) -> dict:
     """One chunk's cells (padded to the compiled size with its last cell) on the devices; its
-    metrics checkpointed before they are returned."""
+    metrics checkpointed before they are returned, after its decoders where the program keeps them."""
     padded = ids + [ids[-1]] * (size - len(ids))
     inputs = distributed.put(programs.cell_inputs([sweep.cells[i] for i in padded], prepared), shardings[:3])
     t0 = time.perf_counter()
     res = jax.block_until_ready(compiled(*inputs, start))
     seconds = time.perf_counter() - t0
-    metrics = {k: np.asarray(v)[: len(ids)] for k, v in distributed.gather(res).items()}
+    res = jax.tree_util.tree_map(lambda v: np.asarray(v)[: len(ids)], distributed.gather(res))
+    params = res.pop("params", None)
+    metrics = res
     if distributed.primary():
+        if params is not None:
+            decoders.save_chunk(
+                decoders.chunk_path(out, prog.index, c),
+                ids,
+                [sweep.cells[i] for i in ids],
+                params,
+                normalizer,
+                decoders.sessions_kept(prepared.keep, prog.static["n_sessions"]),
+                schema.loss_config(prog.static),
+            )
         _save_chunk(_chunk_path(out, prog.index, c), ids, metrics)
     prog_t["chunks"].append({"chunk": c, "cells": len(ids), "seconds": seconds})
     log(

@@ -170,6 +170,7 @@ class Prepared:
     start_shape: Start  # of jax.ShapeDtypeStruct: what `pretrained_start` returns
     teacher_meta: dict
     progress: callable = None  # the host callback it was built with (make_finetune's), or None
+    keep: str | None = None  # the parameters its metrics hold (make_finetune's keep), or None
 
 
 @functools.lru_cache(maxsize=4)
@@ -243,15 +244,15 @@ def pretrain_rows(static: dict) -> int:
     return len(_training_data(static)[2].train_x)
 
 
-def prepare(prog: Program, progress=None) -> Prepared:
+def prepare(prog: Program, progress=None, keep: str | None = None) -> Prepared:
     """The host-side part of a program (no pre-training): data, teacher and the batched function;
-    `progress`: make_finetune's progress(round, step) host callback, or None."""
+    `progress`, `keep`: make_finetune's (a host callback; the parameters to return), or None."""
     static = prog.static
     data, _, ps = _training_data(static)
     teacher_params, teacher_meta = users.load(static["teacher"], robot=static["robot"])
     policy = users.Policy.from_meta(teacher_meta)
     cfg = dataclasses.replace(schema.finetune_config(static), finetune_infonce=prog.method != "copy_teacher")
-    finetune = make_finetune(cfg, (policy, teacher_params), progress)
+    finetune = make_finetune(cfg, (policy, teacher_params), progress, keep)
     people = prog.targets()  # one under split: target
     # several: padded to one shape and stacked; a bank's padding rows are never drawn, so the draws are its own
     n_max = max(max(data.people[n].windows_per_class()) for n in people)
@@ -261,12 +262,15 @@ def prepare(prog: Program, progress=None) -> Prepared:
     params = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), schema.loss_config(static)))
     f32 = lambda n: jax.ShapeDtypeStruct((ps.train_x.shape[0], n), jnp.float32)  # noqa: E731
     start = Start(params, f32(ps.train_x.shape[1]), f32(ps.train_y.shape[1]))
-    return Prepared(batched, bank, people, start, teacher_meta, progress)
+    return Prepared(batched, bank, people, start, teacher_meta, progress, keep)
 
 
-def pretrained_start(static: dict, out_dir: Path, log=print, reuse: Path | None = None) -> tuple[Start, dict]:
-    """(Start, pre-training meta). The pre-trained decoder is cached in out_dir/pretrained/HASH;
-    `reuse` names another sweep directory whose cache is tried first."""
+def pretrained_start(
+    static: dict, out_dir: Path, log=print, reuse: Path | None = None
+) -> tuple[Start, pretrained.Pretrained]:
+    """(Start, the pre-trained decoder with its normaliser; its meta names the cache). The
+    pre-trained decoder is cached in out_dir/pretrained/HASH; `reuse` names another sweep
+    directory whose cache is tried first."""
     data, split, ps = _training_data(static)
     name = pretrain_hash(static)
     cache = out_dir / "pretrained" / name
@@ -284,7 +288,7 @@ def pretrained_start(static: dict, out_dir: Path, log=print, reuse: Path | None 
         log(f"pre-trained in {pre.meta['seconds']:.1f} s, val MAE {pre.meta['best_val_mae']:.4f} -> {cache}")
     norm = pre.normalizer
     start = Start(pre.params, jnp.asarray(norm(ps.train_x), jnp.float32), jnp.asarray(ps.train_y, jnp.float32))
-    return start, {**pre.meta, "cache": str(cache)}
+    return start, dataclasses.replace(pre, meta={**pre.meta, "cache": str(cache)})
 
 
 def cell_inputs(cells: list[dict], prepared: Prepared):

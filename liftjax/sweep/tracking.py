@@ -18,8 +18,10 @@ sweep logs only the cells it computes or had not logged.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import shutil
 from pathlib import Path
 
 from liftjax.errors import UserError
@@ -114,21 +116,34 @@ class Trackers:
         parts = [f"{k}={_short(cell[k])}" for k in self.swept if k in cell]
         return ",".join(parts + [method]) if parts else f"cell{cell_id},{method}"
 
+    def run_id(self, cell_id: int) -> str:
+        """The cell's W&B run id: the same in every invocation into this folder, so a run cut off by a
+        kill is resumed (online) or replaced (offline), never left beside a second one."""
+        ident = self.out / "cells.json"
+        stamp = ident.stat().st_mtime_ns if ident.is_file() else 0
+        return hashlib.sha256(f"{self.out.resolve()}:{stamp}:{cell_id}".encode()).hexdigest()[:16]
+
     def _wandb(self, cell_id, cell, method, rows, metric_names) -> None:
         wandb = self._modules["wandb"]
+        run_id, mode = self.run_id(cell_id), wandb_mode()
+        if mode == "offline":  # an attempt cut off before it finished (the cell is not in tracking.json)
+            for orphan in (self.out / "wandb").glob(f"offline-run-*-{run_id}"):
+                shutil.rmtree(orphan, ignore_errors=True)
         run = wandb.init(
             project=self.project,
             group=self.group,
             name=self.name(cell_id, cell, method),
+            id=run_id,
+            resume="allow",
             job_type=method,
             config={**cell, "method": method, "cell": cell_id},
             dir=str(self.out),
-            mode=wandb_mode(),
+            mode=mode,
             reinit="create_new",
             settings=wandb.Settings(silent=os.environ.get("WANDB_SILENT", "true").lower() != "false"),
         )
-        for row in rows[:-1]:
-            run.log(_metrics(row, metric_names), step=int(row["session"]))
+        for row in rows[:-1]:  # committed one by one: a pending last row would overwrite the summary below
+            run.log(_metrics(row, metric_names), step=int(row["session"]), commit=True)
         run.summary.update(_metrics(rows[-1], [m for m in metric_names if m in ROLLOUT_METRICS]))
         run.finish()
 

@@ -1,0 +1,61 @@
+"""A decoder ready to use: its parameters, the feature normaliser it was trained with, and its sizes.
+
+`Decoder(features)` maps raw MAV features (..., 8), as `liftjax.emg` windows them, to the decoded
+3-DOF actions (..., 3) in [-1, 1] (the mode tanh(mean), deterministic: no dropout);
+`distribution(features)` gives Q(a|x) itself. `params` holds the decoder's and the critic's
+parameters (the critic is what a further LIFT session trains on). Made from a pre-training
+checkpoint (`from_pretrained`) or a sweep's saved decoders (`liftjax.sweep.decoders.load`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import distrax
+import jax
+import numpy as np
+
+from liftjax import emg
+from liftjax.errors import UserError
+from liftjax.lift.losses import LossConfig
+from liftjax.lift.networks import squashed_normal
+from liftjax.lift.pretrain import decode, networks
+
+N_FEATURES = 8
+
+
+@dataclasses.dataclass(frozen=True)
+class Decoder:
+    params: dict  # {"decoder": ..., "critic": ...}
+    normalizer: emg.Normalizer
+    loss: LossConfig  # the network sizes and matmul dtype it was trained with
+    meta: dict  # where it comes from: the checkpoint, the cell's config, the session
+
+    def __call__(self, features) -> np.ndarray:
+        """Decoded actions (..., 3) of raw features (..., 8)."""
+        return np.asarray(_mode(networks(self.loss)[0], self.params, self._normalised(features)))
+
+    def distribution(self, features) -> distrax.Distribution:
+        """Q(a|x) of raw features (..., 8): the tanh-squashed Normal whose mode `__call__` gives."""
+        mean, log_std = networks(self.loss)[0].apply(self.params["decoder"], self._normalised(features))
+        return squashed_normal(mean, log_std)
+
+    def _normalised(self, features) -> np.ndarray:
+        x = np.asarray(features, np.float32)
+        if x.ndim < 1 or x.shape[-1] != N_FEATURES:
+            raise UserError(f"features of shape {x.shape}: expected (..., {N_FEATURES}), one MAV value per channel")
+        return self.normalizer(x)
+
+    @classmethod
+    def from_pretrained(cls, path) -> "Decoder":
+        """The decoder of a pre-training checkpoint (a sweep's OUT/pretrained/HASH)."""
+        from liftjax.lift import pretrained
+
+        pre = pretrained.load(path)
+        return cls(pre.params, pre.normalizer, pretrained.loss_of(pre.meta), {"checkpoint": str(path), **pre.meta})
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _mode(decoder, params, x):
+    return decode(decoder, params, x)

@@ -1,0 +1,101 @@
+"""A sweep's fine-tuned decoders, saved beside its chunks (`liftjax sweep FILE --save decoders`).
+
+Layout: OUT/decoders/pP_cC/, one liftjax.checkpoints directory per chunk of program P: params/
+holds "params" (decoder and critic, leading axes (cells, sessions)) and "normalizer" (the
+program's pre-training normaliser); meta.json the chunk's cells, the sessions kept (0-based:
+every session's, or the last one's), each cell's resolved config and the network sizes. A chunk
+is written before its metrics chunk, so a resumed sweep that finds the metrics finds the decoders
+(a chunk whose decoders are missing is computed again). `load` gives one cell's decoder after one
+session: the one its next rollout used, so after the last session the one the validation used.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from liftjax import checkpoints, emg
+from liftjax.errors import UserError
+from liftjax.lift import pretrained
+from liftjax.lift.decoder import Decoder
+from liftjax.lift.pretrain import init_params
+
+# `--save` values -> make_finetune's `keep`
+SAVE = {"decoders": "sessions", "last-decoders": "last"}
+WHAT = "saved decoders"
+
+
+def sessions_kept(keep: str, n_sessions: int) -> list[int]:
+    """The sessions whose decoders `keep` saves (0-based)."""
+    return list(range(n_sessions)) if keep == "sessions" else [n_sessions - 1]
+
+
+def chunk_path(out: Path, prog: int, chunk: int) -> Path:
+    return Path(out) / "decoders" / f"p{prog}_c{chunk}"
+
+
+def save_chunk(
+    path: Path, ids: list[int], cells: list[dict], params: dict, normalizer, sessions: list[int], loss
+) -> None:
+    """One chunk's decoders: params with leading axes (len(ids), len(sessions))."""
+    tree = {
+        "params": jax.tree_util.tree_map(lambda a: np.asarray(a, np.float32), params),
+        "normalizer": {"mean": np.asarray(normalizer.mean), "std": np.asarray(normalizer.std)},
+    }
+    meta = {"cells": ids, "sessions": sessions, "configs": cells, "loss": pretrained.loss_meta(loss)}
+    checkpoints.write(path, tree, meta)
+
+
+def has_chunk(path: Path, ids: list[int], sessions: list[int]) -> bool:
+    """Whether `path` holds a finished write of these cells' decoders after these sessions."""
+    try:
+        meta = checkpoints.read_meta(path, WHAT, ("cells", "sessions"))
+    except UserError:
+        return False
+    return meta["cells"] == ids and meta["sessions"] == sessions
+
+
+def load(sweep_dir, cell: int, session: int = -1) -> Decoder:
+    """Cell `cell`'s decoder after session `session` (0-based; negative counts from the last kept)."""
+    root = Path(sweep_dir) / "decoders"
+    if not root.is_dir():
+        raise UserError(
+            f"{sweep_dir} holds no saved decoders ({root} does not exist): run the sweep with --save decoders "
+            "(or last-decoders) into it; the chunks without decoders are computed again"
+        )
+    found = []
+    for path in sorted(root.glob("p*_c*")):
+        try:
+            meta = checkpoints.read_meta(path, WHAT, ("cells", "sessions", "configs", "loss"))
+        except UserError:
+            continue  # an unfinished write: its cells are computed again when the sweep resumes
+        found += meta["cells"]
+        if cell in meta["cells"]:
+            return _from_chunk(path, meta, cell, session)
+    cells = f"cells {min(found)}-{max(found)}" if found else "no finished chunk yet"
+    raise UserError(f"cell {cell}: no saved decoder in {root} ({len(found)} cells saved: {cells})")
+
+
+def _from_chunk(path: Path, meta: dict, cell: int, session: int) -> Decoder:
+    sessions = meta["sessions"]
+    pick = session if session < 0 else sessions.index(session) if session in sessions else None
+    if pick is None or not -len(sessions) <= pick < len(sessions):
+        raise UserError(f"cell {cell}: session {session} is not saved in {path} (saved sessions: {sessions})")
+    loss = pretrained.loss_of(meta)
+
+    def template(meta):
+        shapes = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), loss))
+        lead = (len(meta["cells"]), len(sessions))
+        return {
+            "params": jax.tree_util.tree_map(lambda s: np.zeros(lead + s.shape, np.float32), shapes),
+            "normalizer": {"mean": np.zeros(8, np.float32), "std": np.zeros(8, np.float32)},
+        }
+
+    tree, _ = checkpoints.read(path, WHAT, ("cells",), template)
+    j = meta["cells"].index(cell)
+    params = jax.tree_util.tree_map(lambda a: np.asarray(a)[j, pick], tree["params"])
+    norm = emg.Normalizer(np.asarray(tree["normalizer"]["mean"]), np.asarray(tree["normalizer"]["std"]))
+    info = {"checkpoint": str(path), "cell": cell, "session": sessions[pick], "config": meta["configs"][j]}
+    return Decoder(params, norm, loss, info)
