@@ -22,9 +22,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
 from liftjax import envs  # noqa: E402
 from liftjax.users import checkpoint  # noqa: E402
-from liftjax.users.cli import add_sac_arguments, sac_config, train  # noqa: E402
+from liftjax.users.cli import add_sac_arguments, sac_config  # noqa: E402
 from liftjax.users.evaluate import evaluate  # noqa: E402
 from liftjax.users.policy import Policy, UserType  # noqa: E402
+from liftjax.users.teachers import train  # noqa: E402
 
 
 def teacher_quality(params, meta: dict, episodes: int = 1000) -> dict:

@@ -116,12 +116,22 @@ def read(
     path = Path(path).expanduser().resolve()
     meta = read_meta(path, what, required)
     check(meta)
+    expected = template(meta)
     try:
         with checkpointer() as ckpt:
-            tree = ckpt.restore(path / PARAMS, template(meta))
+            tree = ckpt.restore(path / PARAMS, expected)
     except Exception as e:  # orbax raises many types for a damaged directory
         first = str(e).splitlines()[0] if str(e) else ""
         raise UserError(f"{what} checkpoint {path}: cannot restore {PARAMS}/ ({type(e).__name__}: {first})") from e
+    if expected is not None:  # orbax restores the stored shapes whatever the template's
+        for (where, want), got in zip(
+            jax.tree_util.tree_leaves_with_path(expected), jax.tree_util.tree_leaves(tree), strict=False
+        ):
+            if np.shape(want) != np.shape(got):
+                raise UserError(
+                    f"{what} checkpoint {path}: cannot restore {PARAMS}/: {jax.tree_util.keystr(where)} holds "
+                    f"shape {np.shape(got)}, its meta.json's sizes give {np.shape(want)} (a network of another size?)"
+                )
     bad = [
         jax.tree_util.keystr(k)
         for k, v in jax.tree_util.tree_leaves_with_path(tree)

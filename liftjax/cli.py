@@ -23,10 +23,13 @@ COMMANDS = {
     "report": ("liftjax.report.cli", "figures, report.md and report.html from a sweep's results"),
     "export": ("liftjax.report.export_cli", "a sweep's results as one row per cell (the W&B runs table's shape)"),
     "decode": ("liftjax.sweep.decode_cli", "decode a file of EMG features with a saved (fine-tuned) decoder"),
+    "live": ("liftjax.live.cli", "a saved decoder on a live EMG stream (Lab Streaming Layer), and a replay source"),
     "teacher": ("liftjax.users.cli", "train or evaluate the conditioned SAC user/teacher policy"),
     "data": ("liftjax.emg.cli", "EMG datasets (Myo Armband Dataset or the synthetic stand-in)"),
     "demo": ("liftjax.demo", "roll out FetchReach with a reaching controller (no data needed)"),
 }
+# the subcommands that compile JAX programs: only their --help lists the global flags
+COMPILING = ("sweep", "teacher", "demo", "decode", "live")
 DESCRIPTION = "LIFT experiments (EMG decoder fine-tuning from a teacher) in JAX/MJX."
 
 
@@ -66,10 +69,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def command_parser(name: str) -> argparse.ArgumentParser:
-    """The subcommand's own parser (its module imported now), with the global flags as well."""
+    """The subcommand's own parser (its module imported now), with the global flags as well where
+    it compiles (COMPILING)."""
     module, help_ = COMMANDS[name]
     parser = argparse.ArgumentParser(prog=f"liftjax {name}", description=help_)
-    _global_flags(parser, suppress=True)
+    if name in COMPILING:
+        _global_flags(parser, suppress=True)
     importlib.import_module(module).configure(parser)
     return parser
 

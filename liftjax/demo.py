@@ -1,63 +1,15 @@
-"""`liftjax demo`: a batch of FetchReach episodes driven by a proportional reaching controller.
-
-A quick check that the physics runs on this machine and how fast, with no dataset or teacher.
-"""
+"""`liftjax demo`: a batch of FetchReach episodes driven by a proportional reaching controller
+(liftjax/envs/reaching.py), with no dataset or teacher; JAX loads when it runs, not for --help."""
 
 from __future__ import annotations
 
 import json
-import time
 
-import jax
-import jax.numpy as jnp
-
-from liftjax import envs
-
-
-def reaching_action(obs: jax.Array) -> jax.Array:
-    """Unit-clipped proportional controller toward the desired goal; obs (..., 16)."""
-    return jnp.clip((obs[..., 13:16] - obs[..., 0:3]) / envs.fetch_reach.ACTION_SCALE, -1.0, 1.0)
-
-
-def rollout(env, key: jax.Array, n_envs: int, noise: jax.Array):
-    """Runs one episode in each of n_envs envs under decoder noise (k, b); returns final states."""
-    user_env = envs.UserNoise(env)
-    z = jnp.broadcast_to(noise, (n_envs, 2))
-    state = jax.vmap(user_env.reset_with)(jax.random.split(key, n_envs), z, z)
-
-    def body(state, _):
-        return jax.vmap(user_env.step)(state, reaching_action(state.obs)), state.reward
-
-    state, rewards = jax.lax.scan(body, state, None, length=env.episode_length)
-    return state, rewards
-
-
-def run(args) -> dict:
-    env = envs.make("FetchReach", robot=args.robot, episode_length=args.episode_length)
-    fn = jax.jit(rollout, static_argnums=(0, 2))
-    key, noise = jax.random.PRNGKey(args.seed), jnp.array([args.k, args.b])
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(env, key, args.envs, noise))
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    state, rewards = jax.block_until_ready(fn(env, key, args.envs, noise))
-    run_s = time.perf_counter() - t0
-    return {
-        "robot": args.robot,
-        "envs": args.envs,
-        "episode_length": args.episode_length,
-        "noise": {"k": args.k, "b": args.b},
-        "success_rate": float(state.info["is_success"].mean()),
-        "final_distance_m": float(state.metrics["distance"].mean()),
-        "return": float(rewards.sum(0).mean()),
-        "compile_s": round(compile_s, 2),
-        "env_steps_per_s": round(args.envs * args.episode_length / run_s, 1),
-        "device": str(jax.devices()[0]),
-    }
+from liftjax.envs.robots import ROBOTS
 
 
 def configure(p) -> None:
-    p.add_argument("--robot", choices=sorted(envs.fetch_reach.ROBOTS), default="gripper")
+    p.add_argument("--robot", choices=sorted(ROBOTS), default="gripper")
     p.add_argument("--envs", type=int, default=256, help="parallel environments")
     p.add_argument("--episode-length", type=int, default=50)
     p.add_argument("--k", type=float, default=0.0, help="decoder noise slope")
@@ -68,6 +20,8 @@ def configure(p) -> None:
 
 
 def _main(args) -> int:
+    from liftjax.envs.reaching import run
+
     out = run(args)
     if args.json:
         print(json.dumps(out))

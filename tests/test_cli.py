@@ -12,7 +12,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from liftjax.cli import main
+from liftjax.cli import command_parser, main
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = str(ROOT / "sweeps" / "smoke.yaml")
@@ -220,10 +220,14 @@ def test_tracking_logs_each_cell_once_and_export_gives_one_row_per_cell(tmp_path
     assert main(["export", str(out), "--out", str(tmp_path / "cells.txt")]) == 2
 
 
-@pytest.mark.parametrize("command", ["sweep", "config", "report", "export"])
+@pytest.mark.parametrize("command", ["sweep", "config", "report", "export", "decode", "teacher", "data", "demo"])
 def test_help_loads_no_jax(command):
-    """`liftjax sweep|config|report|export --help` build their parsers without importing JAX,
-    pandas or matplotlib (they answer at once)."""
+    """Every subcommand's `--help` builds its parser without importing JAX, pandas or matplotlib
+    (it answers at once); only the subcommands that compile list the global compile flags."""
+    from liftjax.cli import COMPILING
+
+    help_text = command_parser(command).format_help()
+    assert ("--compile-cache" in help_text) == (command in COMPILING), help_text
     heavy = "[m for m in ('jax', 'pandas', 'matplotlib') if m in sys.modules]"
     code = f"import sys; from liftjax.cli import command_parser; command_parser({command!r}); print({heavy})"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)

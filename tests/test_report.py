@@ -201,7 +201,7 @@ def test_method_panels_share_one_colour_scale_and_the_gain_is_centred(tmp_path, 
     fake_results(tmp_path / "ua", cells, sessions=1)
     df = pd.read_csv(tmp_path / "ua" / "results.csv")
     shown = []
-    monkeypatch.setattr(figures, "save", lambda fig, path: shown.append(fig))
+    monkeypatch.setattr(figures, "save", lambda fig, path, footer="": shown.append(fig))
     figures.method_heatmaps(df, "mae", 1.0, tmp_path / "m.png")
     (fig,) = shown
     clims = [ax.images[0].get_clim() for ax in fig.axes if ax.images]
@@ -209,9 +209,13 @@ def test_method_panels_share_one_colour_scale_and_the_gain_is_centred(tmp_path, 
     assert figures.number(0.00042) == "0.00042" and figures.number(0.182) == "0.182"
 
 
-def test_report_states_its_provenance(tmp_path):
-    """report.md and report.html say which data (the synthetic stand-in in bold), sweep file,
-    device, commit and date the numbers come from."""
+def test_report_states_its_provenance(tmp_path, monkeypatch):
+    """report.md, report.html and every figure's footer say which data (the synthetic stand-in,
+    in bold in the report), sweep file, device, commit and date the numbers come from."""
+    from liftjax.report import figures
+
+    footers, save = [], figures.save
+    monkeypatch.setattr(figures, "save", lambda fig, path, footer="": (footers.append(footer), save(fig, path, footer)))
     cells = grid(noise=[0.0, 1.0], seed=[0, 1], copy_teacher=[False, True])
     fake_results(tmp_path / "ua", cells, sessions=1)
     run = {"source": "sweeps/x.yaml", "device_kind": "NVIDIA H200", "commit": "abc123", "data": ["synthetic"]}
@@ -223,3 +227,7 @@ def test_report_states_its_provenance(tmp_path):
         and "3.0 s over every invocation" in md
     )
     assert "synthetic EMG stand-in" in (tmp_path / "ua" / "report" / "report.html").read_text()
+    assert footers and all(
+        f.startswith("Data: the synthetic EMG stand-in. Sweep file sweeps/x.yaml, device NVIDIA H200, commit abc123")
+        for f in footers
+    ), footers

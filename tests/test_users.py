@@ -12,9 +12,9 @@ import pytest
 from liftjax import envs
 from liftjax.errors import UserError
 from liftjax.users import checkpoint, sac
-from liftjax.users.cli import eval_table
 from liftjax.users.evaluate import evaluate
 from liftjax.users.policy import STD_FLOOR, Policy, UserType, make_networks
+from liftjax.users.teachers import eval_table
 
 KEY = jax.random.PRNGKey(0)
 TEACHER = UserType(jnp.zeros(()), jnp.zeros(()), jnp.ones(()))

@@ -1,17 +1,35 @@
-"""EMG data: the Myo Armband Dataset, MAV features, KNN augmentation and the EMG simulator."""
+"""EMG data: the Myo Armband Dataset, MAV features, KNN augmentation and the EMG simulator.
+
+Its names load on first use (liftjax/_lazy.py): importing `liftjax.emg.cli` imports no JAX."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from liftjax.emg import dataset, synthetic
-from liftjax.emg.dataset import CLASS_ACTIONS, EMGData, Person
-from liftjax.emg.pretraining_set import Normalizer, PretrainingSet, Split
-from liftjax.emg.simulator import FeatureBank, augment, feature_bank, simulate, stack_banks
+from liftjax._lazy import exports
+
+__getattr__ = exports(
+    __name__,
+    {
+        "CLASS_ACTIONS": "dataset",
+        "EMGData": "dataset",
+        "Person": "dataset",
+        "Normalizer": "pretraining_set",
+        "PretrainingSet": "pretraining_set",
+        "Split": "pretraining_set",
+        "FeatureBank": "simulator",
+        "augment": "simulator",
+        "feature_bank": "simulator",
+        "simulate": "simulator",
+        "stack_banks": "simulator",
+    },
+)
 
 
-def load(path: str | Path | None = None) -> EMGData:
-    """The MAD at `path`; with no path, the synthetic dataset (which says so in `.source`)."""
+def load(path: str | Path | None = None):
+    """The MAD at `path` (an EMGData); with no path, the synthetic dataset (which says so in `.source`)."""
+    from liftjax.emg import dataset, synthetic
+
     return synthetic.load() if path is None else dataset.load(path)
 
 

@@ -1,17 +1,20 @@
-"""Environments: `make("FetchReach", robot=..., episode_length=...)` and the user-noise wrapper."""
+"""Environments: `make("FetchReach", robot=..., episode_length=...)` and the user-noise wrapper.
 
-from liftjax.envs import _mjx  # noqa: F401  (first: MJX imported quietly)
-from liftjax.envs.fetch_reach import FetchReach
-from liftjax.envs.user_noise import UserNoise, noise_std
+Its names load on first use (liftjax/_lazy.py): importing `liftjax.envs.robots` imports no JAX."""
 
-ENVS = {"FetchReach": FetchReach}
+from liftjax._lazy import exports
+
+__getattr__ = exports(__name__, {"FetchReach": "fetch_reach", "UserNoise": "user_noise", "noise_std": "user_noise"})
+ENVS = ("FetchReach",)
 
 
-def make(name: str = "FetchReach", **kwargs) -> FetchReach:
+def make(name: str = "FetchReach", **kwargs):
     """A brax Env by name; kwargs go to its constructor (robot, episode_length, target_range)."""
     if name not in ENVS:
         raise ValueError(f"unknown env {name!r}; available: {sorted(ENVS)}")
-    return ENVS[name](**kwargs)
+    from liftjax.envs.fetch_reach import FetchReach
+
+    return FetchReach(**kwargs)
 
 
 __all__ = ["FetchReach", "UserNoise", "make", "noise_std"]

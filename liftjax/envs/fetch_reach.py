@@ -11,6 +11,10 @@ gripper_state and gripper_vel are zero, as in FetchReach.
 
 from __future__ import annotations
 
+from liftjax.envs import _mjx  # noqa: F401  (first: MJX imported quietly)
+
+# isort: split
+
 import functools
 from pathlib import Path
 
@@ -21,18 +25,14 @@ import numpy as np
 from brax.envs.base import Env, State
 from mujoco import mjx
 
+from liftjax.envs.robots import ROBOTS
+
 ASSETS = Path(__file__).parent / "assets"
 N_SUBSTEPS = 20
 ACTION_SCALE = 0.05  # m of mocap motion per unit action
 INITIAL_GRIP_POS = np.array([1.3418, 0.7491, 0.5347])
 SUCCESS_DISTANCE = 0.05  # m
 OBS_SIZE = 16
-
-# Robot name -> (MJCF file, welded body, rough initial joint angles that the weld then settles).
-ROBOTS = {
-    "gripper": ("reach_gripper.xml", "gripper", None),
-    "arm": ("reach_arm.xml", "gripper_link", np.array([0, 0, -0.829, 0, 1.443, 0, 0.957, 0])),
-}
 
 
 @functools.lru_cache(maxsize=None)

@@ -9,6 +9,10 @@ equals the belief unless given separately (to evaluate users under a noise they 
 
 from __future__ import annotations
 
+from liftjax.envs import _mjx  # noqa: F401  (first: brax imports MJX, quietly here)
+
+# isort: split
+
 import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State, Wrapper

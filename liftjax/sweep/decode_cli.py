@@ -36,8 +36,10 @@ def _main(args) -> int:
     import numpy as np
     import pandas as pd
 
+    from liftjax.sweep.decoders import open_decoder
+
     features, actions = _read(args.data, args.person)
-    decoder = _decoder(args)
+    decoder = open_decoder(args.dir, args.cell, args.session)
     decoded = decoder(features)
     table = pd.DataFrame(decoded, columns=list(COLUMNS))
     if args.out:
@@ -52,22 +54,6 @@ def _main(args) -> int:
         what += f"; MAE against the labels {float(np.mean(np.abs(decoded - actions))):.5f}"
     print(what + (f" -> {args.out}" if args.out else ""), file=sys.stderr)
     return 0
-
-
-def _decoder(args):
-    from liftjax.lift.decoder import Decoder
-    from liftjax.sweep import decoders
-
-    root = Path(args.dir)
-    if (root / "decoders").is_dir() or (root / "cells.json").is_file():
-        if args.cell is None:
-            raise UserError(f"{root} is a sweep folder: name the cell with --cell N (results.csv lists them)")
-        return decoders.load(root, args.cell, args.session)
-    if (root / "meta.json").is_file():
-        if args.cell is not None:
-            raise UserError(f"{root} is a pre-training checkpoint, one decoder: --cell applies to a sweep folder")
-        return Decoder.from_pretrained(root)
-    raise UserError(f"{root}: neither a sweep folder (decoders/, cells.json) nor a checkpoint (meta.json)")
 
 
 def _read(path: str, person: str | None):

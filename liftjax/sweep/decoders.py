@@ -99,3 +99,17 @@ def _from_chunk(path: Path, meta: dict, cell: int, session: int) -> Decoder:
     norm = emg.Normalizer(np.asarray(tree["normalizer"]["mean"]), np.asarray(tree["normalizer"]["std"]))
     info = {"checkpoint": str(path), "cell": cell, "session": sessions[pick], "config": meta["configs"][j]}
     return Decoder(params, norm, loss, info)
+
+
+def open_decoder(path, cell: int | None = None, session: int = -1) -> Decoder:
+    """A decoder from a sweep folder (cell `cell` after `session`) or a pre-training checkpoint folder."""
+    root = Path(path)
+    if (root / "decoders").is_dir() or (root / "cells.json").is_file():
+        if cell is None:
+            raise UserError(f"{root} is a sweep folder: name the cell with --cell N (results.csv lists them)")
+        return load(root, cell, session)
+    if (root / checkpoints.META).is_file():
+        if cell is not None:
+            raise UserError(f"{root} is a pre-training checkpoint, one decoder: --cell applies to a sweep folder")
+        return Decoder.from_pretrained(root)
+    raise UserError(f"{root}: neither a sweep folder (decoders/, cells.json) nor a checkpoint (meta.json)")

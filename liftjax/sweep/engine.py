@@ -214,6 +214,7 @@ def _rows(sweep: Sweep, cell_ids: list[int], metrics: dict) -> list[dict]:
                 for k in swept
                 if k not in schema.TRACED
             },
+            "data": cell["data"] or "synthetic",  # every row says whether the EMG was the stand-in
         }
         for s in range(n_sess):
             val = s == n_sess - 1

@@ -1,7 +1,18 @@
-"""Simulated users and the teacher: one SAC policy pi(a | s, z) conditioned on beliefs z = (k, b)."""
+"""Simulated users and the teacher: one SAC policy pi(a | s, z) conditioned on beliefs z = (k, b).
 
-from liftjax.envs import _mjx  # noqa: F401  (first: brax imports MJX, quietly here)
-from liftjax.users.checkpoint import load
-from liftjax.users.policy import Policy, PolicyParams, UserType, make_networks
+Its names load on first use (liftjax/_lazy.py): importing `liftjax.users.cli` imports no JAX."""
+
+from liftjax._lazy import exports
+
+__getattr__ = exports(
+    __name__,
+    {
+        "Policy": "policy",
+        "PolicyParams": "policy",
+        "UserType": "policy",
+        "make_networks": "policy",
+        "load": "checkpoint",
+    },
+)
 
 __all__ = ["Policy", "PolicyParams", "UserType", "load", "make_networks"]

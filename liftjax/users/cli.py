@@ -1,103 +1,18 @@
-"""`liftjax teacher train` and `liftjax teacher eval`."""
+"""`liftjax teacher train` and `liftjax teacher eval` (JAX loads when one runs, not for --help)."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
-import sys
-import time
-from pathlib import Path
 
-import jax
-import jax.numpy as jnp
-import numpy as np
-
-from liftjax import envs
+from liftjax.envs.robots import ROBOTS
 from liftjax.errors import UserError
-from liftjax.users import checkpoint
-from liftjax.users.evaluate import evaluate
-from liftjax.users.policy import Policy, UserType
-from liftjax.users.sac import SACConfig, make_train
-
-GRID = (0.0, 0.25, 0.5, 0.75, 1.0)
-
-
-class _Printer:
-    """Plain progress lines on stderr for a compiled loop's host callback: done / total, elapsed
-    since the first report, and an ETA from the rate between reports."""
-
-    def __init__(self, what: str):
-        self.what, self.first = what, None
-
-    def __call__(self, done, total) -> None:
-        done, total, now = int(done), int(total), time.perf_counter()
-        self.first = self.first or (now, done)
-        (t0, d0), eta = self.first, ""
-        if done > d0:
-            eta = f", ETA {(now - t0) / (done - d0) * (total - done):.0f} s"
-        line = f"{self.what}: iteration {done:,} of {total:,} ({done / total:.0%}), {now - t0:.0f} s{eta}"
-        print(line, file=sys.stderr, flush=True)
-
-
-def train(cfg: SACConfig, out, seed: int = 0, n_seeds: int = 1) -> list[dict]:
-    """Trains n_seeds policies at once (vmapped over seeds seed, seed+1, ...), saves each (to
-    `out`, or `out`/seed_S when several) and returns their training records."""
-    seeds = list(range(seed, seed + n_seeds))
-    fn = jax.jit(jax.vmap(make_train(cfg, progress=_Printer(f"teacher train ({n_seeds} seed(s))"))[0]))
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
-    t0 = time.perf_counter()
-    compiled = fn.lower(keys).compile()
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    ts, metrics = jax.block_until_ready(compiled(keys))
-    train_s = time.perf_counter() - t0
-    m = jax.tree_util.tree_map(np.asarray, metrics)
-    n = max(1, m["reward"].shape[1] // 10)
-    frames = cfg.iterations * cfg.n_envs
-    records = []
-    for i, s in enumerate(seeds):
-        record = {
-            "env_steps": frames,
-            "grad_steps": int(m["reward"].shape[1] * cfg.updates_per_step),
-            "compile_s": compile_s,
-            "train_s": train_s,
-            "seeds_in_parallel": n_seeds,
-            "env_steps_per_s": frames * n_seeds / train_s,
-            "device": str(jax.devices()[0].device_kind),
-            "seed": s,
-            "final_alpha": float(m["alpha"][i, -1]),
-            "reward_first_tenth": float(m["reward"][i, :n].mean()),
-            "reward_last_tenth": float(m["reward"][i, -n:].mean()),
-        }
-        meta = {
-            "robot": cfg.robot,
-            "obs_size": 18,
-            "hidden": list(cfg.hidden),
-            "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},
-            "training": record,
-        }
-        path = Path(out) if n_seeds == 1 else Path(out) / f"seed_{s}"
-        checkpoint.save(path, jax.tree_util.tree_map(lambda v: v[i], ts.policy()), meta)
-        records.append({"checkpoint": str(path), **record})
-    return records
-
-
-def eval_table(policy, params, env, key, episodes, alpha, true_noise, sample):
-    """The figure-4/5 table: every (b, k) in GRID^2 as one vmapped program."""
-    b, k = np.meshgrid(GRID, GRID, indexing="ij")
-    users = UserType(jnp.asarray(k.ravel()), jnp.asarray(b.ravel()), jnp.full(b.size, alpha))
-    fn = jax.jit(jax.vmap(lambda u, kk: evaluate(policy, params, env, kk, u, true_noise, episodes, sample)))
-    out = jax.device_get(fn(users, jax.random.split(key, b.size)))
-    return [
-        {"b": float(bb), "k": float(kk), **{m: float(v[i]) for m, v in out.items()}}
-        for i, (bb, kk) in enumerate(zip(b.ravel(), k.ravel()))
-    ]
+from liftjax.users.sac_config import SACConfig
 
 
 def add_sac_arguments(p, steps: bool = True) -> None:
     """The SACConfig flags of `teacher train` (and the training benchmark); defaults are SACConfig's."""
     d = SACConfig()
-    p.add_argument("--robot", choices=sorted(envs.fetch_reach.ROBOTS), default=d.robot)
+    p.add_argument("--robot", choices=sorted(ROBOTS), default=d.robot)
     if steps:
         p.add_argument("--steps", type=int, default=d.total_env_steps, help="env steps (frames)")
     p.add_argument("--envs", type=int, default=d.n_envs, help="parallel envs")
@@ -143,9 +58,7 @@ def configure(p) -> None:
         default=None,
         help="checkpoint dir, or a shipped teacher's name: brax (the default) or original (its SAC settings)",
     )
-    e.add_argument(
-        "--robot", choices=sorted(envs.fetch_reach.ROBOTS), default=None, help="robot (default: the checkpoint's)"
-    )
+    e.add_argument("--robot", choices=sorted(ROBOTS), default=None, help="robot (default: the checkpoint's)")
     e.add_argument("--episodes", type=int, default=1000)
     e.add_argument("--episode-length", type=int, default=50)
     e.add_argument("--k", type=float, default=0.0, help="believed noise slope")
@@ -161,6 +74,8 @@ def configure(p) -> None:
 
 
 def _train(args) -> int:
+    from liftjax.users.teachers import train
+
     cfg = sac_config(args)
     for record in train(cfg, args.out, args.seed, args.seeds):
         print(json.dumps(record))
@@ -170,6 +85,14 @@ def _train(args) -> int:
 def _eval(args) -> int:
     if args.episodes < 1 or args.episode_length < 1:
         raise UserError(f"--episodes ({args.episodes}) and --episode-length ({args.episode_length}) must be at least 1")
+    import jax
+    import jax.numpy as jnp
+
+    from liftjax import envs
+    from liftjax.users import Policy, UserType, checkpoint
+    from liftjax.users.evaluate import evaluate
+    from liftjax.users.teachers import eval_table
+
     params, meta = checkpoint.load(args.checkpoint, robot=args.robot)
     env = envs.UserNoise(envs.make("FetchReach", robot=meta["robot"], episode_length=args.episode_length))
     policy = Policy.from_meta(meta)

@@ -14,6 +14,10 @@ action.
 
 from __future__ import annotations
 
+from liftjax.envs import _mjx  # noqa: F401  (first: brax imports MJX, quietly here)
+
+# isort: split
+
 import dataclasses
 
 import distrax

@@ -1,0 +1,1 @@
+"""The decoder on a live EMG stream over Lab Streaming Layer (docs/live.md)."""
