@@ -118,3 +118,31 @@ def test_bad_streams_and_a_decoder_of_another_size_are_refused(decoder, tmp_path
     with pytest.raises(UserError, match="cannot restore"):
         decoders.load(tmp_path, 0)
     assert (path / "meta.json").is_file()  # nothing lost
+
+
+@pytest.mark.slow
+def test_session_updates_between_blocks_swap_the_decoder_and_save_each_version(mad, tmp_path, capsys):
+    """`--session-samples 15` on a stream of 39 windows: two LIFT session updates, each swapped in
+    while the stream goes on (each window decoded by the version then in use, as that version's
+    saved checkpoint decodes it), every version saved and loadable."""
+    from conftest import TINY
+
+    (tmp_path / "tiny.yaml").write_text(TINY)
+    out = tmp_path / "run"
+    assert main(["sweep", str(tmp_path / "tiny.yaml"), "--out", str(out), "--save", "last-decoders"]) == 0
+    cmd = [sys.executable, "-m", "liftjax.cli", "live", "replay", "--data", str(mad), "--person", "eval/E0"]
+    proc = subprocess.Popen([*cmd, "--stream", "t-sessions", "--speed", "4"], cwd=ROOT)
+    record, versions = tmp_path / "live.npz", tmp_path / "versions"
+    argv = ["live", "run", str(out), "--cell", "1", "--stream", "t-sessions", "--stall", "1", "--record", str(record)]
+    code = main([*argv, "--session-samples", "15", "--save-dir", str(versions)])
+    proc.wait(30)
+    assert code == 1 and "session update 2: " in capsys.readouterr().err
+    saved = [decoders.open_decoder(versions / f"version_{k}") for k in range(3)]
+    assert saved[0].meta["config"]["noise"] == 1.0 and saved[2].meta["live_version"] == 2
+    with np.load(record) as r:
+        assert len(r["actions"]) == len(dataset.mav_windows(stream.to_unit(_stream_of(mad))))
+        assert r["version"][0] == 0 and r["version"][-1] >= 1 and (np.diff(r["version"]) >= 0).all()
+        for k in np.unique(r["version"]):
+            mine = r["version"] == k
+            np.testing.assert_allclose(r["actions"][mine], saved[k](r["features"][mine]), atol=1e-6)
+        assert not np.allclose(saved[0](r["features"]), saved[2](r["features"]))

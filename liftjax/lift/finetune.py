@@ -266,23 +266,17 @@ def validation_key(key, cfg: FinetuneConfig):
     return jax.random.split(key, cfg.n_sessions + 1)[-1]
 
 
-def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], progress=None, keep: str | None = None):
-    """`finetune` for `cfg` and the teacher (policy, its params). progress: None, or a host function
-    progress(round, step) that the compiled program calls every PROGRESS_EVERY gradient steps (once
-    per batch of cells, not per cell; a program with it is left out of JAX's persistent
-    compilation cache). keep: None, or "sessions" / "last": the metrics then hold "params" too,
-    the decoder and critic parameters after each session's training (a leading axis of
-    n_sessions) or after the last one's (a leading axis of 1): what the next rollout, and after
-    the last session the validation, decodes with."""
-    if keep not in (None, *KEEP):
-        raise ValueError(f"keep: expected None or one of {KEEP}, got {keep!r}")
+def make_session_update(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], capacity: int, progress=None):
+    """`train_session(key, params, buf_x (capacity, 8), buf_obs (capacity, 16), n_valid, n_train,
+    n_steps, hp, pt_x, pt_y, round_index) -> (params, losses, diverged)`: one session's guarded
+    Adam steps (LIFT's, or copy-the-teacher's by hp) on the first n_valid rows of a sample buffer
+    beside the labelled pre-training set; what finetune runs after each rollout, and what a live
+    session update runs on a recorded block. `progress` as make_finetune's."""
     policy, teacher_params = teacher
     policy = _user_policy(cfg, policy)
     decoder, _ = networks(cfg.loss)
     tx = optim.make(cfg.grad_clip)
-    capacity = cfg.samples_per_session * (cfg.n_sessions if cfg.aggregate else 1)
     teacher_log_prob = lambda obs, a: policy.teacher_log_prob(teacher_params, obs, a)  # noqa: E731
-    rollout = make_rollout(cfg, teacher)
 
     def train_session(key, params, buf_x, buf_obs, n_valid, n_train, n_steps, hp, pt_x, pt_y, round_index):
         """n_steps guarded Adam steps on a random n_train share of the first n_valid buffer rows
@@ -318,6 +312,24 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pro
         }  # mean over the finite steps
         applied = optax.tree_utils.tree_get(opt_state, "count")  # Adam's count: the steps not skipped
         return params, {**losses, "steps": applied}, diverged
+
+    return train_session
+
+
+def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], progress=None, keep: str | None = None):
+    """`finetune` for `cfg` and the teacher (policy, its params). progress: None, or a host function
+    progress(round, step) that the compiled program calls every PROGRESS_EVERY gradient steps (once
+    per batch of cells, not per cell; a program with it is left out of JAX's persistent
+    compilation cache). keep: None, or "sessions" / "last": the metrics then hold "params" too,
+    the decoder and critic parameters after each session's training (a leading axis of
+    n_sessions) or after the last one's (a leading axis of 1): what the next rollout, and after
+    the last session the validation, decodes with."""
+    if keep not in (None, *KEEP):
+        raise ValueError(f"keep: expected None or one of {KEEP}, got {keep!r}")
+    capacity = cfg.samples_per_session * (cfg.n_sessions if cfg.aggregate else 1)
+    rollout = make_rollout(cfg, teacher)
+
+    train_session = make_session_update(cfg, teacher, capacity, progress)
 
     sizes = cfg.session_sizes()
     # one round per session and a last one, the validation: its rollout is not trained on

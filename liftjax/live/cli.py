@@ -31,6 +31,20 @@ def configure(p) -> None:
     r.add_argument("--timeout", type=float, default=10.0, metavar="S", help="how long to look for the stream")
     r.add_argument("--stall", type=float, default=2.0, metavar="S", help="a stream silent this long has stopped")
     r.add_argument("--record", default=None, metavar="FILE.npz", help="save features, actions, stamps, latencies")
+    r.add_argument(
+        "--session-samples",
+        type=int,
+        default=None,
+        metavar="N",
+        help="every N windows, one LIFT session update on them (the user's actions drive liftjax's FetchReach; "
+        "needs a sweep's saved decoder), swapped in without stopping the stream",
+    )
+    r.add_argument(
+        "--save-dir",
+        default="runs/live",
+        metavar="DIR",
+        help="with --session-samples: each decoder version's checkpoint, DIR/version_K (default runs/live)",
+    )
     r.add_argument("--json", action="store_true", help="print the summary as JSON")
     _network(r)
     r.set_defaults(func=_run)
@@ -70,10 +84,21 @@ def _run(args) -> int:
 
     if args.record and Path(args.record).suffix != ".npz":
         raise UserError(f"--record {args.record}: expected a .npz file")
+    if args.session_samples is not None and args.session_samples < 1:
+        raise UserError(f"--session-samples must be at least 1, not {args.session_samples}")
     _lsl_scope(args)
     decoder = open_decoder(args.dir, args.cell, args.session)
     res = decoding.decode_stream(
-        decoder, args.stream, args.out_stream, args.windows, args.duration, args.timeout, args.stall
+        decoder,
+        args.stream,
+        args.out_stream,
+        args.windows,
+        args.duration,
+        args.timeout,
+        args.stall,
+        args.session_samples,
+        Path(args.save_dir) if args.session_samples else None,
+        log=_err,
     )
     lat = res["latency_s"] * 1e3
     summary = {
@@ -84,10 +109,12 @@ def _run(args) -> int:
         "windows_per_s": len(res["actions"]) / res["seconds"],
         "decoder": decoder.meta["checkpoint"],
     }
+    if args.session_samples:
+        summary["versions"] = [{k: v.get(k) for k in ("version", "path", "steps", "seconds")} for v in res["versions"]]
     if args.record:
         from liftjax.sweep.engine import atomic_write
 
-        arrays = {k: res[k] for k in ("features", "actions", "stamps", "latency_s")}
+        arrays = {k: res[k] for k in ("features", "actions", "stamps", "latency_s", "version")}
         atomic_write(Path(args.record), lambda p: np.savez(open(p, "wb"), **arrays))
         summary["record"] = args.record
     print(json.dumps(summary) if args.json else "\n".join(f"{k:>16}: {v}" for k, v in summary.items()))

@@ -105,12 +105,20 @@ def recordings(root, person: str) -> list[tuple[int, np.ndarray]]:
 
 
 def replay(
-    root, person: str, name: str = "liftjax-replay", speed: float = 1.0, chunk: int = 10, wait: float = 30.0, log=print
+    root,
+    person: str,
+    name: str = "liftjax-replay",
+    speed: float = 1.0,
+    chunk: int = 10,
+    wait: float = 30.0,
+    linger: float = 3.0,
+    log=print,
 ) -> int:
     """Streams the person's recordings, one after another, as an LSL outlet `name` at `speed` x 200
     Hz (chunks of `chunk` samples, each stamped at its samples' time), from when a reader has
-    connected (or after `wait` s); returns the samples sent. A second stream `name`-labels carries
-    each sample's class id (the recording's)."""
+    connected (or after `wait` s), and keeps the outlet open `linger` s after the last sample (a
+    closed outlet drops what its readers have not pulled yet); returns the samples sent. A second
+    stream `name`-labels carries each sample's class id (the recording's)."""
     lsl = pylsl()
     parts = recordings(root, person)
     info = lsl.StreamInfo(name, EMG_TYPE, dataset.N_CHANNELS, RATE, lsl.cf_float32, f"liftjax-{person}")
@@ -132,4 +140,5 @@ def replay(
         stamps = now - (len(block) - 1 - np.arange(len(block))) / (RATE * speed)
         outlet.push_chunk(block.tolist(), stamps.tolist())
         labels.push_chunk(classes[i : i + chunk, None].tolist(), stamps.tolist())
+    time.sleep(linger)
     return len(samples)

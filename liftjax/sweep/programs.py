@@ -238,6 +238,11 @@ def expand_targets(cells: list[dict]) -> list[dict]:
     return out
 
 
+def labelled_set(static: dict) -> emg.PretrainingSet:
+    """The labelled pre-training set the cell pre-trained on (built as its sweep built it)."""
+    return _training_data(static)[2]
+
+
 def pretrain_rows(static: dict) -> int:
     """Rows of the labelled pre-training set (its training people's): what the `upsampled`
     schedule upsamples each session's samples to."""
