@@ -115,9 +115,6 @@ def evaluate(sweep_dir: str | Path, cell: int, session: int = -1, seed: int | No
     sweep's validation rolled out: with the cell's seed and user this is its validation round again
     (results.csv's `val` row, up to float rounding). `seed` and `user` (noise, noise_slope, alpha)
     change the draw or the user type. Returns the rollout's mae, reward and teacher_mae as floats."""
-    from liftjax.users import Policy
-    from liftjax.users import load as load_teacher
-
     decoder = decoders.load(sweep_dir, cell, session)
     config = {**decoder.meta["config"], **{k: float(v) for k, v in _columns("evaluate", SimUser, user).items()}}
     if seed is not None:
@@ -126,7 +123,6 @@ def evaluate(sweep_dir: str | Path, cell: int, session: int = -1, seed: int | No
     keys, cells, _ = programs.cell_inputs([config], prepared)
     one = SimUser(bank=prepared.bank, person=cells.person[0], b=cells.b[0], k=cells.k[0], alpha=cells.alpha[0])
     cfg = schema.finetune_config(config)
-    teacher_params, teacher_meta = load_teacher(config["teacher"], robot=config["robot"])
-    rollout = make_rollout(cfg, (Policy.from_meta(teacher_meta), teacher_params))
+    rollout = make_rollout(cfg, prepared.teacher)
     _, stats = jax.jit(rollout)(validation_key(keys[0], cfg), decoder.params, one.replace(bank=one.own_bank()))
     return {k: float(v) for k, v in stats.items()}

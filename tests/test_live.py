@@ -52,7 +52,7 @@ def _stream_of(mad) -> np.ndarray:
 
 def test_windows_of_a_stream_in_any_chunks_are_the_recordings_windows():
     raw = np.random.default_rng(1).integers(-128, 128, (1234, 8)).astype(np.float32)
-    want = dataset.mav_windows(stream.to_unit(raw))
+    want = dataset.mav_windows(dataset.to_unit(raw))
     w, got, ends, i = stream.Windower(), [], [], 0
     for size in np.random.default_rng(2).integers(1, 120, 100):
         feats, stamps = w.push(raw[i : i + size], np.arange(i, min(i + size, len(raw))))
@@ -69,7 +69,7 @@ def test_a_replay_decoded_live_gives_the_offline_decoders_actions(mad, decoder):
     replay.start()
     res = decoding.decode_stream(decoder, "t-one", stall=1.0, timeout=5)
     replay.join()
-    want = dataset.mav_windows(stream.to_unit(_stream_of(mad)))
+    want = dataset.mav_windows(dataset.to_unit(_stream_of(mad)))
     assert res["stalled"] and len(res["actions"]) == len(want)
     np.testing.assert_allclose(res["features"], want, atol=1e-6)  # float32 sums against the recordings' float64
     np.testing.assert_allclose(res["actions"], decoder(res["features"]), atol=1e-6)
@@ -97,7 +97,7 @@ def test_live_run_and_replay_as_two_processes(mad, decoder, tmp_path, capsys):
     proc.wait(30)
     assert code == 1 and "sent nothing for 1 s" in capsys.readouterr().err
     with np.load(record) as r:
-        want = dataset.mav_windows(stream.to_unit(_stream_of(mad)))
+        want = dataset.mav_windows(dataset.to_unit(_stream_of(mad)))
         np.testing.assert_allclose(r["actions"], decoder(want), atol=1e-5)
 
 
@@ -140,7 +140,7 @@ def test_session_updates_between_blocks_swap_the_decoder_and_save_each_version(m
     saved = [decoders.open_decoder(versions / f"version_{k}") for k in range(3)]
     assert saved[0].meta["config"]["noise"] == 1.0 and saved[2].meta["live_version"] == 2
     with np.load(record) as r:
-        assert len(r["actions"]) == len(dataset.mav_windows(stream.to_unit(_stream_of(mad))))
+        assert len(r["actions"]) == len(dataset.mav_windows(dataset.to_unit(_stream_of(mad))))
         assert r["version"][0] == 0 and r["version"][-1] >= 1 and (np.diff(r["version"]) >= 0).all()
         for k in np.unique(r["version"]):
             mine = r["version"] == k

@@ -121,6 +121,16 @@ def people(data: EMGData, rule: str) -> EMGData:
 
 def read_recording(path: Path) -> np.ndarray:
     """(samples, 8) float32 in [-1, 1] from one raw int16 file."""
+    return to_unit(read_raw(path))
+
+
+def to_unit(raw: np.ndarray) -> np.ndarray:
+    """The armband's values [-128, 127] -> float32 in [-1, 1]."""
+    return (np.asarray(raw, np.float32) + 128.0) / 255.0 * 2.0 - 1.0
+
+
+def read_raw(path: Path) -> np.ndarray:
+    """(samples, 8) int16 in the armband's [-128, 127] from one raw file (checked)."""
     size = path.stat().st_size
     if size % (2 * N_CHANNELS):
         raise UserError(f"{path}: size {size} bytes is not a multiple of 16 (8 int16 channels)")
@@ -130,7 +140,7 @@ def read_recording(path: Path) -> np.ndarray:
             f"{path}: values from {raw.min()} to {raw.max()}, outside the Myo armband's [-128, 127]: "
             "not a Myo Armband Dataset recording (damaged?)"
         )
-    return (raw.astype(np.float32) + 128.0) / 255.0 * 2.0 - 1.0  # [-128, 127] -> [-1, 1]
+    return raw
 
 
 def mav_windows(emg: np.ndarray, window: int = WINDOW, hop: int = HOP) -> np.ndarray:
@@ -151,26 +161,36 @@ def _class_files(folder: Path) -> list[tuple[int, Path]]:
     return sorted(files)
 
 
-def load_person(root: Path, name: str) -> Person:
-    """All sessions of one person ("pretrain/Female0", "eval/Male3") as MAV windows."""
+def recordings(root: Path, name: str) -> list[tuple[int, Path]]:
+    """A person's recordings in the dataset's order (sessions, then files): (class id, file)."""
     subset, _, person = name.partition("/")
     if subset not in SUBSETS or not person:
         raise UserError(f"person {name!r}: expected 'pretrain/<Person>' or 'eval/<Person>'")
-    pdir = root / SUBSETS[subset] / person
+    pdir = Path(root) / SUBSETS[subset] / person
     if not pdir.is_dir():
         raise UserError(f"person {name!r} not found: no folder {pdir}")
-    feats, labels = [], []
-    for session in sorted(d for d in pdir.iterdir() if d.is_dir()):
-        for index, f in _class_files(session):
-            w = mav_windows(read_recording(f))
-            feats.append(w)
-            labels.append(np.full(len(w), index % N_CLASSES, np.int32))
-    if not feats:
+    files = [
+        (index % N_CLASSES, f)
+        for session in sorted(d for d in pdir.iterdir() if d.is_dir())
+        for index, f in _class_files(session)
+    ]
+    if not files:
         raise UserError(f"person {name!r}: no classe_<i>.dat files under {pdir}")
+    return files
+
+
+def load_person(root: Path, name: str) -> Person:
+    """All sessions of one person ("pretrain/Female0", "eval/Male3") as MAV windows."""
+    files = recordings(root, name)
+    feats, labels = [], []
+    for label, f in files:
+        w = mav_windows(read_recording(f))
+        feats.append(w)
+        labels.append(np.full(len(w), label, np.int32))
     p = Person(name, np.concatenate(feats), np.concatenate(labels))
     empty = [CLASS_NAMES[c] for c, n in enumerate(p.windows_per_class()) if n == 0]
     if empty:
-        raise UserError(f"person {name!r} ({pdir}): class {empty[0]!r} has no windows")
+        raise UserError(f"person {name!r} ({files[0][1].parents[1]}): class {empty[0]!r} has no windows")
     return p
 
 

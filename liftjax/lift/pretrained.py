@@ -78,19 +78,30 @@ def loss_of(meta: dict) -> LossConfig:
     return LossConfig(**{**loss, "hidden": tuple(loss["hidden"]), "pt_weights": tuple(loss["pt_weights"])})
 
 
+def tree(params, normalizer) -> dict:
+    """The arrays a checkpoint of decoders holds: params and the normaliser (this module's
+    checkpoints, and a sweep's saved decoders with leading axes on the params)."""
+    return {"params": params, "normalizer": {"mean": np.asarray(normalizer.mean), "std": np.asarray(normalizer.std)}}
+
+
+def template(loss: LossConfig, lead: tuple = ()) -> dict:
+    """`tree`'s structure and shapes for networks of `loss`, the params with `lead` leading axes."""
+    shapes = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), loss))
+    params = jax.tree_util.tree_map(lambda s: np.zeros(lead + s.shape, np.float32), shapes)
+    return tree(params, emg.Normalizer(np.zeros(8, np.float32), np.zeros(8, np.float32)))
+
+
+def normalizer_of(restored: dict) -> emg.Normalizer:
+    """The normaliser of a restored `tree`."""
+    return emg.Normalizer(np.asarray(restored["normalizer"]["mean"]), np.asarray(restored["normalizer"]["std"]))
+
+
 def save(path, pre: Pretrained) -> Path:
-    tree = {"params": pre.params, "normalizer": {"mean": pre.normalizer.mean, "std": pre.normalizer.std}}
-    return checkpoints.write(path, tree, pre.meta)
+    return checkpoints.write(path, tree(pre.params, pre.normalizer), pre.meta)
 
 
 def load(path, loss: LossConfig | None = None) -> Pretrained:
     """A pre-trained checkpoint; with `loss`, its network sizes must match."""
-
-    def template(meta):
-        return {
-            "params": init_params(jax.random.PRNGKey(0), loss_of(meta)),
-            "normalizer": {"mean": np.zeros(8, np.float32), "std": np.zeros(8, np.float32)},
-        }
 
     def check(meta):
         if loss is not None and list(meta["loss"]["hidden"]) != list(loss.hidden):
@@ -99,6 +110,5 @@ def load(path, loss: LossConfig | None = None) -> Pretrained:
                 f"the config asks for {list(loss.hidden)}"
             )
 
-    tree, meta = checkpoints.read(path, "pre-trained", ("loss", "data"), template, check)
-    norm = emg.Normalizer(np.asarray(tree["normalizer"]["mean"]), np.asarray(tree["normalizer"]["std"]))
-    return Pretrained(tree["params"], norm, meta)
+    restored, meta = checkpoints.read(path, "pre-trained", ("loss", "data"), lambda m: template(loss_of(m)), check)
+    return Pretrained(restored["params"], normalizer_of(restored), meta)

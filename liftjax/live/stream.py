@@ -1,10 +1,11 @@
 """EMG over Lab Streaming Layer (pylsl): windowing a live signal as training does, and replaying a
 person's recordings as a stream.
 
-Stream format (what `replay` publishes and `Live` reads): 8 float32 channels at 200 Hz in the Myo
-armband's raw units, [-128, 127], as the Myo Armband Dataset's files hold them; `Windower` maps
-them to [-1, 1] as `emg.dataset.read_recording` does and takes the MAV of 200-sample windows every
-50 samples, as `emg.dataset.mav_windows` does, so the features equal the offline ones.
+Stream format (what `replay` publishes and `liftjax.live.decoding` reads): 8 float32 channels at
+200 Hz in the Myo armband's raw units, [-128, 127], as the Myo Armband Dataset's files hold them;
+`Windower` maps them to [-1, 1] with `emg.dataset.to_unit`, as training reads its recordings, and
+takes the MAV of 200-sample windows every 50 samples, as `emg.dataset.mav_windows` does, so the
+features equal the offline ones.
 
 LSL finds streams by multicast on the local network. `local_only()` writes a liblsl configuration
 that keeps discovery on this machine (loopback), for tests and demos; set LSLAPICFG yourself to
@@ -59,11 +60,6 @@ def pylsl():
     return lsl
 
 
-def to_unit(raw: np.ndarray) -> np.ndarray:
-    """Armband units [-128, 127] -> [-1, 1], as emg.dataset.read_recording."""
-    return (np.asarray(raw, np.float32) + 128.0) / 255.0 * 2.0 - 1.0
-
-
 class Windower:
     """Samples in, MAV features out: every HOP-th sample from the WINDOW-th on closes a window, as
     `emg.dataset.mav_windows` cuts one recording. `push(samples (n, 8), stamps (n,))` returns
@@ -77,7 +73,7 @@ class Windower:
 
     def push(self, samples, stamps) -> tuple[np.ndarray, np.ndarray]:
         samples = np.asarray(samples, np.float32).reshape(-1, dataset.N_CHANNELS)
-        self.buffer = np.concatenate([self.buffer, to_unit(samples)])[-(self.window + len(samples)) :]
+        self.buffer = np.concatenate([self.buffer, dataset.to_unit(samples)])[-(self.window + len(samples)) :]
         self.stamps = np.concatenate([self.stamps, np.asarray(stamps, np.float64)])[-len(self.buffer) :]
         first, self.seen = self.seen, self.seen + len(samples)
         # windows end at sample indices window - 1 + k * hop (0-based, over the whole stream)
@@ -90,18 +86,9 @@ class Windower:
 
 def recordings(root, person: str) -> list[tuple[int, np.ndarray]]:
     """A person's raw recordings in the dataset's order: (class id, samples (n, 8) in armband units)."""
-    subset, _, name = person.partition("/")
-    folder = Path(root) / dataset.SUBSETS.get(subset, "?") / name
-    if not folder.is_dir():
-        raise UserError(f"--person {person!r}: no folder {folder} (a replay needs the raw MyoArmbandDataset)")
-    out = []
-    for session in sorted(d for d in folder.iterdir() if d.is_dir()):
-        for index, f in dataset._class_files(session):
-            raw = np.fromfile(f, dtype="<i2").reshape(-1, dataset.N_CHANNELS)
-            out.append((index % dataset.N_CLASSES, raw.astype(np.float32)))
-    if not out:
-        raise UserError(f"--person {person!r}: no classe_<i>.dat recordings under {folder}")
-    return out
+    if not Path(root).is_dir():
+        raise UserError(f"--data {root}: not a folder (a replay needs the raw MyoArmbandDataset)")
+    return [(label, dataset.read_raw(f).astype(np.float32)) for label, f in dataset.recordings(root, person)]
 
 
 def replay(

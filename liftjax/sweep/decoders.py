@@ -16,11 +16,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from liftjax import checkpoints, emg
+from liftjax import checkpoints
 from liftjax.errors import UserError
 from liftjax.lift import pretrained
 from liftjax.lift.decoder import Decoder
-from liftjax.lift.pretrain import init_params
 
 # `--save` values -> make_finetune's `keep`
 SAVE = {"decoders": "sessions", "last-decoders": "last"}
@@ -40,12 +39,9 @@ def save_chunk(
     path: Path, ids: list[int], cells: list[dict], params: dict, normalizer, sessions: list[int], loss
 ) -> None:
     """One chunk's decoders: params with leading axes (len(ids), len(sessions))."""
-    tree = {
-        "params": jax.tree_util.tree_map(lambda a: np.asarray(a, np.float32), params),
-        "normalizer": {"mean": np.asarray(normalizer.mean), "std": np.asarray(normalizer.std)},
-    }
+    arrays = pretrained.tree(jax.tree_util.tree_map(lambda a: np.asarray(a, np.float32), params), normalizer)
     meta = {"cells": ids, "sessions": sessions, "configs": cells, "loss": pretrained.loss_meta(loss)}
-    checkpoints.write(path, tree, meta)
+    checkpoints.write(path, arrays, meta)
 
 
 def has_chunk(path: Path, ids: list[int], sessions: list[int]) -> bool:
@@ -84,21 +80,12 @@ def _from_chunk(path: Path, meta: dict, cell: int, session: int) -> Decoder:
     if pick is None or not -len(sessions) <= pick < len(sessions):
         raise UserError(f"cell {cell}: session {session} is not saved in {path} (saved sessions: {sessions})")
     loss = pretrained.loss_of(meta)
-
-    def template(meta):
-        shapes = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), loss))
-        lead = (len(meta["cells"]), len(sessions))
-        return {
-            "params": jax.tree_util.tree_map(lambda s: np.zeros(lead + s.shape, np.float32), shapes),
-            "normalizer": {"mean": np.zeros(8, np.float32), "std": np.zeros(8, np.float32)},
-        }
-
-    tree, _ = checkpoints.read(path, WHAT, ("cells",), template)
+    lead = (len(meta["cells"]), len(sessions))
+    restored, _ = checkpoints.read(path, WHAT, ("cells",), lambda m: pretrained.template(loss, lead))
     j = meta["cells"].index(cell)
-    params = jax.tree_util.tree_map(lambda a: np.asarray(a)[j, pick], tree["params"])
-    norm = emg.Normalizer(np.asarray(tree["normalizer"]["mean"]), np.asarray(tree["normalizer"]["std"]))
+    params = jax.tree_util.tree_map(lambda a: np.asarray(a)[j, pick], restored["params"])
     info = {"checkpoint": str(path), "cell": cell, "session": sessions[pick], "config": meta["configs"][j]}
-    return Decoder(params, norm, loss, info)
+    return Decoder(params, pretrained.normalizer_of(restored), loss, info)
 
 
 def open_decoder(path, cell: int | None = None, session: int = -1) -> Decoder:

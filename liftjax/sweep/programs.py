@@ -169,6 +169,7 @@ class Prepared:
     people: list[str]  # the target people the bank holds, in its order
     start_shape: Start  # of jax.ShapeDtypeStruct: what `pretrained_start` returns
     teacher_meta: dict
+    teacher: tuple  # (Policy, its params): what the program's users act with
     progress: callable = None  # the host callback it was built with (make_finetune's), or None
     keep: str | None = None  # the parameters its metrics hold (make_finetune's keep), or None
 
@@ -267,7 +268,7 @@ def prepare(prog: Program, progress=None, keep: str | None = None) -> Prepared:
     params = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), schema.loss_config(static)))
     f32 = lambda n: jax.ShapeDtypeStruct((ps.train_x.shape[0], n), jnp.float32)  # noqa: E731
     start = Start(params, f32(ps.train_x.shape[1]), f32(ps.train_y.shape[1]))
-    return Prepared(batched, bank, people, start, teacher_meta, progress, keep)
+    return Prepared(batched, bank, people, start, teacher_meta, (policy, teacher_params), progress, keep)
 
 
 def pretrained_start(
