@@ -16,7 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
-from liftjax.sweep import engine, programs, sweepfile  # noqa: E402
+from liftjax.sweep import compiling, programs, sweepfile  # noqa: E402
 
 
 def main() -> None:
@@ -25,14 +25,13 @@ def main() -> None:
     p.add_argument("overrides", nargs="*")
     p.add_argument("--chunk", type=int, default=2)
     args = p.parse_args()
-    axes, notes, text = sweepfile.load(args.file, args.overrides)
-    cells = sweepfile.cells(axes)
+    sweep = sweepfile.load(args.file, args.overrides)
     rows = []
-    for prog in engine.Sweep(cells, axes, notes, text, args.file).programs():
-        prepared = programs.prepare(prog)
+    for prog in sweep.programs:
+        prepared = programs.prepare(prog, sweep.cells)
         t0 = time.perf_counter()  # the program as the engine compiles it
-        traced = engine.sharded(prepared, engine._shardings(False)).trace(
-            *engine.input_shapes(prepared, prog.static, args.chunk)
+        traced = compiling.sharded(prepared.batched, compiling.shardings(False)).trace(
+            *compiling.input_shapes(prepared.inputs, prepared.start_shape, args.chunk)
         )
         t1 = time.perf_counter()
         lowered = traced.lower()

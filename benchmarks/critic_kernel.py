@@ -35,7 +35,7 @@ from liftjax.lift import (
 )
 from liftjax.lift.critic import fused  # noqa: E402
 from liftjax.lift.losses import LossConfig, critic_flops  # noqa: E402
-from liftjax.lift.pretrain import init_params  # noqa: E402
+from liftjax.lift.networks import init_params  # noqa: E402
 
 BATCH, N_NEG = 256, 50
 # name: (kernel, matmul dtype, fused tuning)

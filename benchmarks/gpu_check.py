@@ -50,16 +50,11 @@ NOISE = (0.0, 0.5, 1.0)
 
 def _run(overrides: list[str], out: Path, reuse: Path | None) -> dict:
     """One engine run of the check's cells (one per b in NOISE and seed): timings, kernel, per-cell val MAE."""
-    cells = []
-    for seed in SEEDS:
-        for b in NOISE:
-            axes, notes, text = sweepfile.load(SWEEP, [*CELLS, f"seed={seed}", f"noise={b}", *overrides])
-            cells += sweepfile.cells(axes)
-    axes = {**sweepfile.labels(axes), "seed": list(SEEDS), "noise": list(NOISE)}
-    sweep = engine.Sweep(cells, axes, notes, text, str(SWEEP))
+    grid = [f"seed={','.join(map(str, SEEDS))}", f"noise={','.join(map(str, NOISE))}"]
+    sweep = sweepfile.load(SWEEP, [*CELLS, *grid, *overrides])
     lines: list[str] = []
     t0 = time.perf_counter()
-    info = engine.run(sweep, out, reuse_pretrained=reuse, log=lines.append)
+    info = engine.run(sweep, out, reuse_pretrained=reuse, echo=lines.append)
     wall = time.perf_counter() - t0
     df = pd.read_csv(out / "results.csv")
     val = df[df.session == "val"].sort_values("cell")

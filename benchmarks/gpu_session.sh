@@ -68,7 +68,7 @@ for stage in "$@"; do
 import jax, jax.numpy as jnp
 from liftjax.lift import critic
 from liftjax.lift.losses import LossConfig
-from liftjax.lift.pretrain import init_params
+from liftjax.lift.networks import init_params
 p = init_params(jax.random.PRNGKey(0), LossConfig())['critic']
 x, a, xn = jnp.ones((256, 8)), jnp.zeros((256, 3)), jnp.ones((50, 8))
 f = lambda p: critic.infonce(p, 'fused', (256, 256, 256), x, a, xn, 'bfloat16')

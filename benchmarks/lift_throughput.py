@@ -24,7 +24,7 @@ from liftjax import users  # noqa: E402
 from liftjax.lift import optim  # noqa: E402
 from liftjax.lift.finetune import hparams  # noqa: E402
 from liftjax.lift.losses import LossConfig, critic_flops, finetune_loss  # noqa: E402
-from liftjax.lift.pretrain import init_params, networks  # noqa: E402
+from liftjax.lift.networks import build, init_params  # noqa: E402
 
 PEAK_TFLOPS = {"H100": {"float32": 494.7, "bfloat16": 989.4}, "H200": {"float32": 494.7, "bfloat16": 989.4}}
 
@@ -36,7 +36,7 @@ def peak_tflops() -> dict | None:
 
 
 def make_steps(loss: LossConfig, batch: int, n_steps: int):
-    decoder, _ = networks(loss)
+    decoder, _ = build(loss)
     policy = users.Policy(users.make_networks(18))
     tparams = users.checkpoint.template({"obs_size": 18, "hidden": [256, 256, 256]})
     tlp = lambda obs, a: policy.teacher_log_prob(tparams, obs, a)  # noqa: E731

@@ -76,8 +76,8 @@ def _compare(results: dict) -> None:
 def summarise(path: str, reference: str) -> None:
     """Prints each variant of a written result against `reference`, over all cells and per method."""
     record = json.loads(Path(path).read_text())
-    axes, _, _ = sweepfile.load(record["sweep"], record["overrides"])
-    method = np.array(["copy_teacher" if c["copy_teacher"] else "lift" for c in sweepfile.cells(axes)])
+    cells = sweepfile.load(record["sweep"], record["overrides"]).cells
+    method = np.array(["copy_teacher" if c["copy_teacher"] else "lift" for c in cells])
     variants = record["variants"]
     if reference not in variants:
         raise SystemExit(f"{path}: no variant {reference!r} (it has {', '.join(variants)})")
@@ -129,8 +129,7 @@ def main() -> None:
     payload = {"sweep": args.file, "overrides": args.overrides, "bar": BAR, "variants": results}
     sweeps = {}
     for name in args.variants:
-        axes, notes, text = sweepfile.load(args.file, args.overrides + VARIANTS[name])
-        sweeps[name] = engine.Sweep(sweepfile.cells(axes), axes, notes, text, args.file)
+        sweeps[name] = sweepfile.load(args.file, args.overrides + VARIANTS[name])
     sizes = {name: len(s.cells) for name, s in sweeps.items()}
     if len(set(sizes.values())) > 1:  # e.g. xla-f32-seed1 on a file that sweeps the seed
         raise SystemExit(f"{args.file}: the variants' grids differ in size ({sizes}), so their cells do not pair up")

@@ -14,7 +14,6 @@ program) over every gradient step of the grid.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import tempfile
@@ -25,15 +24,14 @@ import jax
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
 from benchmarks.lift_throughput import peak_tflops  # noqa: E402
-from liftjax.lift.losses import critic_flops  # noqa: E402
-from liftjax.sweep import engine, programs, schema, sweepfile  # noqa: E402
+from liftjax.sweep import engine, programs, sweepfile  # noqa: E402
 
 
 def _chunk_seconds(timings: dict) -> float:
     return sum(c.get("seconds", 0.0) for pr in timings["programs"] for c in pr["chunks"])
 
 
-def _serial(sub: engine.Sweep, n_cells: int, vec_out: Path, pretrain_s: float, out: Path) -> dict:
+def _serial(sub: sweepfile.Sweep, n_cells: int, vec_out: Path, pretrain_s: float, out: Path) -> dict:
     """The first cells one at a time, extrapolated to the grid's n_cells. Everything but the cells
     (host preparation, waiting for compiles) is paid once; the serial grid pays the vectorised
     run's pre-training (pretrain_s) in place of loading it."""
@@ -75,18 +73,11 @@ def main() -> None:
     )
     p.add_argument("--tag", default="", help="suffix of the result file's name (e.g. the critic kernel)")
     args = p.parse_args()
-    axes, notes, text = sweepfile.load(args.file, args.overrides)
-    cells = sweepfile.cells(axes)
-    sweep = engine.Sweep(cells, sweepfile.labels(axes), notes, text, args.file)
+    sweep = sweepfile.load(args.file, args.overrides)
+    cells = sweep.cells
     payload = {"sweep": args.file, "overrides": args.overrides, "cells": len(cells)}
-    steps_of = lambda c: sum(schema.finetune_config(c).session_steps(programs.pretrain_rows(c)))  # noqa: E731
-    steps = sum(steps_of(c) for c in cells)
-    flops = sum(
-        critic_flops(schema.loss_config(cells[i]), cells[i]["batch_size"], 1 if p.method == "copy_teacher" else 2)
-        * steps_of(cells[i])
-        for p in sweep.programs()
-        for i in p.cells
-    )
+    steps = sum(len(p.cells) * sum(p.steps) for p in sweep.programs)
+    flops = sum(programs.critic_work(p) for p in sweep.programs)
     payload["cell_steps"] = steps
     with tempfile.TemporaryDirectory() as tmp:
         if args.vectorised_run:  # a completed `liftjax sweep` of this file: take its run.json
@@ -112,7 +103,7 @@ def main() -> None:
         k = min(args.serial_cells, len(cells))
         if k:
             payload["serial"] = _serial(
-                dataclasses.replace(sweep, cells=cells[:k]),
+                sweepfile.load(args.file, args.overrides, first=k),
                 len(cells),
                 vec_out,
                 common.program_sum(t, "pretrain_s"),

@@ -32,7 +32,7 @@ from liftjax.errors import UserError
 from liftjax.keys import specs
 from liftjax.lift.decoder import Decoder
 from liftjax.lift.finetune import HParams, SimUser, make_rollout, validation_key
-from liftjax.sweep import decoders, programs, schema
+from liftjax.sweep import decoders, programs, schema, starts
 
 __all__ = ["Setup", "evaluate", "hparams", "load_decoder", "results", "users"]
 
@@ -70,9 +70,8 @@ class Setup:
         if self.cell["target"] == "all":
             raise UserError("Setup(): target: all stands for many people; a Setup fine-tunes for one (a sweep: all)")
         programs.expand_targets([self.cell])  # a target the split does not allow is refused, with the valid ones
-        programs.validate(self.cell)
-        self.prepared = programs.prepare(programs.Program(0, [0], self.cell, "both"))
-        self.start, pre = programs.pretrained_start(self.cell, Path(cache), log=lambda msg: None)
+        self.prepared = programs.prepare(programs.program(0, [0], [self.cell]), [self.cell])  # checks it first
+        self.start, pre = starts.start(self.prepared, Path(cache), log=lambda msg: None)
         self.pretrained = pre.meta
         self._compiled = jax.jit(self.prepared.batched)
 
@@ -88,8 +87,8 @@ class Setup:
         cells = [{**self.cell, **{k: v[i].item() for k, v in columns.items()}} for i in range(n)]
         for c in cells:
             for k in columns:
-                c[k] = schema._check(k, bool(c[k]) if schema.KEYS[k].kind is bool else c[k])
-        keys, user, hp = programs.cell_inputs(cells, self.prepared)
+                c[k] = schema.check(k, bool(c[k]) if schema.KEYS[k].kind is bool else c[k])
+        keys, user, hp = programs.cell_inputs(cells, self.prepared.bank, self.prepared.people)
         out = self._compiled(keys, user, hp, self.start)
         return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
 
@@ -119,10 +118,10 @@ def evaluate(sweep_dir: str | Path, cell: int, session: int = -1, seed: int | No
     config = {**decoder.meta["config"], **{k: float(v) for k, v in _columns("evaluate", SimUser, user).items()}}
     if seed is not None:
         config["seed"] = int(seed)
-    prepared = programs.prepare(programs.Program(0, [0], config, "both"))
-    keys, cells, _ = programs.cell_inputs([config], prepared)
+    prepared = programs.prepare(programs.program(0, [0], [config]), [config])
+    keys, cells, _ = prepared.inputs
     one = SimUser(bank=prepared.bank, person=cells.person[0], b=cells.b[0], k=cells.k[0], alpha=cells.alpha[0])
-    cfg = schema.finetune_config(config)
+    cfg = prepared.program.finetune
     rollout = make_rollout(cfg, prepared.teacher)
     _, stats = jax.jit(rollout)(validation_key(keys[0], cfg), decoder.params, one.replace(bank=one.own_bank()))
     return {k: float(v) for k, v in stats.items()}

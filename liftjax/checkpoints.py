@@ -46,6 +46,21 @@ def versions() -> dict:
     return out
 
 
+def atomic_write(path: Path, write) -> None:
+    """write(tmp) then a rename over `path`: readers see the old file or the new one, never a part.
+    A failed write (a full disk) removes its temporary file and names the file it was for."""
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except OSError as e:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:  # a read-only file system refuses the cleanup too: there is nothing to clean
+            pass
+        raise UserError(f"cannot write {path}: {e.strerror or e} (the previous version, if any, is intact)") from e
+
+
 def checkpointer() -> ocp.StandardCheckpointer:
     """orbax's checkpointer for this process alone: in a multi-process sweep one process writes a
     checkpoint and each reads on its own, with no barrier across processes."""

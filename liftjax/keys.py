@@ -24,14 +24,17 @@ OPTIONS = {
     "names": None,
     "helps": None,
     "sweep_default": None,
+    "pretrain": None,
 }
 
 
 def key(default: Any, help: str, **options) -> dataclasses.Field:
     """A dataclass field with default `default` that is the sweep key described by `help` and
     `options` (keyword only, each None unless given): name, kind, low, high (inclusive bounds),
-    choices, names and helps (see the module docstring), and sweep_default: the key's default in
-    a sweep where it differs from the dataclass's (e.g. "auto", resolved per device by the schema)."""
+    choices, names and helps (see the module docstring), sweep_default: the key's default in a
+    sweep where it differs from the dataclass's (e.g. "auto", resolved per device by the schema),
+    and pretrain: whether the pre-training depends on the key ("always": its cache is keyed by the
+    value; "off_default": only where it is off its default, for a key added after caches existed)."""
     unknown = set(options) - set(OPTIONS)
     if unknown:
         raise TypeError(f"key(): unknown option(s) {sorted(unknown)}; expected some of {list(OPTIONS)}")

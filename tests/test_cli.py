@@ -182,7 +182,7 @@ def test_tracking_logs_each_cell_once_and_export_gives_one_row_per_cell(tmp_path
     )
     out = tmp_path / "run"
     env = {**os.environ, "WANDB_MODE": "offline"}
-    args = ["sweep", str(tiny), "--out", str(out), "--log", "wandb", "--log", "tensorboard"]
+    args = ["sweep", str(tiny), "--out", str(out), "--track", "wandb", "--log", "tensorboard"]
     r = subprocess.run([sys.executable, "-m", "liftjax.cli", *args], capture_output=True, text=True, cwd=ROOT, env=env)
     assert r.returncode == 0, r.stderr
     assert json.loads((out / "tracking.json").read_text()) == {"wandb": [0, 1], "tensorboard": [0, 1]}

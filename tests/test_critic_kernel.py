@@ -19,8 +19,7 @@ from liftjax.errors import UserError
 from liftjax.lift import critic, losses
 from liftjax.lift.critic import fused, mgpu
 from liftjax.lift.losses import LossConfig
-from liftjax.lift.networks import critic_pair_logits
-from liftjax.lift.pretrain import init_params, networks
+from liftjax.lift.networks import build, critic_pair_logits, init_params
 from liftjax.sweep import programs, schema
 
 MAD = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "MyoArmbandDataset"
@@ -105,7 +104,7 @@ def test_real_batch_pretraining_gradients_match_xla():
     xn = ps.normalizer(ps.train_x[100:150])
     cfg = LossConfig(hidden=(32, 32, 32), n_negatives=50)
     params = init_params(jax.random.PRNGKey(3), cfg)
-    decoder, _ = networks(cfg)
+    decoder, _ = build(cfg)
 
     def grads(c):
         loss = lambda p: losses.pretrain_loss(p, decoder, c, x, y, xn, jax.random.PRNGKey(4))[0]  # noqa: E731
@@ -338,14 +337,14 @@ def test_knockouts_patch_the_kernel_and_it_still_lowers(monkeypatch, tmp_path):
 def test_engine_program_with_the_mgpu_kernel_lowers_for_cuda(monkeypatch):
     """A sweep program as the engine compiles it for a GPU run (critic_kernel: mgpu, bf16, 3 x 256,
     shard_map over the cells axis) lowers for CUDA on this CPU: what a GPU session runs first."""
-    from liftjax.sweep import engine, sweepfile
+    from liftjax.sweep import compiling, sweepfile
 
     monkeypatch.setattr(mgpu, "require_gpu", lambda: None)
     overrides = ["hidden=[256,256,256]", "matmul_dtype=bfloat16", "critic_kernel=mgpu", "n_negatives=50"]
-    axes, _, _ = sweepfile.load(Path(__file__).resolve().parents[1] / "sweeps" / "smoke.yaml", overrides)
-    prog = programs.plan(sweepfile.cells(axes))[0]
-    prepared = programs.prepare(prog)
-    lowered = engine.sharded(prepared, engine._shardings(False)).trace(*engine.input_shapes(prepared, prog.static, 4))
+    sweep = sweepfile.load(Path(__file__).resolve().parents[1] / "sweeps" / "smoke.yaml", overrides)
+    prepared = programs.prepare(sweep.programs[0], sweep.cells)
+    shapes = compiling.input_shapes(prepared.inputs, prepared.start_shape, 4)
+    lowered = compiling.sharded(prepared.batched, compiling.shardings(False)).trace(*shapes)
     text = lowered.lower(lowering_platforms=("cuda",)).as_text()
     assert "mosaic_gpu" in text.lower() and "nvshmem" not in text  # no device id read inside the kernel
 
@@ -370,9 +369,9 @@ def test_mgpu_kernel_inside_the_engines_shard_map_reads_no_device_id():
     to compile: `UNIMPLEMENTED: NVSHMEM is not supported in XLA`). Lowered for CUDA on this CPU."""
     from jax.sharding import PartitionSpec
 
-    from liftjax.sweep import engine
+    from liftjax.sweep import compiling
 
-    mesh = engine._shardings(False)[0].mesh
+    mesh = compiling.shardings(False)[0].mesh
     assert not {mgpu.CELLS, mgpu.PROGRAMS, mgpu.WG} & set(mesh.axis_names)
     cell = PartitionSpec("cells")
     in_specs = (cell, cell, PartitionSpec(), cell, cell)
@@ -384,32 +383,32 @@ def test_mgpu_kernel_inside_the_engines_shard_map_reads_no_device_id():
     assert "mosaic_gpu" in text and "nvshmem" not in text
 
 
-def _tiny_sweep(tmp_path, named_kernel: bool):
-    """TINY's cells as a GPU would resolve them under critic_kernel: auto (the Mosaic GPU kernel
+def _tiny_sweep(tmp_path, named_kernel: bool, overrides=()):
+    """TINY's cells as a GPU resolves them under critic_kernel: auto (the Mosaic GPU kernel
     picked), or with critic_kernel: mgpu named by the sweep."""
     from conftest import TINY
 
-    from liftjax.sweep import engine, sweepfile
+    from liftjax.sweep import sweepfile
 
     (tmp_path / "tiny.yaml").write_text(TINY)
-    overrides = ["hidden=[256,256,256]", *(["critic_kernel=mgpu"] if named_kernel else [])]  # the kernel's sizes
-    axes, notes, text = sweepfile.load(tmp_path / "tiny.yaml", overrides)
-    cells = [{**c, "critic_kernel": "mgpu", "matmul_dtype": "bfloat16"} for c in sweepfile.cells(axes)]
-    return engine.Sweep(cells, sweepfile.labels(axes), notes, text, "tiny.yaml")
+    overrides = ["hidden=[256,256,256]", *(["critic_kernel=mgpu"] if named_kernel else []), *overrides]
+    sweep = sweepfile.load(tmp_path / "tiny.yaml", overrides, backend="gpu")  # the kernel's sizes
+    assert all(c["critic_kernel"] in ("mgpu", "xla") for c in sweep.cells)
+    return sweep
 
 
 def _failing_mgpu_compile(monkeypatch):
-    from liftjax.sweep import engine
+    from liftjax.sweep import compiling
 
     monkeypatch.setattr(mgpu, "require_gpu", lambda: None)  # validation passes as on a GPU
-    real = engine._compile
+    real = compiling.compile_program
 
-    def compile_(prepared, static, size, shardings):
-        if static["critic_kernel"] == "mgpu":
+    def compile_(prepared, size, shardings):
+        if prepared.program.static["critic_kernel"] == "mgpu":
             raise RuntimeError("UNIMPLEMENTED: NVSHMEM is not supported in XLA\nmore lines")
-        return real(prepared, static, size, shardings)
+        return real(prepared, size, shardings)
 
-    monkeypatch.setattr(engine, "_compile", compile_)
+    monkeypatch.setattr(compiling, "compile_program", compile_)
 
 
 @pytest.mark.slow
@@ -424,17 +423,16 @@ def test_a_kernel_that_auto_picked_and_that_fails_to_compile_runs_on_xla(tmp_pat
 
     _failing_mgpu_compile(monkeypatch)
     lines = []
-    info = engine.run(_tiny_sweep(tmp_path, False), tmp_path / "out", log=lines.append)
+    info = engine.run(_tiny_sweep(tmp_path, False), tmp_path / "out", echo=lines.append)
     fell = [m for m in lines if "failed to compile" in m]
     assert len(fell) == 1 and "NVSHMEM" in fell[0] and "running it on XLA" in fell[0]
     (prog,) = json.loads((tmp_path / "out" / "run.json").read_text())["timings"]["programs"]
     assert prog["critic_fallback"]["from"] == "mgpu" and prog["critic_fallback"]["to"] == "xla"
     assert info["programs"][0]["critic_kernel"] == "xla"
-    xla = _tiny_sweep(tmp_path, False)
-    xla.cells = [{**c, "critic_kernel": "xla", "matmul_dtype": "bfloat16"} for c in xla.cells]
-    engine.run(xla, tmp_path / "xla", log=lambda m: None)
+    xla = _tiny_sweep(tmp_path, False, ["critic_kernel=xla"])
+    engine.run(xla, tmp_path / "xla", echo=lambda m: None)
     got, want = (pd.read_csv(tmp_path / d / "results.csv") for d in ("out", "xla"))
-    pd.testing.assert_frame_equal(got, want)
+    pd.testing.assert_frame_equal(got, want.drop(columns="critic_kernel"))
 
 
 def test_a_named_kernel_that_fails_to_compile_is_a_user_error(tmp_path, monkeypatch):
@@ -443,7 +441,7 @@ def test_a_named_kernel_that_fails_to_compile_is_a_user_error(tmp_path, monkeypa
     from liftjax.sweep import engine
 
     _failing_mgpu_compile(monkeypatch)
-    monkeypatch.setattr(engine, "_pretrained", lambda *a: (None, None))  # the error comes before any chunk runs
+    monkeypatch.setattr(engine, "_start", lambda *a: (None, None))  # the error comes before any chunk runs
     with pytest.raises(UserError, match="critic_kernel: mgpu.*failed to compile.*NVSHMEM is not supported"):
-        engine.run(_tiny_sweep(tmp_path, True), tmp_path / "out", log=lambda m: None)
+        engine.run(_tiny_sweep(tmp_path, True), tmp_path / "out", echo=lambda m: None)
     assert not (tmp_path / "out" / "results.csv").exists()

@@ -112,11 +112,10 @@ def test_a_second_sweep_into_a_running_folder_is_refused(tmp_path, capsys):
     """While one sweep holds out/.lock, a second into the same folder exits 2 and writes nothing."""
     import fcntl
 
-    from liftjax.sweep import engine, sweepfile
+    from liftjax.sweep import outdir, sweepfile
 
     out = tmp_path / "out"
-    axes, notes, text = sweepfile.load(ROOT_SMOKE)
-    engine._claim(out, engine.Sweep(sweepfile.cells(axes), sweepfile.labels(axes), notes, text, ROOT_SMOKE))
+    outdir.claim(out, sweepfile.load(ROOT_SMOKE))
     before = sorted(p.name for p in out.iterdir())
     with open(out / ".lock", "a+") as held:
         fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -317,8 +316,8 @@ def test_sweep_out_at_a_file_or_unwritable_place_is_refused(tmp_path, capsys):
 
 
 def test_a_failed_write_leaves_no_temporary_file_and_keeps_the_old_one(tmp_path):
+    from liftjax.checkpoints import atomic_write
     from liftjax.errors import UserError
-    from liftjax.sweep.engine import atomic_write
 
     target = tmp_path / "run.json"
     target.write_text("old")
@@ -442,19 +441,18 @@ def test_a_reformatted_or_deleted_cells_json_gets_a_recovery_message(tmp_path, c
     """cells.json reformatted with the same content resumes (content is compared, not bytes);
     deleted from a folder with results, the run says what is wrong and how to recover."""
     from liftjax.errors import UserError
-    from liftjax.sweep import engine, sweepfile
+    from liftjax.sweep import outdir, sweepfile
 
-    axes, notes, text = sweepfile.load(ROOT_SMOKE)
-    sweep = engine.Sweep(sweepfile.cells(axes), sweepfile.labels(axes), notes, text, ROOT_SMOKE)
+    sweep = sweepfile.load(ROOT_SMOKE)
     out = tmp_path / "run"
-    engine._claim(out, sweep)
+    outdir.claim(out, sweep)
     ident = out / "cells.json"
     ident.write_text(json.dumps(json.loads(ident.read_text()), indent=4))
-    engine._claim(out, sweep)  # the same content: no error
+    outdir.claim(out, sweep)  # the same content: no error
     ident.unlink()
     (out / "results.csv").write_text("cell,session,method,mae,reward\n")
     with pytest.raises(UserError, match="no cells.json .*restore cells.json"):
-        engine._claim(out, sweep)
+        outdir.claim(out, sweep)
 
 
 def test_unwritable_report_and_export_destinations_and_tracker_records(tmp_path, capsys, monkeypatch):

@@ -13,8 +13,8 @@ from liftjax.emg import pretraining_set
 from liftjax.lift import losses
 from liftjax.lift.finetune import FinetuneConfig, SimUser, Start, batch_axes, hparams, make_finetune
 from liftjax.lift.losses import LossConfig
-from liftjax.lift.networks import critic_pair_logits, gaussian_entropy
-from liftjax.lift.pretrain import PretrainConfig, init_params, make_pretrain, networks
+from liftjax.lift.networks import build, critic_pair_logits, gaussian_entropy, init_params
+from liftjax.lift.pretraining import PretrainConfig, make_pretrain
 
 KEY = jax.random.PRNGKey(0)
 LOSS = LossConfig(hidden=(32, 32), n_negatives=7)
@@ -92,7 +92,7 @@ def _batches(seed=0):
 
 
 def _grads(params, hp, teacher_log_prob, with_infonce=True):
-    decoder, _ = networks(LOSS)
+    decoder, _ = build(LOSS)
     ft, pt = _batches()
     return jax.value_and_grad(losses.finetune_loss, has_aux=True)(
         params, decoder, LOSS, teacher_log_prob, ft, pt, hp, KEY, with_infonce
@@ -131,7 +131,7 @@ def test_copy_teacher_entropy_over_beta(params):
     teacher = lambda obs, a: -jnp.sum((a - 0.3) ** 2)  # noqa: E731
     fixed, over = LOSS, dataclasses.replace(LOSS, copy_teacher_entropy="over_beta")
     x, obs, y = jnp.ones((8, 8)) * 0.1, jnp.zeros((8, 16)), jnp.zeros((8, 3))
-    decoder, _ = networks(fixed)
+    decoder, _ = build(fixed)
 
     def loss(cfg, beta, copy):
         return losses.finetune_loss(
@@ -354,8 +354,8 @@ def test_pretraining_keeps_the_last_epoch_when_asked():
     last, hist_last = make_pretrain(dataclasses.replace(cfg, select="last"))(key, x, y, x[:32], y[:32])
     np.testing.assert_allclose(hist_last["best_val_mae"], hist["val_mae"][-1])
     np.testing.assert_allclose(hist["best_val_mae"], hist["val_mae"].min())
-    decoder, _ = networks(cfg.loss)
-    from liftjax.lift.pretrain import decode
+    decoder, _ = build(cfg.loss)
+    from liftjax.lift.networks import decode
 
     np.testing.assert_allclose(
         jnp.mean(jnp.abs(decode(decoder, last, x[:32]) - y[:32])), hist["val_mae"][-1], rtol=1e-5

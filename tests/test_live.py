@@ -20,7 +20,7 @@ from liftjax.emg import dataset  # noqa: E402
 from liftjax.errors import UserError  # noqa: E402
 from liftjax.lift.decoder import Decoder  # noqa: E402
 from liftjax.lift.losses import LossConfig  # noqa: E402
-from liftjax.lift.pretrain import init_params  # noqa: E402
+from liftjax.lift.networks import init_params  # noqa: E402
 from liftjax.live import decoding  # noqa: E402
 from liftjax.sweep import decoders  # noqa: E402
 
@@ -81,13 +81,13 @@ def test_live_run_and_replay_as_two_processes(mad, decoder, tmp_path, capsys):
     """`liftjax live replay` in one process, `liftjax live run` in this one, with a decoder a
     pre-training checkpoint holds; the record holds every window, and a stream that stops ends the
     run with exit 1 and its record written."""
-    from liftjax.lift import pretrained
+    from liftjax.lift import checkpoint, pretraining
 
     ckpt = tmp_path / "pre"
-    pretrained.save(
+    checkpoint.save(
         ckpt,
-        pretrained.Pretrained(
-            decoder.params, decoder.normalizer, {"loss": pretrained.loss_meta(LOSS), "data": "x", "best_val_mae": 0.0}
+        pretraining.Pretrained(
+            decoder.params, decoder.normalizer, {"loss": pretraining.loss_meta(LOSS), "data": "x", "best_val_mae": 0.0}
         ),
     )
     cmd = [sys.executable, "-m", "liftjax.cli", "live", "replay", "--data", str(mad), "--person", "eval/E0"]

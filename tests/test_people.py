@@ -132,7 +132,7 @@ def test_a_null_target_is_the_splits_default_person_wherever_it_comes_in_the_pro
 
     cells = [schema.resolve({"split": "shared", "target": t, "hidden": [16]}) for t in ("eval/Synth2", None)]
     (prog,) = programs.plan(cells)
-    prepared = programs.prepare(prog)
-    _, user, _ = programs.cell_inputs(cells, prepared)
+    prepared = programs.prepare(prog, cells)
+    _, user, _ = prepared.inputs
     assert prepared.people == ["eval/Synth2", "eval/Synth0"]
     assert user.person.tolist() == [0, 1] and prepared.bank.features.shape[0] == 2

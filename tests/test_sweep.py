@@ -49,10 +49,8 @@ def test_parse_wandb_format_and_aliases():
 
 def test_shipped_sweeps():
     for name, n in (("user_adaptation", 400), ("teacher_importance", 120)):
-        axes, _, _ = sweepfile.load(ROOT / "sweeps" / f"{name}.yaml")
-        assert len(sweepfile.cells(axes)) == n
-    axes, _, _ = sweepfile.load(ROOT / "sweeps" / "user_adaptation.yaml")
-    cells = sweepfile.cells(axes)
+        assert len(sweepfile.load(ROOT / "sweeps" / f"{name}.yaml").cells) == n
+    cells = sweepfile.load(ROOT / "sweeps" / "user_adaptation.yaml").cells
     assert {c["copy_teacher"] for c in cells} == {False, True} and {c["alpha"] for c in cells} == {1.0, 3.0}
 
 
@@ -65,9 +63,9 @@ def test_shipped_sweeps():
         ("parameters: {noise: {values: [fast]}}", "noise: expected a number, got 'fast'"),
         ("parameters: {n_sessions: {value: 2.5}}", "n_sessions: expected an integer"),
         ("method: random\nparameters: {}", "needs run_cap"),
-        ("method: bayes\nparameters: {}", "method 'bayes'.*use method: random with run_cap"),
+        ("method: bayes\nparameters: {}", "method 'bayes' needs run_cap"),
         ("parameters: {noise: {distribution: uniform}}", "distributions need method: random"),
-        ("parameters: {mi: {parameters: {beta_1: {value: 1}}}}", "'mi.beta_1': the original's fine-tuning InfoNCE"),
+        ("parameters: {mi: {parameters: {beta_1: {value: 0.5}}}}", "'mi.beta_1': the original's fine-tuning InfoNCE"),
         ("parameters: {use_wandb: {value: true}}", "'use_wandb': logging is a flag here"),
         ("parameters: [1, 2", "not valid YAML"),
     ],
@@ -103,7 +101,7 @@ def test_feature_export_is_a_valid_data_path(tmp_path):
     from liftjax.sweep import programs, schema
 
     path = emg.dataset.export(emg.load(None), tmp_path / "features.npz")
-    programs.validate(schema.resolve({"data": str(path)}))  # no error: the sweep would run on it
+    programs.plan([schema.resolve({"data": str(path)})])  # no error: the sweep would run on it
 
 
 def test_data_export_makes_its_folder_and_names_an_unwritable_path(tmp_path, capsys):
@@ -428,8 +426,8 @@ def test_a_traced_hyperparameter_is_its_field():
 
 def test_the_originals_file_kinds_run_or_are_refused_with_every_reason():
     """The shapes of the original's six files: its iterative and one-session scripts run (train_mi.py:
-    one session), and a Bayesian pre-training search is refused in one message naming each reason,
-    each hint naming a key that means the same or none."""
+    one session); its pre-training scripts make a pre-training sweep; a file's problems are named in
+    one message, each hint naming a key that means the same or none."""
     iterative = "program: scripts/train_mi_iter.py\nparameters: {mi: {parameters: {num_sessions: {value: 3}}}}"
     axes, notes = sweepfile.parse(iterative)
     assert axes["n_sessions"] == [3] and "program: 'scripts/train_mi_iter.py'" in notes
@@ -438,24 +436,27 @@ def test_the_originals_file_kinds_run_or_are_refused_with_every_reason():
     assert sweepfile.cells(axes)[0]["n_sessions"] == 1 and any("n_sessions = 1" in n for n in notes)
     with pytest.raises(UserError, match="runs n_sessions = 1; the file asks mi.num_sessions: \\[5\\]"):
         sweepfile.parse("program: train_mi.py\nparameters: {mi: {parameters: {num_sessions: {value: 5}}}}")
-    pretrain = """
+    axes, notes = sweepfile.parse(
+        "program: scripts/pretrain.py\nparameters: {encoder: {parameters: {n_layers: {value: 2}}}}"
+    )
+    assert axes[sweepfile.MODE] == "pretrain" and axes["pretrain_loss"] == ["bc"] and axes["n_layers"] == [2]
+    bad = """
 program: scripts/pretrain_mi.py
 method: bayes
+run_cap: 4
 parameters:
-  pretrain: {parameters: {lr: {distribution: log_uniform_values, min: 0.00001, max: 0.001}}}
-  mi: {parameters: {beta_1: {value: 1.0}, beta_2: {values: [0.1, 0.5]}}}
-  encoder: {parameters: {hidden_size: {values: [64, 256]}, dropout: {min: 0.0, max: 0.4}}}
+  pretrain: {parameters: {lr: {distribution: normal, mu: 0.0, sigma: 1.0}}}
+  mi: {parameters: {beta_1: {value: 0.5}, beta_2: {values: [0.1, 0.5]}}}
+  encoder: {parameters: {activation: {values: [relu, silu]}}}
 """
     with pytest.raises(UserError) as e:
-        sweepfile.parse(pretrain, "pretrain_mi.yaml")
+        sweepfile.parse(bad, "pretrain_mi.yaml")
     text = str(e.value)
-    assert text.startswith("pretrain_mi.yaml: 5 problems:")
+    assert text.startswith("pretrain_mi.yaml: 4 problems:")
     for part in (
-        "method 'bayes'",
+        "needs metric",
         "'mi.beta_1'",
-        "'encoder.hidden_size': the layer sizes are one list here: hidden",
-        "'encoder.dropout'",
-        "pre-training-only script",
+        "'encoder.activation': liftjax's decoder and critic are SiLU MLPs",
     ):
         assert part in text, part
     assert "did you mean" not in text
@@ -496,17 +497,21 @@ def test_hints_name_a_key_that_means_the_same_or_none():
 
 
 def test_new_pretraining_keys_at_their_defaults_keep_the_pretraining_hash():
-    """people, pretrain_select and dropout enter the pre-training hash only off their defaults: a
-    cell that leaves them there hashes as before they existed (its cached pre-training is reused)."""
+    """people, pretrain_select, dropout, augment_distribution and pretrain_loss enter the
+    pre-training hash only off their defaults: a cell that leaves them there hashes as before they
+    existed (its cached pre-training is reused)."""
     import hashlib
 
     from liftjax.sweep import programs, schema
 
     cell = schema.resolve({})
-    old_keys = [k for k in schema.PRETRAIN_KEYS if k not in ("people", "pretrain_select", "dropout")]
+    later = ("people", "pretrain_select", "dropout", "augment_distribution", "pretrain_loss")
+    assert set(schema.PRETRAIN_KEYS_OFF_DEFAULT) == set(later)
+    old_keys = [k for k in schema.PRETRAIN_KEYS if k not in later]
     blob = json.dumps({k: cell[k] for k in old_keys}, sort_keys=True)
     assert programs.pretrain_hash(cell) == hashlib.sha256(blob.encode()).hexdigest()[:12]
-    for k, v in (("people", "names"), ("pretrain_select", "last"), ("dropout", 0.1)):
+    changed = (("people", "names"), ("pretrain_select", "last"), ("dropout", 0.1), ("augment_distribution", "normal"))
+    for k, v in (*changed, ("pretrain_loss", "bc")):
         assert programs.pretrain_hash({**cell, k: v}) != programs.pretrain_hash(cell)
 
 
@@ -535,3 +540,15 @@ def test_the_dry_run_states_the_cost(capsys):
     assert gpu and all((ROOT / "benchmarks" / "results" / e["json"]).is_file() and e["fine_tuning_s"] > 0 for e in gpu)
     assert main(["sweep", str(ROOT / "sweeps" / "smoke.yaml"), "--dry-run"]) == 0
     assert "estimate: ~" in capsys.readouterr().out
+
+
+def test_a_program_counts_its_pretraining_rows_without_building_the_set():
+    """Program.pretraining_rows (counted: each training person's windows and n_augment) is the
+    row count of the labelled set the pre-training builds, for both splits."""
+    from liftjax.sweep import programs, schema
+
+    for split in ("target", "shared"):
+        cell = schema.resolve({"split": split, "n_augment": 7, "hidden": [16]})
+        (prog,) = programs.plan([cell])
+        assert prog.pretraining_rows == len(programs.labelled_set(cell).train_x) > 0
+        assert prog.steps == prog.finetune.session_steps(prog.pretraining_rows)

@@ -118,16 +118,27 @@ def targets(data: EMGData, rule: str = "target", validation: list[str] | None = 
     return [n for n in evals if n not in held and n not in (validation or ())]
 
 
-def _person_samples(key, person, n_augment):
-    x, y = augment(key, feature_bank(person), n_augment) if n_augment else (np.zeros((0, 8)), np.zeros((0, 3)))
+def _person_samples(key, person, n_augment, distribution):
+    empty = (np.zeros((0, 8)), np.zeros((0, 3)))
+    x, y = augment(key, feature_bank(person), n_augment, distribution) if n_augment else empty
     return (np.concatenate([person.features, np.asarray(x)]), np.concatenate([person.actions, np.asarray(y)]))
 
 
-def build(key: jax.Array, data: EMGData, split: Split, n_augment: int = N_AUGMENT) -> PretrainingSet:
+def train_rows(data: EMGData, split: Split, n_augment: int = N_AUGMENT) -> int:
+    """Rows of `build`'s training set, counted without building it: each training person's
+    recorded windows and n_augment augmentations."""
+    return sum(len(data.people[n].features) + n_augment for n in split.train)
+
+
+def build(
+    key: jax.Array, data: EMGData, split: Split, n_augment: int = N_AUGMENT, distribution: str = "uniform"
+) -> PretrainingSet:
+    """The labelled set of a split: each person's recorded windows and n_augment augmentations
+    (their actions drawn from `distribution`: simulator.augment), the normaliser fitted on train."""
     keys = dict(zip(data.people, jax.random.split(key, len(data.people))))
 
     def gather(names):
-        parts = [_person_samples(keys[n], data.people[n], n_augment) for n in names]
+        parts = [_person_samples(keys[n], data.people[n], n_augment, distribution) for n in names]
         return (
             np.concatenate([p[0] for p in parts]).astype(np.float32),
             np.concatenate([p[1] for p in parts]).astype(np.float32),

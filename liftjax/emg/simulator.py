@@ -69,8 +69,15 @@ def simulate(
     return jnp.einsum("nk,nkf->nf", w, picked)
 
 
-def augment(key: jax.Array, bank: FeatureBank, n: int) -> tuple[jax.Array, jax.Array]:
-    """n augmented (features (n, 8), actions (n, 3)) with actions uniform in [-1, 1]^3."""
+AUGMENT_DISTRIBUTIONS = ("uniform", "normal")
+
+
+def augment(key: jax.Array, bank: FeatureBank, n: int, distribution: str = "uniform") -> tuple[jax.Array, jax.Array]:
+    """n augmented (features (n, 8), actions (n, 3)), the actions uniform in [-1, 1]^3 or, as the
+    original's `augmentation_distribution: normal`, N(0, 0.5^2) clipped to [-1, 1]."""
     a_key, s_key = jax.random.split(key)
-    actions = jax.random.uniform(a_key, (n, 3), minval=-1.0, maxval=1.0)
+    if distribution == "normal":
+        actions = jnp.clip(0.5 * jax.random.normal(a_key, (n, 3)), -1.0, 1.0)
+    else:
+        actions = jax.random.uniform(a_key, (n, 3), minval=-1.0, maxval=1.0)
     return simulate(s_key, bank, actions), actions

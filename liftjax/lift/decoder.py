@@ -19,8 +19,7 @@ import numpy as np
 from liftjax import emg
 from liftjax.errors import UserError
 from liftjax.lift.losses import LossConfig
-from liftjax.lift.networks import squashed_normal
-from liftjax.lift.pretrain import decode, networks
+from liftjax.lift.networks import build, decode, squashed_normal
 
 N_FEATURES = 8
 
@@ -34,11 +33,11 @@ class Decoder:
 
     def __call__(self, features) -> np.ndarray:
         """Decoded actions (..., 3) of raw features (..., 8)."""
-        return np.asarray(_mode(networks(self.loss)[0], self.params, self._normalised(features)))
+        return np.asarray(_mode(build(self.loss)[0], self.params, self._normalised(features)))
 
     def distribution(self, features) -> distrax.Distribution:
         """Q(a|x) of raw features (..., 8): the tanh-squashed Normal whose mode `__call__` gives."""
-        mean, log_std = networks(self.loss)[0].apply(self.params["decoder"], self._normalised(features))
+        mean, log_std = build(self.loss)[0].apply(self.params["decoder"], self._normalised(features))
         return squashed_normal(mean, log_std)
 
     def _normalised(self, features) -> np.ndarray:
@@ -50,10 +49,10 @@ class Decoder:
     @classmethod
     def from_pretrained(cls, path) -> "Decoder":
         """The decoder of a pre-training checkpoint (a sweep's OUT/pretrained/HASH)."""
-        from liftjax.lift import pretrained
+        from liftjax.lift import checkpoint
 
-        pre = pretrained.load(path)
-        return cls(pre.params, pre.normalizer, pretrained.loss_of(pre.meta), {"checkpoint": str(path), **pre.meta})
+        pre = checkpoint.load(path)
+        return cls(pre.params, pre.normalizer, checkpoint.loss_of(pre.meta), {"checkpoint": str(path), **pre.meta})
 
 
 @functools.partial(jax.jit, static_argnums=0)

@@ -1,54 +1,12 @@
 """Interactive fine-tuning for one simulated user, as one pure function (paper section 2.3).
 
-`make_finetune(config, teacher)` returns `finetune(key, user, hparams, start) -> metrics`,
-pure, jit-able and vmap-able over every argument:
-
-- `user` (`SimUser`): beliefs k, b, expertise alpha, and the target person's feature bank
-  (normalised) from which the EMG simulator draws.
-- `hparams` (`HParams`): beta, lam, copy_teacher (0 = LIFT, 1 = copy-the-teacher) and lr, all
-  arrays, so both methods and every beta/lambda share one compiled program.
-- `start` (`Start`): the pre-trained parameters and the labelled pre-training set, shared by
-  all cells (vmap with in_axes None). They are arguments, not constants, so a program can be
-  compiled from their shapes while the pre-training still runs.
-
-`FinetuneConfig.finetune_infonce=False` builds a copy-the-teacher-only program: the fine-tuning
-batch's InfoNCE, which that method weighs by 0, is not computed (its `mi` metric is NaN).
-
-Each of `n_sessions` sessions rolls out the current decoder with the user in FetchReach
-(`samples_per_session` steps as parallel episodes of `episode_length`): the user's intended
-action a is the mode of pi(.|s, z=(k,b)) (`sample_intent=False`, the original's) or a draw from
-it with std scaled by rho(s) (the paper text's; alpha acts only then), the simulator turns a into
-EMG features x, and the decoder's mode u drives the env. Samples aggregate over sessions (or
-only the latest are kept); then the session's Adam steps continue from the previous weights:
-
-- `schedule="upsampled"` (the original's): its `combine_pt_ft_data` upsamples the session's
-  samples, with replacement, to the size of the labelled pre-training set (M rows, the
-  pre-training people's training rows), and Lightning trains `epochs` passes over those rows,
-  capped at `max_steps`: min(max_steps, epochs x ceil(max(M, n) / batch_size)) steps, each
-  fine-tuning batch drawn from all n samples. With the real data (M = 65,179) and the paper's
-  settings that is 2000 steps in every session, as the paper states ("train for a maximum of
-  2000 steps between each data collection session").
-- `schedule="epochs"`: min(max_steps, epochs x ceil(train_ratio x n / batch_size)) steps over a
-  random train_ratio share of the n samples (the schedule without upsampling).
-
-M is static: the leading dimension of `start.pt_x`; `session_steps(M)` gives the schedule.
-All sessions and the final validation rollout run one compiled round (a scan over n_sessions + 1
-rounds; each round's step count is a traced loop bound, 0 for the validation), so the rollout is
-compiled once and compile time does not grow with n_sessions. Between sessions b and alpha may
-drift (Gaussian, with an offset and a std, clipped to their ranges: the original's noise_drift /
-alpha_drift); without drift they stay as given, whatever the ranges.
-
-`metrics` has a leading axis of n_sessions + 1 (the sessions, then the validation): intent MAE
-(decoder mode vs intended action), mean reward, teacher_mae (teacher mode vs the user's mode, as
-the paper's Fig. 5; the decoded action is the decoder's mode, with its dropout drawn where
-`rollout_dropout`), `steps` (the Adam updates applied after that rollout: Adam's own count,
-the schedule's steps less any skipped non-finite one; 0 for the validation),
-the mean training losses of the steps that followed that session's rollout (over the finite
-steps; NaN if none was; zero for the validation), and `diverged`: from the first step whose
-loss, gradients or update were not finite (it was skipped), the first rollout whose metrics were
-not finite or whose intent MAE exceeds MAX_MAE, or the first session whose mean training loss
-exceeds MAX_LOSS, onward. A metric that is not finite only ever appears with `diverged` set (or as the
-`mi` a program did not compute).
+`make_finetune(config, teacher)` returns `finetune(key, user, hparams, start) -> metrics`, pure,
+jit-able and vmap-able over every argument (`batch_axes`): `user` (SimUser: beliefs k, b,
+expertise alpha, the target's normalised feature bank), `hparams` (HParams: beta, lam,
+copy_teacher, lr, arrays) and `start` (Start: the pre-trained params and the labelled set, whose
+row count M is static). `metrics` has a leading axis of n_sessions + 1 (the sessions, then the
+validation). The sessions, the step schedule (`session_steps(M)`), drift, the metrics and the
+divergence rule: docs/finetune.md.
 """
 
 from __future__ import annotations
@@ -65,7 +23,7 @@ from liftjax import emg, envs
 from liftjax.keys import key, specs
 from liftjax.lift import optim
 from liftjax.lift.losses import LossConfig, finetune_loss
-from liftjax.lift.pretrain import decode, networks
+from liftjax.lift.networks import build, decode
 from liftjax.users.policy import Policy, PolicyParams, UserType
 
 # The divergence rule's bounds (besides non-finite values; docs/reliability.md). An intent MAE
@@ -195,6 +153,14 @@ def batch_axes(cell, shared) -> tuple:
     return cell, user, cell, shared
 
 
+def select_cells(keys, user: SimUser, hparams: HParams, idx) -> tuple:
+    """(keys, user, hparams) of the cells at `idx` (an int array) of a batch: each per-cell leaf
+    indexed, the feature bank kept."""
+    per_cell = batch_axes(True, False)[:3]
+    take = lambda cell, tree: jax.tree_util.tree_map(lambda a: a[idx], tree) if cell else tree  # noqa: E731
+    return jax.tree_util.tree_map(take, per_cell, (keys, user, hparams))
+
+
 def _stats_finite(stats: dict) -> jax.Array:
     return jnp.all(jnp.asarray([jnp.isfinite(v) for v in stats.values()]))
 
@@ -222,7 +188,7 @@ def make_rollout(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams]):
     policy, teacher_params = teacher
     policy = _user_policy(cfg, policy)
     env = envs.make("FetchReach", robot=cfg.robot, episode_length=cfg.episode_length)
-    decoder, _ = networks(cfg.loss)
+    decoder, _ = build(cfg.loss)
     n_envs = cfg.samples_per_session // cfg.episode_length
 
     def rollout(key, params, user: SimUser):
@@ -274,7 +240,7 @@ def make_session_update(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams
     session update runs on a recorded block. `progress` as make_finetune's."""
     policy, teacher_params = teacher
     policy = _user_policy(cfg, policy)
-    decoder, _ = networks(cfg.loss)
+    decoder, _ = build(cfg.loss)
     tx = optim.make(cfg.grad_clip)
     teacher_log_prob = lambda obs, a: policy.teacher_log_prob(teacher_params, obs, a)  # noqa: E731
 

@@ -29,7 +29,7 @@ import jax.scipy.stats.norm as jnorm
 
 from liftjax.keys import key
 from liftjax.lift import critic
-from liftjax.lift.networks import gaussian_entropy
+from liftjax.lift.networks import gaussian_entropy, may_drop
 
 ENTROPY_WEIGHT = 0.01
 LABEL_SIGMA = 0.2
@@ -37,16 +37,17 @@ LABEL_SIGMA = 0.2
 
 @dataclasses.dataclass(frozen=True)
 class LossConfig:
-    hidden: tuple = key((256, 256, 256), "hidden sizes of decoder and critic")
+    hidden: tuple = key((256, 256, 256), "hidden sizes of decoder and critic", pretrain="always")
     dropout: float = key(
         0.0,
         "decoder dropout rate after each hidden layer, in its training (the original's encoder: 0.1; "
         "the critic has none)",
         low=0.0,
         high=0.99,
+        pretrain="off_default",
     )
-    n_negatives: int = key(50, "InfoNCE negatives per row", low=1)
-    entropy_weight: float = key(ENTROPY_WEIGHT, "entropy bonus weight in the teacher term", low=0.0)
+    n_negatives: int = key(50, "InfoNCE negatives per row", low=1, pretrain="always")
+    entropy_weight: float = key(ENTROPY_WEIGHT, "entropy bonus weight in the teacher term", low=0.0, pretrain="always")
     label_sigma: float = LABEL_SIGMA
     pt_weights: tuple = key(
         (1.0, 1.0, 1.0),
@@ -56,12 +57,14 @@ class LossConfig:
             f"weight of the {t} term in the pre-training loss (also inside the lambda term)"
             for t in ("InfoNCE", "label-prior (KL)", "label-likelihood")
         ),
+        pretrain="always",
     )
     matmul_dtype: str = key(
         "float32",
         "critic matmul dtype: float32, bfloat16, or auto (a sweep's default: bfloat16 on a GPU, float32 elsewhere)",
         choices=("auto", "float32", "bfloat16"),
         sweep_default="auto",
+        pretrain="always",
     )
     critic_kernel: str = key(
         "xla",
@@ -70,6 +73,7 @@ class LossConfig:
         "(a sweep's default: mgpu on a GPU where it applies, else xla)",
         choices=("auto", *critic.KERNELS),
         sweep_default="auto",
+        pretrain="always",
     )
     copy_teacher_entropy: str = key(
         "fixed",
@@ -87,7 +91,7 @@ def sample_actions(decoder, params, x, key):
     """z (B, 3) = tanh(mean + std * eps), and log_std (B, 3); the decoder's dropout (if any) is on,
     drawn from a key of its own."""
     k_drop = None
-    if decoder.dropout > 0:
+    if may_drop(decoder.dropout):
         key, k_drop = jax.random.split(key)
     mean, log_std = decoder.apply(params, x, k_drop)
     return jnp.tanh(mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)), log_std
@@ -122,6 +126,20 @@ def pretrain_loss(params, decoder, cfg: LossConfig, x, y, x_neg, key):
     sl = jnp.mean(nll)
     w_mi, w_kl, w_sl = cfg.pt_weights
     return w_mi * mi + w_kl * kl + w_sl * sl, {"mi": mi, "kl": kl, "sl": sl}
+
+
+BC_STD, BC_STD_WEIGHT = 0.5, 0.1  # the original's BCTrainer: target_std 0.5, its std term's beta 0.1
+
+
+def bc_loss(params, decoder, x, y, key):
+    """The original's behaviour-cloning pre-training (its pretrain.py, BCTrainer): smooth L1 (Huber,
+    delta 1) of the decoder's mode tanh(mean) against the labels y, plus 0.1 x mean (std - 0.5)^2
+    of the pre-tanh std; the decoder's dropout drawn from `key` where it has one."""
+    mean, log_std = decoder.apply(params["decoder"], x, key if may_drop(decoder.dropout) else None)
+    err = jnp.abs(jnp.tanh(mean) - y)
+    mode = jnp.mean(jnp.where(err < 1.0, 0.5 * err**2, err - 0.5))
+    std = jnp.mean((jnp.exp(log_std) - BC_STD) ** 2)
+    return mode + BC_STD_WEIGHT * std, {"mode": mode, "std": std}
 
 
 def finetune_loss(

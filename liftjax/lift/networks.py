@@ -21,6 +21,11 @@ LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 ACTION_SIZE = 3
 
 
+def may_drop(rate) -> bool:
+    """Whether a dropout rate may drop: a number above 0, or a traced rate (whose value is unknown)."""
+    return not isinstance(rate, (int, float)) or rate > 0
+
+
 class MLP(nn.Module):
     hidden: Sequence[int]
     out: int
@@ -29,7 +34,7 @@ class MLP(nn.Module):
 
     @nn.compact
     def __call__(self, x, key=None):
-        drop = self.dropout > 0 and key is not None
+        drop = key is not None and may_drop(self.dropout)
         keys = jax.random.split(key, len(self.hidden)) if drop else [None] * len(self.hidden)
         for i, (h, k) in enumerate(zip(self.hidden, keys)):
             x = nn.Dense(h, dtype=self.dtype, name=f"hidden_{i}")(x)
@@ -107,3 +112,25 @@ def first_layer(params: dict, x_pos, a, x_neg, dtype=jnp.float32):
     k0, b0 = p["hidden_0"]["kernel"], p["hidden_0"]["bias"]
     n_x = x_pos.shape[-1]
     return dense(x_pos, k0[:n_x], dtype), dense(a, k0[n_x:], dtype) + b0, dense(x_neg, k0[:n_x], dtype)
+
+
+def build(loss) -> tuple[Decoder, Critic]:
+    """(Decoder, Critic) of a LossConfig's sizes, matmul dtype and dropout."""
+    dtype = jnp.dtype(loss.matmul_dtype)
+    return Decoder(tuple(loss.hidden), dtype, loss.dropout), Critic(tuple(loss.hidden), dtype)
+
+
+def init_params(key, loss, n_features: int = 8) -> dict:
+    """{"decoder", "critic"} parameters for networks of a LossConfig."""
+    decoder, critic = build(loss)
+    kd, kc = jax.random.split(key)
+    return {
+        "decoder": decoder.init(kd, jnp.zeros((1, n_features))),
+        "critic": critic.init(kc, jnp.zeros((1, n_features)), jnp.zeros((1, 3))),
+    }
+
+
+def decode(decoder, params, x, key=None):
+    """The decoded action (mode) tanh(mean) for features x (..., 8); `key`: with the decoder's
+    dropout drawn from it (the original's rollouts: its decoder stays in train mode), else without."""
+    return jnp.tanh(decoder.apply(params["decoder"], x, key)[0])

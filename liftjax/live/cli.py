@@ -112,7 +112,7 @@ def _run(args) -> int:
     if args.session_samples:
         summary["versions"] = [{k: v.get(k) for k in ("version", "path", "steps", "seconds")} for v in res["versions"]]
     if args.record:
-        from liftjax.sweep.engine import atomic_write
+        from liftjax.checkpoints import atomic_write
 
         arrays = {k: res[k] for k in ("features", "actions", "stamps", "latency_s", "version")}
         atomic_write(Path(args.record), lambda p: np.savez(open(p, "wb"), **arrays))

@@ -25,7 +25,7 @@ import numpy as np
 
 from liftjax import envs
 from liftjax.errors import UserError
-from liftjax.lift import pretrained
+from liftjax.lift import checkpoint, pretraining
 from liftjax.lift.decoder import Decoder
 from liftjax.lift.finetune import hparams, make_session_update
 
@@ -113,12 +113,12 @@ def save_version(folder: Path, version: int, decoder: Decoder, info: dict) -> Pa
     """The decoder after `version` session updates, as a checkpoint `liftjax decode` and `liftjax live
     run` read (folder/version_K)."""
     meta = {
-        "loss": pretrained.loss_meta(decoder.loss),
+        "loss": pretraining.loss_meta(decoder.loss),
         "data": decoder.meta.get("config", {}).get("data"),
         "config": decoder.meta.get("config"),
         "live_version": version,
         "update": info,
     }
-    return pretrained.save(
-        Path(folder) / f"version_{version}", pretrained.Pretrained(decoder.params, decoder.normalizer, meta)
+    return checkpoint.save(
+        Path(folder) / f"version_{version}", pretraining.Pretrained(decoder.params, decoder.normalizer, meta)
     )

@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from liftjax.errors import UserError
-from liftjax.report import figures, numbers
+from liftjax.report import figures, numbers, pretraining
 
 
 def _missing(out_dir: Path, df: pd.DataFrame) -> tuple[int, int]:
@@ -221,6 +221,14 @@ def _provenance(run: dict, df: pd.DataFrame) -> str:
     )
 
 
+def _run_json(rdir: Path) -> dict:
+    """The run.json of a sweep folder (a search's: its first round's), or {}."""
+    for path in (rdir / "run.json", rdir / "rounds" / "r0" / "run.json"):
+        if path.is_file():
+            return json.loads(path.read_text())
+    return {}
+
+
 def _footer(run: dict, df: pd.DataFrame) -> str:
     """The provenance as one plain line for a figure's footer."""
     return _provenance(run, df).replace("**", "").replace("`", "")
@@ -253,6 +261,18 @@ def build(
     csv = rdir / "results.csv"
     if not csv.is_file():
         raise UserError(f"no results.csv in {rdir}: not a liftjax sweep directory (or nothing finished yet)")
+    try:
+        head = pd.read_csv(csv, nrows=0).columns
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, ValueError):
+        head = []  # not readable: _read_results names what is wrong
+    if pretraining.is_pretraining(head):  # a pre-training sweep or search
+        df = pd.read_csv(csv)
+        out = Path(out) if out else rdir / "report"
+        if out.exists() and not out.is_dir():
+            raise UserError(f"--out {out} is a file, not a folder (nothing was written)")
+        out.mkdir(parents=True, exist_ok=True)
+        run = _run_json(rdir)
+        return pretraining.build(rdir, df, out, _provenance(run, df), _footer(run, df))
     df, dropped = _read_results(csv)
     user_rows = _read_user_model(user_model) if user_model is not None else None
     diverged = sorted(df.loc[df["diverged"].astype(bool), "cell"].unique()) if "diverged" in df else []
@@ -264,7 +284,7 @@ def build(
         raise UserError(f"--out {out} is a file, not a folder (nothing was written)")
     out.mkdir(parents=True, exist_ok=True)
     done, total = _missing(rdir, done_all)
-    run = json.loads((rdir / "run.json").read_text()) if (rdir / "run.json").is_file() else {}
+    run = _run_json(rdir)
     footer = _footer(run, df)
     sections: list[tuple[str, str, list[str]]] = []  # (title, text, figure files)
 

@@ -29,7 +29,8 @@ def cell_table(results_dir: str | Path):
 
     from liftjax.lift.finetune import LOSS_KEYS
     from liftjax.report.build import read_results
-    from liftjax.sweep.tracking import ORIGINAL_NAMES, ROLLOUT_METRICS
+    from liftjax.sweep.columns import ROLLOUT_METRICS
+    from liftjax.sweep.tracking import ORIGINAL_NAMES
 
     def is_metric(column: str) -> bool:
         return column in ROLLOUT_METRICS or column in LOSS_KEYS or column == "steps"
@@ -66,7 +67,7 @@ def _main(args) -> int:
         raise UserError(f"--out {out}: expected a file ending in {', '.join(SUFFIXES)}")
     if out.is_dir():
         raise UserError(f"--out {out} is a folder; name a file")
-    from liftjax.sweep.engine import atomic_write
+    from liftjax.checkpoints import atomic_write
 
     table = cell_table(args.results)
     if out.suffix == ".csv":

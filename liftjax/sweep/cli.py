@@ -25,12 +25,14 @@ def configure(p) -> None:
         help="another sweep's output dir whose cached pre-training to use when it matches",
     )
     p.add_argument(
+        "--track",
         "--log",
+        dest="track",
         action="append",
         default=[],
         choices=("wandb", "tensorboard"),
-        help="log each cell as a run: wandb (offline unless logged in; WANDB_MODE respected) or tensorboard "
-        "(OUT/tensorboard); repeat for both",
+        help="track each cell as a run (--log is the same flag): wandb (offline unless logged in; WANDB_MODE "
+        "respected) or tensorboard (OUT/tensorboard); repeat for both",
     )
     p.add_argument("--wandb-project", default="liftjax", metavar="NAME", help="the W&B project (default: liftjax)")
     p.add_argument(
@@ -71,6 +73,20 @@ def configure(p) -> None:
         metavar="N",
         help=f"refuse a sweep of more cells, before building them (default {MAX_CELLS:,})",
     )
+    p.add_argument(
+        "--run-cap",
+        type=int,
+        default=None,
+        metavar="N",
+        help="cells a random or bayes search runs, in place of the file's run_cap (W&B's agent --count)",
+    )
+    p.add_argument(
+        "--round",
+        type=int,
+        default=None,
+        metavar="N",
+        help="method: bayes: cells per round, run as one sweep (default: what fits one device)",
+    )
     p.add_argument("--dry-run", action="store_true", help="print cells and programs; run nothing")
     p.add_argument("--json", action="store_true", help="with --dry-run: JSON output")
     p.set_defaults(func=_main)
@@ -82,15 +98,16 @@ def _main(args) -> int:
     distributed.initialize(
         args.coordinator, args.num_processes, args.process_id, auto=args.distributed, timeout_s=args.init_timeout
     )
-    axes, notes, text = sweepfile.load(args.file, args.overrides, args.max_cells)
-    cells = sweepfile.cells(axes, args.max_cells)
-    sweep = engine.Sweep(cells, sweepfile.labels(axes), notes, text, str(args.file))
+    sweep = sweepfile.load(args.file, args.overrides, args.max_cells, run_cap=args.run_cap)
     if args.chunk is not None and args.chunk < 1:
         from liftjax.errors import UserError
 
         raise UserError("--chunk must be at least 1")
+    out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
+    if sweep.search is not None or sweep.mode == "pretrain":
+        return _search_or_pretrain(args, sweep, out)
     if args.dry_run:
-        plan = sweep.dry_run()
+        plan = engine.dry_run(sweep)
         if args.json:
             print(json.dumps(plan))
         else:
@@ -116,22 +133,80 @@ def _main(args) -> int:
                 )
             if not plan["estimates"]:
                 print("  estimate: none (no measured sweep in benchmarks/results/ of a liftjax checkout)")
-            for n in notes:
+            for n in sweep.notes:
                 print(f"  note: {n}")
         return 0
-    for n in notes:
+    for n in sweep.notes:
         print(f"note: {n}")
-    out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
     info = engine.run(
         sweep,
         out,
         chunk=args.chunk,
         serial=args.serial,
         reuse_pretrained=args.reuse_pretrained,
-        track=tuple(args.log),
+        track=tuple(args.track),
         project=args.wandb_project,
         progress_mode=args.progress,
         save=args.save,
     )
     print(f"{info['cells']} cells done in {info['timings']['total_s']:.1f} s -> {out}/results.csv")
     return 0
+
+
+def _search_or_pretrain(args, sweep, out: Path) -> int:
+    """A Bayesian search (rounds of one sweep each) or a pre-training sweep."""
+    from liftjax.sweep import bayes, engine, pretrain_sweep
+
+    def run_round(rsweep, folder):
+        if rsweep.mode == "pretrain":
+            return pretrain_sweep.run(rsweep, folder, args.chunk)
+        return engine.run(rsweep, folder, chunk=args.chunk, reuse_pretrained=args.reuse_pretrained, save=args.save)
+
+    if sweep.search is None:
+        if args.dry_run:
+            plan = pretrain_sweep.dry_run(sweep)
+            print(json.dumps(plan) if args.json else _pretrain_text(plan))
+            return 0
+        for n in sweep.notes:
+            print(f"note: {n}")
+        info = run_round(sweep, out)
+        print(f"{info['cells']} cells done in {info['timings']['total_s']:.1f} s -> {out}/results.csv")
+        return 0
+    if args.dry_run:
+        plan = bayes.plan(sweep, args.round)
+        print(json.dumps(plan) if args.json else _search_text(plan))
+        return 0
+    for n in sweep.notes:
+        print(f"note: {n}")
+    record = bayes.search(sweep, out, run_round, args.round)
+    best = record["best"]
+    print(
+        f"search done: {len(record['rounds'])} rounds; best {sweep.search['metric']} {best['value']:.4f} "
+        f"(round {best['round'] + 1}, cell {best['cell']}) -> {out}/results.csv"
+    )
+    return 0
+
+
+def _pretrain_text(plan: dict) -> str:
+    lines = [
+        f"{plan['cells']} pre-training cells in {len(plan['programs'])} program(s) on {', '.join(plan['devices'])}"
+    ]
+    for p in plan["programs"]:
+        lines.append(
+            f"  program {p['program']}: {p['cells']} cells, vmapped over {p['vmapped_axes']}, {p['objective']} loss, "
+            f"{p['epochs']} epochs x {p['pretraining_rows']:,} rows, batch {p['batch_size']}, hidden {p['hidden']}"
+        )
+    return "\n".join(lines + [f"  note: {n}" for n in plan["notes"]])
+
+
+def _search_text(plan: dict) -> str:
+    lines = [
+        f"bayes search of {plan['metric']} ({plan['goal']}): {plan['run_cap']} cells in {plan['rounds']} round(s) "
+        f"of {plan['round']}, {plan['mode']} cells"
+    ]
+    lines += [f"  searched: {k} {v}" for k, v in plan["space"].items()]
+    lines.append(
+        f"  round 1 (drawn at random; each later round from the results before it): "
+        f"{plan['first_round_programs']} program(s)"
+    )
+    return "\n".join(lines + [f"  note: {n}" for n in plan["notes"]])

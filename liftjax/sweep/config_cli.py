@@ -28,8 +28,7 @@ def resolved(items: list[str]) -> tuple[list[dict], str]:
     from liftjax.sweep import sweepfile  # JAX loads here, not for --help
 
     if items and "=" not in items[0]:
-        axes, _, _ = sweepfile.load(items[0], items[1:])
-        return sweepfile.cells(axes), items[0]
+        return sweepfile.load(items[0], items[1:]).cells, items[0]
     axes = sweepfile.apply_overrides({}, items)
     return sweepfile.cells(axes), "defaults" + (" and " + " ".join(items) if items else "")
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from liftjax import checkpoints
 from liftjax.errors import UserError
-from liftjax.lift import pretrained
+from liftjax.lift import checkpoint, pretraining
 from liftjax.lift.decoder import Decoder
 
 # `--save` values -> make_finetune's `keep`
@@ -39,8 +39,8 @@ def save_chunk(
     path: Path, ids: list[int], cells: list[dict], params: dict, normalizer, sessions: list[int], loss
 ) -> None:
     """One chunk's decoders: params with leading axes (len(ids), len(sessions))."""
-    arrays = pretrained.tree(jax.tree_util.tree_map(lambda a: np.asarray(a, np.float32), params), normalizer)
-    meta = {"cells": ids, "sessions": sessions, "configs": cells, "loss": pretrained.loss_meta(loss)}
+    arrays = checkpoint.tree(jax.tree_util.tree_map(lambda a: np.asarray(a, np.float32), params), normalizer)
+    meta = {"cells": ids, "sessions": sessions, "configs": cells, "loss": pretraining.loss_meta(loss)}
     checkpoints.write(path, arrays, meta)
 
 
@@ -79,13 +79,13 @@ def _from_chunk(path: Path, meta: dict, cell: int, session: int) -> Decoder:
     pick = session if session < 0 else sessions.index(session) if session in sessions else None
     if pick is None or not -len(sessions) <= pick < len(sessions):
         raise UserError(f"cell {cell}: session {session} is not saved in {path} (saved sessions: {sessions})")
-    loss = pretrained.loss_of(meta)
+    loss = checkpoint.loss_of(meta)
     lead = (len(meta["cells"]), len(sessions))
-    restored, _ = checkpoints.read(path, WHAT, ("cells",), lambda m: pretrained.template(loss, lead))
+    restored, _ = checkpoints.read(path, WHAT, ("cells",), lambda m: checkpoint.template(loss, lead))
     j = meta["cells"].index(cell)
     params = jax.tree_util.tree_map(lambda a: np.asarray(a)[j, pick], restored["params"])
     info = {"checkpoint": str(path), "cell": cell, "session": sessions[pick], "config": meta["configs"][j]}
-    return Decoder(params, pretrained.normalizer_of(restored), loss, info)
+    return Decoder(params, checkpoint.normalizer_of(restored), loss, info)
 
 
 def open_decoder(path, cell: int | None = None, session: int = -1) -> Decoder:

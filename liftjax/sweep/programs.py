@@ -1,15 +1,12 @@
-"""One compiled program of a sweep: everything its cells share, and its batched finetune.
+"""The compiled programs of a sweep: cells grouped by their static keys, planned once.
 
-Cells that agree on every static key (liftjax.sweep.schema) form one program. Where that program's
-copy-the-teacher cells would spend at least SPLIT_FLOPS on the fine-tuning InfoNCE, which that
-method weighs by 0, they get a program of their own that leaves it out (same numbers, half the
-critic work per step); below that, a second compile costs more than it saves.
-
-`prepare` does the host-side work (EMG data, pre-training set, teacher) and builds
-`batched(keys, users, hparams, start)`: finetune vmapped over cells, whose shapes are known
-before any pre-training has run, so the engine compiles it while `pretrained_start` pre-trains
-the decoder (or loads the pre-training cached in the output directory under a hash of the
-pre-training keys).
+`plan(cells)` groups the cells that agree on every static key (liftjax.sweep.schema) into
+`Program`s, each carrying what is derived from its keys (configs, pre-training rows, steps per
+session, its description) and checked before anything is written (config, data, teacher, drift
+ranges). Copy-the-teacher cells get a program of their own, without the fine-tuning InfoNCE
+that method weighs by 0, where they would spend at least SPLIT_FLOPS on it. `prepare(program)`
+does its host-side work (EMG data, labelled set, teacher, every cell's inputs) and builds the
+batched finetune, whose shapes are known before any pre-training has run.
 """
 
 from __future__ import annotations
@@ -18,7 +15,6 @@ import dataclasses
 import functools
 import hashlib
 import json
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -27,10 +23,11 @@ import numpy as np
 from liftjax import emg, users
 from liftjax.emg import pretraining_set
 from liftjax.errors import UserError
-from liftjax.lift import pretrained
-from liftjax.lift.finetune import HParams, SimUser, Start, batch_axes, make_finetune
+from liftjax.lift import pretraining
+from liftjax.lift.finetune import FinetuneConfig, HParams, SimUser, Start, batch_axes, make_finetune
 from liftjax.lift.losses import critic_flops
-from liftjax.lift.pretrain import init_params
+from liftjax.lift.networks import init_params
+from liftjax.lift.pretraining import PretrainConfig
 from liftjax.sweep import schema
 
 # Critic FLOPs copy-the-teacher cells must save before they get their own program: about what a
@@ -39,66 +36,27 @@ from liftjax.sweep import schema
 SPLIT_FLOPS = 1e12
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class Program:
+    """One compiled group of cells and what its static keys determine."""
+
     index: int
     cells: list[int]  # indices into the sweep's cell list
     static: dict  # one representative cell (its static keys are the program's)
     method: str  # "lift", "copy_teacher" (the fine-tuning InfoNCE left out) or "both"
-    people: list[str] | None = None  # its cells' target people (None: the representative cell's)
-
-    def round_steps(self) -> list[int]:
-        """Adam steps after each round's rollout: the sessions', then 0 for the validation."""
-        return schema.finetune_config(self.static).session_steps(pretrain_rows(self.static)) + [0]
-
-    def describe(self, all_cells: list[dict]) -> dict:
-        swept = {k for k in schema.traced_keys(self.static) if len({repr(all_cells[i][k]) for i in self.cells}) > 1}
-        rows = pretrain_rows(self.static)
-        steps = schema.finetune_config(self.static).session_steps(rows)
-        note = None
-        if self.static["schedule"] == "upsampled" and min(steps) < self.static["max_steps"]:
-            note = (
-                f"sessions train {steps} steps, below max_steps {self.static['max_steps']}: {self.static['epochs']} "
-                f"epochs over the pre-training set's {rows:,} rows ({self.static['data'] or 'the synthetic stand-in'}) "
-                "reach no further (the real Myo Armband data's pre-training set is larger: docs/sweeps.md)"
-            )
-        return {
-            "note": note,
-            "cell_steps": len(self.cells) * sum(steps),
-            "program": self.index,
-            "cells": len(self.cells),
-            "vmapped_axes": sorted(swept),
-            "method": self.method,
-            "sessions": self.static["n_sessions"],
-            "samples_per_session": self.static["samples_per_session"],
-            "steps_per_session": steps,
-            "pretraining_rows": rows,
-            "schedule": self.static["schedule"],
-            "hidden": self.static["hidden"],
-            "critic_kernel": self.static["critic_kernel"],
-            "matmul_dtype": self.static["matmul_dtype"],
-            "robot": self.static["robot"],
-            "data": self.static["data"] or "synthetic",
-            "split": self.static["split"],
-            "targets": self.targets(),
-        }
-
-    def targets(self) -> list[str]:
-        """The target people of its cells, in order of first appearance (null: the default person)."""
-        return self.people or target_people([self.static])
-
-
-def _saved_flops(cells: list[dict]) -> float:
-    """Critic FLOPs the copy-the-teacher cells spend on the fine-tuning InfoNCE."""
-    return sum(
-        critic_flops(schema.loss_config(c), c["batch_size"], 1)
-        * sum(schema.finetune_config(c).session_steps(pretrain_rows(c)))
-        for c in cells
-        if c["copy_teacher"]
-    )
+    people: list[str]  # its cells' target people, in order of first appearance
+    finetune: FinetuneConfig  # finetune_infonce set by the method
+    pretrain: PretrainConfig
+    pretrain_hash: str  # names its pre-training's cache (OUT/pretrained/HASH)
+    pretraining_rows: int  # rows of the labelled pre-training set (what `upsampled` upsamples to)
+    steps: list[int]  # Adam steps after each session's rollout (the validation trains none)
+    description: dict  # what --dry-run and run.json say of it
 
 
 def plan(cells: list[dict]) -> list[Program]:
+    """The programs of a sweep's cells; UserError, before anything is written, for a cell whose
+    config, data or teacher is bad or whose drifting b or alpha starts outside its range."""
+    _check_drift(cells)
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(cells):
         groups.setdefault(schema.static_key(c), []).append(i)
@@ -107,51 +65,114 @@ def plan(cells: list[dict]) -> list[Program]:
         by_method = {
             m: [i for i in idx if cells[i]["copy_teacher"] == (m == "copy_teacher")] for m in ("lift", "copy_teacher")
         }
-        if all(by_method.values()) and _saved_flops([cells[i] for i in idx]) < SPLIT_FLOPS:
+        if all(by_method.values()) and _saved_flops(cells[idx[0]], len(by_method["copy_teacher"])) < SPLIT_FLOPS:
             progs.append((idx, "both"))
         else:
             progs += [(ids, m) for m, ids in by_method.items() if ids]
-    return [
-        Program(p, idx, cells[idx[0]], m, target_people([cells[i] for i in idx])) for p, (idx, m) in enumerate(progs)
-    ]
+    return [program(p, idx, cells, m) for p, (idx, m) in enumerate(progs)]
+
+
+def program(index: int, ids: list[int], cells: list[dict], method: str = "both") -> Program:
+    """The program of cells[i] for i in `ids` (cells that share their static keys), checked."""
+    static = cells[ids[0]]
+    finetune = dataclasses.replace(schema.finetune_config(static), finetune_infonce=method != "copy_teacher")
+    data, split = split_of(static)
+    rows = pretraining_set.train_rows(data, split, static["n_augment"])
+    steps = finetune.session_steps(rows)
+    check_sources(static)
+    people = target_people([cells[i] for i in ids])
+    swept = {k for k in schema.traced_keys(static) if len({repr(cells[i][k]) for i in ids}) > 1}
+    note = None
+    if static["schedule"] == "upsampled" and min(steps) < static["max_steps"]:
+        note = (
+            f"sessions train {steps} steps, below max_steps {static['max_steps']}: {static['epochs']} "
+            f"epochs over the pre-training set's {rows:,} rows ({static['data'] or 'the synthetic stand-in'}) "
+            "reach no further (the real Myo Armband data's pre-training set is larger: docs/sweeps.md)"
+        )
+    description = {
+        "note": note,
+        "cell_steps": len(ids) * sum(steps),
+        "program": index,
+        "cells": len(ids),
+        "vmapped_axes": sorted(swept),
+        "method": method,
+        "sessions": static["n_sessions"],
+        "samples_per_session": static["samples_per_session"],
+        "steps_per_session": steps,
+        "pretraining_rows": rows,
+        "schedule": static["schedule"],
+        "hidden": static["hidden"],
+        "critic_kernel": static["critic_kernel"],
+        "matmul_dtype": static["matmul_dtype"],
+        "robot": static["robot"],
+        "data": static["data"] or "synthetic",
+        "split": static["split"],
+        "targets": people,
+    }
+    return Program(
+        index,
+        list(ids),
+        static,
+        method,
+        people,
+        finetune,
+        schema.pretrain_config(static),
+        pretrain_hash(static),
+        rows,
+        steps,
+        description,
+    )
+
+
+def _saved_flops(static: dict, n_copy: int) -> float:
+    """Critic FLOPs `n_copy` copy-the-teacher cells of these static keys spend on the fine-tuning InfoNCE."""
+    data, split = split_of(static)
+    steps = schema.finetune_config(static).session_steps(pretraining_set.train_rows(data, split, static["n_augment"]))
+    return critic_flops(schema.loss_config(static), static["batch_size"], 1) * sum(steps) * n_copy
+
+
+def critic_work(prog: Program) -> float:
+    """The program's critic FLOPs: its cells' InfoNCE over every step (twice where it fine-tunes with one)."""
+    per_step = critic_flops(prog.finetune.loss, prog.finetune.batch_size, 1 if prog.method == "copy_teacher" else 2)
+    return per_step * sum(prog.steps) * len(prog.cells)
 
 
 def target_people(cells: list[dict]) -> list[str]:
     """The cells' target people in order of first appearance (null: the cells' default person)."""
     out = []
-    for t in map(_target, cells):
+    for t in map(target_of, cells):
         if t not in out:
             out.append(t)
     return out
 
 
-# The pre-training keys hashed whatever their value; the later ones enter the hash only off their
-# defaults, so a cell that leaves them there hashes as before they existed (its cache is reused).
-_FIRST_HASHED = set(schema.PRETRAIN_KEYS) - {"people", "pretrain_select", "dropout"}
-
-
 def pretrain_hash(cell: dict) -> str:
-    """A hash of what the pre-training depends on: PRETRAIN_KEYS, where split: shared drops the
-    target and adds the split (a split: target cell hashes as before the split key existed)."""
+    """A hash of what the pre-training depends on: the pre-training keys (schema.PRETRAIN_KEYS;
+    those declared off_default only where they are off their defaults, so a cell that leaves them
+    there hashes as before they existed), where split: shared drops the target and adds the split
+    (a split: target cell hashes as before the split key existed)."""
     cell = schema.pretrain_cell(cell)
-    keys = {k: cell[k] for k in schema.PRETRAIN_KEYS if k in _FIRST_HASHED or cell[k] != schema.KEYS[k].default}
+    keys = {
+        k: cell[k]
+        for k in schema.PRETRAIN_KEYS
+        if k not in schema.PRETRAIN_KEYS_OFF_DEFAULT or cell[k] != schema.KEYS[k].default
+    }
     if cell["split"] != "target":
         keys = {**{k: v for k, v in keys.items() if k != "target"}, "split": cell["split"]}
     blob = json.dumps(keys, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
-def validate(static: dict) -> None:
-    """Fails (UserError) before anything is written if the config, data or teacher is bad."""
-    schema.finetune_config(static)
+def check_sources(static: dict) -> None:
+    """The data and the teacher (its meta, arrays' shapes and finiteness, robot) are readable."""
     if static["data"] is not None:
         emg.dataset.check(static["data"])
-    users.load(static["teacher"], robot=static["robot"])  # meta, arrays (their shapes and finiteness), robot
+    users.load(static["teacher"], robot=static["robot"])
 
 
-def validate_cells(cells: list[dict]) -> None:
-    """Fails (UserError) before anything is written for a cell whose drifting b or alpha starts
-    outside the range it drifts within (it would be clipped there, silently)."""
+def _check_drift(cells: list[dict]) -> None:
+    """UserError for a cell whose drifting b or alpha starts outside the range it drifts within
+    (it would be clipped there, silently)."""
     for i, c in enumerate(cells):
         for value, drift, bounds in (("noise", "noise_drift", "noise_range"), ("alpha", "alpha_drift", "alpha_range")):
             lo, hi = c[bounds]
@@ -164,10 +185,15 @@ def validate_cells(cells: list[dict]) -> None:
 
 @dataclasses.dataclass
 class Prepared:
+    """A program's host-side part: the batched finetune and the inputs of every one of its cells."""
+
+    program: Program  # what it was prepared for (the critic kernel it compiles with)
     batched: callable  # (keys, users, hparams, start) -> metrics, each with a leading cell axis
+    inputs: tuple  # (keys, users, hparams) of the program's cells, a leading axis in prog.cells' order
     bank: emg.FeatureBank  # the target's; under split: shared, the program's targets' stacked
     people: list[str]  # the target people the bank holds, in its order
-    start_shape: Start  # of jax.ShapeDtypeStruct: what `pretrained_start` returns
+    start_shape: Start  # of jax.ShapeDtypeStruct: what the pre-trained start will be
+    labelled: tuple  # (EMG data, split, PretrainingSet): what its pre-training trains on
     teacher_meta: dict
     teacher: tuple  # (Policy, its params): what the program's users act with
     progress: callable = None  # the host callback it was built with (make_finetune's), or None
@@ -180,25 +206,28 @@ def _data(data_path, people="recordings"):
     return emg.dataset.people(emg.load(data_path), people)
 
 
+def split_of(static: dict):
+    """(EMG data, split) the cell pre-trains with."""
+    validation = None if static["validation"] is None else list(static["validation"])
+    target = static["target"] if static["split"] == "target" else None
+    data = _data(static["data"], static["people"])
+    return data, pretraining_set.default_split(data, target, validation, static["split"])
+
+
 @functools.lru_cache(maxsize=2)
-def _pretraining_set(data_path, people, target, validation, rule, seed, n_augment):
-    """(EMG data, split, PretrainingSet): shared by the programs of one sweep."""
+def _pretraining_set(data_path, people, target, validation, rule, seed, n_augment, distribution):
     data = _data(data_path, people)
     split = pretraining_set.default_split(data, target, None if validation is None else list(validation), rule)
-    return data, split, pretrained.training_set(data, split, seed, n_augment)
+    return data, split, pretraining.training_set(data, split, seed, n_augment, distribution)
 
 
 def _training_data(static: dict):
+    """(EMG data, split, PretrainingSet): built once for the programs of a sweep that share it."""
     validation = None if static["validation"] is None else tuple(static["validation"])
     target = static["target"] if static["split"] == "target" else None
+    seed, n, distribution = static["pretrain_seed"], static["n_augment"], static["augment_distribution"]
     return _pretraining_set(
-        static["data"],
-        static["people"],
-        target,
-        validation,
-        static["split"],
-        static["pretrain_seed"],
-        static["n_augment"],
+        static["data"], static["people"], target, validation, static["split"], seed, n, distribution
     )
 
 
@@ -206,7 +235,7 @@ def _valid_targets(cell: dict) -> list[str]:
     return pretraining_set.targets(_data(cell["data"], cell["people"]), cell["split"], cell["validation"])
 
 
-def _target(cell: dict) -> str:
+def target_of(cell: dict) -> str:
     """The cell's target person; `target: null` names the split's target under "target", the first
     valid one under "shared"."""
     if cell["target"] is not None:
@@ -244,61 +273,38 @@ def labelled_set(static: dict) -> emg.PretrainingSet:
     return _training_data(static)[2]
 
 
-def pretrain_rows(static: dict) -> int:
-    """Rows of the labelled pre-training set (its training people's): what the `upsampled`
-    schedule upsamples each session's samples to."""
-    return len(_training_data(static)[2].train_x)
-
-
-def prepare(prog: Program, progress=None, keep: str | None = None) -> Prepared:
-    """The host-side part of a program (no pre-training): data, teacher and the batched function;
-    `progress`, `keep`: make_finetune's (a host callback; the parameters to return), or None."""
+def prepare(
+    prog: Program, cells: list[dict], progress=None, keep: str | None = None, critic_kernel: str | None = None
+) -> Prepared:
+    """The host-side part of `prog` (no pre-training) for the sweep's `cells`: data, teacher, the
+    batched function and its cells' inputs. `progress`, `keep`: make_finetune's (a host callback;
+    the parameters to return), or None; `critic_kernel`: another critic than the program's (the
+    engine's fallback to XLA), its cells then planned again with it."""
+    if critic_kernel is not None:
+        cells = [{**c, "critic_kernel": critic_kernel} if i in prog.cells else c for i, c in enumerate(cells)]
+        prog = program(prog.index, prog.cells, cells, prog.method)
     static = prog.static
-    data, _, ps = _training_data(static)
+    data, split, ps = _training_data(static)
     teacher_params, teacher_meta = users.load(static["teacher"], robot=static["robot"])
     policy = users.Policy.from_meta(teacher_meta)
-    cfg = dataclasses.replace(schema.finetune_config(static), finetune_infonce=prog.method != "copy_teacher")
-    finetune = make_finetune(cfg, (policy, teacher_params), progress, keep)
-    people = prog.targets()  # one under split: target
+    finetune = make_finetune(prog.finetune, (policy, teacher_params), progress, keep)
+    people = prog.people  # one under split: target
     # several: padded to one shape and stacked; a bank's padding rows are never drawn, so the draws are its own
     n_max = max(max(data.people[n].windows_per_class()) for n in people)
     banks = [emg.feature_bank(data.people[n], n_max, normalize=ps.normalizer) for n in people]
     bank = banks[0] if len(banks) == 1 else emg.stack_banks(banks)
     batched = jax.vmap(finetune, in_axes=batch_axes(0, None))
-    params = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), schema.loss_config(static)))
+    params = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), prog.finetune.loss))
     f32 = lambda n: jax.ShapeDtypeStruct((ps.train_x.shape[0], n), jnp.float32)  # noqa: E731
     start = Start(params, f32(ps.train_x.shape[1]), f32(ps.train_y.shape[1]))
-    return Prepared(batched, bank, people, start, teacher_meta, (policy, teacher_params), progress, keep)
+    inputs = cell_inputs([cells[i] for i in prog.cells], bank, people)
+    labelled, teacher = (data, split, ps), (policy, teacher_params)
+    return Prepared(prog, batched, inputs, bank, people, start, labelled, teacher_meta, teacher, progress, keep)
 
 
-def pretrained_start(
-    static: dict, out_dir: Path, log=print, reuse: Path | None = None
-) -> tuple[Start, pretrained.Pretrained]:
-    """(Start, the pre-trained decoder with its normaliser; its meta names the cache). The
-    pre-trained decoder is cached in out_dir/pretrained/HASH; `reuse` names another sweep
-    directory whose cache is tried first."""
-    data, split, ps = _training_data(static)
-    name = pretrain_hash(static)
-    cache = out_dir / "pretrained" / name
-    if reuse is not None and (Path(reuse) / "pretrained" / name / "meta.json").is_file():
-        cache = Path(reuse) / "pretrained" / name
-    if (cache / "meta.json").is_file():
-        pre = pretrained.load(cache, schema.loss_config(static))
-        log(f"pre-trained decoder loaded from {cache} (val MAE {pre.meta['best_val_mae']:.4f})")
-    else:
-        log(f"pre-training on {data.source} ({static['pretrain_epochs']} epochs)...")
-        pre = pretrained.run(
-            data, split, ps, schema.pretrain_config(static), static["pretrain_seed"], static["n_augment"]
-        )
-        pretrained.save(cache, pre)
-        log(f"pre-trained in {pre.meta['seconds']:.1f} s, val MAE {pre.meta['best_val_mae']:.4f} -> {cache}")
-    norm = pre.normalizer
-    start = Start(pre.params, jnp.asarray(norm(ps.train_x), jnp.float32), jnp.asarray(ps.train_y, jnp.float32))
-    return start, dataclasses.replace(pre, meta={**pre.meta, "cache": str(cache)})
-
-
-def cell_inputs(cells: list[dict], prepared: Prepared):
-    """(keys, users, hparams) arrays for a list of cells of the prepared program (leading axis = cell)."""
+def cell_inputs(cells: list[dict], bank: emg.FeatureBank, people: list[str]):
+    """(keys, users, hparams) arrays for cells of one program (leading axis = cell), whose targets
+    are among `people`, the people `bank` holds in its order."""
     keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(np.array([c["seed"] for c in cells], np.uint32)))
-    person = jnp.asarray([prepared.people.index(_target(c)) for c in cells], jnp.int32)
-    return keys, schema.traced(SimUser, cells, bank=prepared.bank, person=person), schema.traced(HParams, cells)
+    person = jnp.asarray([people.index(target_of(c)) for c in cells], jnp.int32)
+    return keys, schema.traced(SimUser, cells, bank=bank, person=person), schema.traced(HParams, cells)

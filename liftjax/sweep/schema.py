@@ -27,7 +27,7 @@ from liftjax.errors import UserError
 from liftjax.keys import key, specs
 from liftjax.lift.finetune import FinetuneConfig, HParams, SimUser
 from liftjax.lift.losses import LossConfig
-from liftjax.lift.pretrain import PretrainConfig
+from liftjax.lift.pretraining import PretrainConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,12 +35,15 @@ class EngineKeys:
     """The keys the sweep engine reads itself (never built: their schema only)."""
 
     seed: int = key(0, "fine-tuning seed of the cell (rollouts, negatives, batches)", low=0, high=2**32 - 1)
-    data: str | None = key(None, "MyoArmbandDataset folder (null: the synthetic stand-in)", kind="path")
+    data: str | None = key(
+        None, "MyoArmbandDataset folder (null: the synthetic stand-in)", kind="path", pretrain="always"
+    )
     target: str | None = key(
         None,
         "target person, e.g. eval/Female0 (null: the first eval person; all: one cell per person the split "
         "allows); traced under split: shared",
         kind="path",
+        pretrain="always",
     )
     split: str = key(
         "target",
@@ -49,13 +52,14 @@ class EngineKeys:
         "people validate, the other pre-training people train: one pre-training for every eval person)",
         choices=("target", "shared"),
     )
-    validation: list | None = key(None, "validation people (null: the split's)", kind="names")
+    validation: list | None = key(None, "validation people (null: the split's)", kind="names", pretrain="always")
     people: str = key(
         "recordings",
         "who is a person: recordings (each sub-dataset's person is one; the target's bank is its own "
         "recordings) or names (the original's: a name's recordings in both sub-datasets are one person, "
         "eval/Female0 holding pretrain/Female0's too, in the target's bank and in the split)",
         choices=("recordings", "names"),
+        pretrain="off_default",
     )
     teacher: str | None = key(
         None,
@@ -63,8 +67,23 @@ class EngineKeys:
         "(the original code's SAC settings)",
         kind="path",
     )
-    pretrain_seed: int = key(0, "seed of the augmentation and pre-training", low=0, high=2**32 - 1)
-    n_augment: int = key(1000, "augmentations per person in the pre-training set", low=0)
+    pretrain_seed: int = key(0, "seed of the augmentation and pre-training", low=0, high=2**32 - 1, pretrain="always")
+    n_augment: int = key(1000, "augmentations per person in the pre-training set", low=0, pretrain="always")
+    augment_distribution: str = key(
+        "uniform",
+        "the augmentations' actions: uniform in [-1, 1]^3, or normal (N(0, 0.5^2) clipped; the original's option)",
+        choices=("uniform", "normal"),
+        pretrain="off_default",
+    )
+    hidden_size: int = key(
+        0, "width of every hidden layer (the original's encoder.hidden_size; 0: hidden's own)", low=0, high=65536
+    )
+    n_layers: int = key(0, "hidden layers (the original's encoder.n_layers; 0: hidden's own)", low=0, high=64)
+    pretrain_eval_samples: int = key(
+        1000,
+        "a pre-training sweep's evaluation rollout: env steps with the teacher as the user (the original's 1000)",
+        low=1,
+    )
     preset: str = key(
         "liftjax",
         "liftjax (the paper text's user model) or original (KilianFt/LIFT's values: "
@@ -80,6 +99,7 @@ class Key:
     help: str
     bounds: tuple = (None, None)  # inclusive (low, high); None: unbounded
     choices: tuple | None = None
+    pretrain: str | None = None  # keys.key's: "always", "off_default" or None (pre-training does not read it)
 
 
 def _kind(default, spec: dict):
@@ -99,9 +119,8 @@ def _keys(cls) -> dict[str, Key]:
         helps = spec["helps"] or (spec["help"],)
         for name, default, text in zip(names, defaults, helps):
             kind = _kind(default, spec)
-            out[name] = Key(
-                list(default) if isinstance(default, tuple) else default, kind, text, spec["bounds"], spec["choices"]
-            )
+            value = list(default) if isinstance(default, tuple) else default
+            out[name] = Key(value, kind, text, spec["bounds"], spec["choices"], spec["pretrain"])
     return out
 
 
@@ -143,7 +162,9 @@ PRESETS = {
 _FLOAT_TEXT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)$")  # 5e-1: a string to YAML 1.1, a number here
 
 
-def _check(key: str, value: Any) -> Any:
+def check(key: str, value: Any) -> Any:
+    """`value` as key `key` holds it (an int given for a float made a float), or UserError naming
+    the key: a wrong type, a value out of bounds or not among the choices."""
     kind = KEYS[key].kind
     bad = UserError(f"{key}: expected {_kind_name(kind)}, got {value!r}")
     if kind is float and isinstance(value, str) and _FLOAT_TEXT.match(value.strip()):
@@ -219,16 +240,28 @@ def unknown_key(key: str, known=None) -> UserError:
     return UserError(f"unknown parameter {key!r}{hint}")
 
 
-def resolve(values: dict) -> dict:
-    """The full cell: the keys' defaults, then the preset's values, then `values`."""
+def resolve(values: dict, backend: str | None = None) -> dict:
+    """The full cell: the keys' defaults, then the preset's values, then `values`, with its "auto"
+    values resolved for `backend` (default: JAX's)."""
     for name in values:
         if name not in KEYS:
             raise unknown_key(name)
-    preset = _check("preset", values.get("preset", KEYS["preset"].default))
+    preset = check("preset", values.get("preset", KEYS["preset"].default))
     cell = {k: v.default for k, v in KEYS.items()}
-    cell.update({k: _check(k, v) for k, v in PRESETS[preset].items()})
-    cell.update({k: _check(k, v) for k, v in values.items()})
-    return device_defaults(cell)
+    cell.update({k: check(k, v) for k, v in PRESETS[preset].items()})
+    cell.update({k: check(k, v) for k, v in values.items()})
+    return device_defaults(_layers(cell, values), backend)
+
+
+def _layers(cell: dict, given: dict) -> dict:
+    """The cell with `hidden` from hidden_size x n_layers where either is set (the original's
+    encoder sizes), which a given `hidden` may not contradict."""
+    if not (cell["hidden_size"] or cell["n_layers"]):
+        return cell
+    hidden = [cell["hidden_size"] or cell["hidden"][0]] * (cell["n_layers"] or len(cell["hidden"]))
+    if "hidden" in given and list(given["hidden"]) != hidden:
+        raise UserError(f"hidden {given['hidden']} contradicts hidden_size / n_layers ({hidden}): give one of them")
+    return {**cell, "hidden": hidden}
 
 
 def device_defaults(cell: dict, backend: str | None = None) -> dict:
@@ -304,24 +337,7 @@ def static_key(cell: dict) -> tuple:
     return tuple((k, repr(cell[k])) for k in KEYS if k not in traced)
 
 
-PRETRAIN_KEYS = (
-    "data",
-    "people",
-    "target",
-    "validation",
-    "pretrain_seed",
-    "pretrain_epochs",
-    "pretrain_lr",
-    "pretrain_batch_size",
-    "pretrain_select",
-    "dropout",
-    "n_augment",
-    "hidden",
-    "n_negatives",
-    "entropy_weight",
-    "matmul_dtype",
-    "critic_kernel",
-    "pretrain_mi_weight",
-    "pretrain_kl_weight",
-    "pretrain_sl_weight",
-)
+# what the pre-training depends on (the keys declared with pretrain=), and of those the keys that
+# its cache hash holds only off their defaults
+PRETRAIN_KEYS = tuple(k for k, v in KEYS.items() if v.pretrain)
+PRETRAIN_KEYS_OFF_DEFAULT = tuple(k for k, v in KEYS.items() if v.pretrain == "off_default")

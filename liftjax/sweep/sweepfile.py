@@ -1,40 +1,15 @@
-"""W&B-format sweep files (as the original LIFT used them) -> the cells of a sweep.
+"""W&B-format sweep files (as the original LIFT used them) -> a planned `Sweep`.
 
-    method: grid
-    parameters:
-      noise: {values: [0.0, 0.5, 1.0]}
-      mi:
-        parameters:
-          beta_2: {value: 0.5}
-
-Parameter names are liftjax's own (liftjax.sweep.schema.KEYS) or the original's, mapped by
-ALIASES; the original's names that mean nothing here are refused with what they meant
-(NO_EQUIVALENT). Every problem of a file is reported at once, in one message.
-
-- `method: grid` (every combination, last axis fastest) or `random` (W&B's: each of `run_cap`
-  cells draws every parameter independently, from its `values` (with optional `probabilities`)
-  or its `distribution` with min/max (uniform, int_uniform, log_uniform_values, q_uniform,
-  normal, ...); the draws are seeded by the file's text, so a rerun resumes the same cells).
-  `bayes` is refused: it picks each run from the results of the runs before it.
-- `run_cap`: a grid runs its first run_cap cells; a random search draws run_cap cells.
-- `program:` names the original's script: train_mi.py runs one session (n_sessions 1),
-  train_mi_iter.py the iterative sessions; its pre-training-only scripts are refused (a liftjax
-  sweep pre-trains once, cached, and fine-tunes); another script is noted and ignored.
-- `metric:`, `early_terminate:` and W&B's name/project/entity/command/description are read and
-  ignored with a note (every cell runs to its end, and results.csv holds every metric).
-
-liftjax's one extension, `variants:`, runs the whole grid once per variant, each a mapping of
-fixed keys (a one-at-a-time ablation, which a grid cannot express):
-
-    variants:
-      original: {}
-      epochs_schedule: {schedule: epochs}
-
-A variant's keys may not be grid axes; a `key=value` override fixes that key in every variant.
+`load(path, overrides)` is the one way a Sweep is made: the file parsed (`parse`; every problem
+reported at once), `key=value` overrides applied, the cells built (`cells`) and their programs
+planned (liftjax.sweep.programs). Parameter names are liftjax's own (schema.KEYS) or the
+original's (ALIASES); the original's names that mean nothing here are refused with what they
+meant (NO_EQUIVALENT). The format, methods, distributions and `variants:`: docs/sweeps.md.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import math
@@ -44,7 +19,7 @@ import numpy as np
 import yaml
 
 from liftjax.errors import UserError
-from liftjax.sweep import programs, schema
+from liftjax.sweep import pretrain_sweep, programs, schema, search_space
 from liftjax.sweep.limits import MAX_CELLS
 
 # The original LIFT's names -> liftjax's (documented in docs/sweeps.md).
@@ -72,30 +47,34 @@ ALIASES = {
     "pretrain.beta_3": "pretrain_sl_weight",
     "gradient_clip_val": "grad_clip",
     "teacher.max_eps_steps": "episode_length",
+    "encoder.dropout": "dropout",
+    "encoder.hidden_size": "hidden_size",
+    "encoder.n_layers": "n_layers",
+    "pretrain.augmentation_distribution": "augment_distribution",
+}
+# The original's names its config lacks (pydantic dropped them, so its runs ignored them): read and ignored.
+NO_FIELD = {
+    "mi.beta_3": "the original's MIConfig has no such field, so its runs ignored it (pre-training's: pretrain.beta_3)",
+    "pretrain.window_increment": "the original's PretrainConfig has no such field, so its runs kept its windows "
+    "(200 samples, overlap 150: hop 50), as liftjax's are",
 }
 # The original's names with no liftjax key that means the same, and what to do instead.
-_LOGGING = "logging is a flag here: liftjax sweep FILE --log wandb (or tensorboard)"
-_FIXED_NETS = "liftjax's decoder and critic are SiLU MLPs without dropout; their sizes are `hidden`"
+_LOGGING = "logging is a flag here: liftjax sweep FILE --track wandb (or tensorboard)"
+_FIXED_NETS = "liftjax's decoder and critic are SiLU MLPs; their sizes are `hidden` (or hidden_size, n_layers)"
 NO_EQUIVALENT = {
     "mi.beta_1": "the original's fine-tuning InfoNCE weight: liftjax weighs it 1 (LIFT) or 0 (copy_teacher)",
-    "mi.beta_3": "a label-likelihood weight the original's fine-tuning leaves out (pre-training's: pretrain.beta_3)",
     "mi.ft_weight": "the original's fine-tuning loss weight: liftjax's is 1 (lam weighs the pre-training loss)",
     "mi.sl_sd": "the label likelihood's std is fixed at 0.2 (liftjax.lift.losses.LABEL_SIGMA)",
     "mi.random_pertube_prob": "liftjax's users do not perturb their actions at random",
     "mi.action_noise": "liftjax's users add no action noise besides their (k, b) beliefs",
     "mi.activation": _FIXED_NETS,
     "encoder.activation": _FIXED_NETS,
-    "encoder.dropout": _FIXED_NETS,
-    "encoder.hidden_size": "the layer sizes are one list here: hidden (e.g. hidden: [256, 256, 256])",
-    "encoder.n_layers": "the layer sizes are one list here: hidden (e.g. hidden: [256, 256, 256])",
     "encoder.noise": "the original's encoder config has no such field, so its runs kept b at its default (the file's "
     "own FIXME says so); the user's believed bias is `noise`",
     "encoder.noise_slope": "the original's encoder config has no such field, so its runs kept k at its default; the "
     "user's believed slope is `noise_slope`",
     "encoder.alpha": "the original's encoder config has no such field, so its runs kept alpha at its default; the "
     "user's expertise is `alpha`",
-    "pretrain.window_increment": "the EMG windows are fixed: 200 samples, hop 50 (docs/data.md)",
-    "pretrain.augmentation_distribution": "the pre-training augmentation draws its weights uniformly (fixed)",
     "pretrain.train_ratio": "the pre-training split is by person: validation people (`validation`)",
     "pretrain.train_subset": "the pre-training set is the recordings and their augmentations (fixed)",
     "pretrain.target_std": "only the original's behaviour-cloning trainer reads it; liftjax has none",
@@ -103,13 +82,24 @@ NO_EQUIVALENT = {
     "wandb_mode": _LOGGING + " (W&B's own WANDB_MODE is respected)",
     "project_name": _LOGGING + " (--wandb-project NAME)",
 }
+# The original's names with no liftjax key, accepted at the one value liftjax has (a note says so).
+AT_LIFTJAX_VALUE = {"mi.beta_1": 1.0, "mi.ft_weight": 1.0}
 IGNORED = ("program", "metric", "name", "description", "project", "entity", "command", "early_terminate")
-TOP_LEVEL = ("method", "parameters", "run_cap", "variants") + IGNORED
+TOP_LEVEL = ("method", "parameters", "run_cap", "variants", "mode") + IGNORED
 VARIANTS = "variants"  # the axes' entry holding the variants (name -> fixed keys), when the file has them
 DRAWN = "drawn"  # the axes' entry holding a random search's drawn cells (a list of key -> value)
-# the original's scripts: what each runs (keys it fixes), or why liftjax cannot run it
-PROGRAMS = {"train_mi_iter.py": {}, "train_mi.py": {"n_sessions": 1}}
-PRETRAIN_PROGRAMS = ("pretrain.py", "pretrain_mi.py")
+SEARCH = "search"  # the axes' entry holding a Bayesian search's space, metric and seed (search_space.py)
+MODE = "mode"  # the axes' entry naming what the cells run: finetune (default) or pretrain
+SPECIAL = (VARIANTS, DRAWN, SEARCH, MODE, "run_cap")  # the axes' entries that are no grid axis
+MODES = ("finetune", "pretrain")
+# the original's scripts (a file's `program:`): the keys each fixes, and the pre-training ones' mode
+SCRIPTS = {
+    "train_mi_iter.py": {},
+    "train_mi.py": {"n_sessions": 1},
+    "pretrain.py": {"pretrain_loss": "bc"},
+    "pretrain_mi.py": {},
+}
+PRETRAIN_SCRIPTS = ("pretrain.py", "pretrain_mi.py")
 DISTRIBUTIONS = (
     "constant",
     "categorical",
@@ -200,7 +190,7 @@ def _checked(key: str, values: list, full: str, problems: _Problems) -> None:
     """Each value's type and bounds, the problem named as the file names the parameter."""
     for v in values:
         try:
-            schema._check(key, v)
+            schema.check(key, v)
         except UserError as e:
             problems.append(f"{full} ({e})" if full != key else str(e))
 
@@ -230,7 +220,9 @@ def too_many(n: int, max_cells: int, source: str) -> UserError:
     )
 
 
-def parse(text: str, source: str = "sweep file", max_cells: int = MAX_CELLS) -> tuple[dict, list[str]]:
+def parse(
+    text: str, source: str = "sweep file", max_cells: int = MAX_CELLS, run_cap: int | None = None
+) -> tuple[dict, list[str]]:
     """(axes: canonical key -> list of values, notes); UserError listing every problem. A file of
     more than MAX_VALUES values with its aliases expanded, nested past Python's recursion limit, or
     drawing more than `max_cells` random cells is refused before it is expanded."""
@@ -247,40 +239,61 @@ def parse(text: str, source: str = "sweep file", max_cells: int = MAX_CELLS) -> 
     if not isinstance(doc, dict):
         raise UserError(f"{source}: expected a mapping at the top level")
     problems = _Problems()
-    notes = [f"{k}: read and ignored ({doc[k]!r})" for k in IGNORED if k in doc and k != "program"]
+    used = ("program", "metric") if doc.get("method") == "bayes" else ("program",)
+    notes = [f"{k}: read and ignored ({doc[k]!r})" for k in IGNORED if k in doc and k not in used]
     for k in doc:
         if k not in TOP_LEVEL:
             problems.append(f"unknown top-level key {k!r} (expected {', '.join(TOP_LEVEL)})")
     method = doc.get("method", "grid")
-    if method == "bayes":
-        problems.append(
-            "method 'bayes': W&B's Bayesian search picks each run from the results of the runs before it, "
-            "which cells computed together cannot; use method: random with run_cap (cells drawn at once) or grid"
-        )
-    elif method not in ("grid", "random"):
-        problems.append(f"method {method!r} is not supported (grid or random)")
+    if method not in ("grid", "random", "bayes"):
+        problems.append(f"method {method!r} is not supported (grid, random or bayes)")
+    if run_cap is not None:  # given beside the file (W&B's agent --count)
+        doc = {**doc, "run_cap": run_cap}
     run_cap = doc.get("run_cap")
     if run_cap is not None and (isinstance(run_cap, bool) or not isinstance(run_cap, int) or run_cap < 1):
         problems.append(f"run_cap: expected a positive integer, got {run_cap!r}")
         run_cap = None
-    if method == "random" and run_cap is None and "run_cap" not in doc:
-        problems.append("method 'random' needs run_cap (how many cells to draw): W&B's agent draws forever")
+    if method in ("random", "bayes") and run_cap is None and "run_cap" not in doc:
+        problems.append(
+            f"method {method!r} needs run_cap (how many cells to run; the file's, or --run-cap N): "
+            "W&B's agent runs forever"
+        )
     specs: dict = {}
     _flatten(doc.get("parameters") or {}, "", specs, problems)
     keys = {}
-    for full in specs:
+    for full in list(specs):
+        if full in NO_FIELD:
+            notes.append(f"{full}: read and ignored ({NO_FIELD[full]})")
+            del specs[full]
+            continue
+        if full in AT_LIFTJAX_VALUE and specs[full] == {"value": AT_LIFTJAX_VALUE[full]}:
+            notes.append(f"{full}: {AT_LIFTJAX_VALUE[full]}, liftjax's own ({NO_EQUIVALENT[full]})")
+            del specs[full]
+            continue
         key = problems.check(canonical, full)
         if key is None:
             continue
         if key in keys.values():
             problems.append(f"{full}: the parameter {key!r} is given twice (under two of its names)")
         keys[full] = key
-    fixed = _program(doc.get("program"), keys, specs, notes, problems)
-    axes: dict = {}
+    fixed, mode = _script(doc.get("program"), keys, specs, notes, problems)
+    if "mode" in doc:
+        if doc["mode"] not in MODES:
+            problems.append(f"mode {doc['mode']!r}: expected one of {', '.join(MODES)}")
+        elif program_mode(doc.get("program")) not in (None, doc["mode"]):
+            problems.append(f"mode {doc['mode']!r} contradicts program {doc['program']!r}")
+        mode = doc["mode"]
+    axes: dict = {MODE: mode} if mode != "finetune" else {}
     if method == "random" and run_cap is not None:
         if run_cap > max_cells:
             raise too_many(run_cap, max_cells, source)
         axes[DRAWN] = _draw(specs, keys, run_cap, text, problems)
+    elif method == "bayes" and run_cap is not None:
+        axes[SEARCH] = search_space.space_of(doc, specs, keys, text, run_cap, problems)
+        for full, key in keys.items():
+            if set(specs[full]) == {"value"}:  # fixed: a one-valued axis
+                _checked(key, [specs[full]["value"]], full, problems)
+                axes[key] = [specs[full]["value"]]
     elif method == "grid":
         for full, key in keys.items():
             values = _grid_values(full, specs[full], problems)
@@ -292,7 +305,7 @@ def parse(text: str, source: str = "sweep file", max_cells: int = MAX_CELLS) -> 
     if VARIANTS in doc:
         axes[VARIANTS] = problems.check(_variants, doc[VARIANTS], axes, source)
     if method == "grid" and run_cap is not None:
-        n = math.prod(len(v) for k, v in axes.items() if k != VARIANTS) * len(axes.get(VARIANTS) or {"": 0})
+        n = math.prod(len(v) for k, v in axes.items() if k not in SPECIAL) * len(axes.get(VARIANTS) or {"": 0})
         if run_cap < n:
             axes["run_cap"] = run_cap
             notes.append(f"run_cap: the grid's first {run_cap} of its {n} cells")
@@ -300,30 +313,36 @@ def parse(text: str, source: str = "sweep file", max_cells: int = MAX_CELLS) -> 
     return axes, notes
 
 
-def _program(program, keys: dict, specs: dict, notes: list, problems: _Problems) -> dict:
-    """The keys the original's script fixes (train_mi.py: one session), or a problem."""
+def program_mode(program) -> str | None:
+    """The mode the original's script `program` runs in (pretrain for its pre-training scripts), or None."""
+    name = None if program is None else Path(str(program)).name
+    if name not in SCRIPTS:
+        return None
+    return "pretrain" if name in PRETRAIN_SCRIPTS else "finetune"
+
+
+def _script(program, keys: dict, specs: dict, notes: list, problems: _Problems) -> tuple[dict, str]:
+    """(the keys the original's script fixes (train_mi.py: one session), the mode it runs in), or a problem."""
     if program is None:
-        return {}
+        return {}, "finetune"
     name = Path(str(program)).name
-    if name in PRETRAIN_PROGRAMS:
-        problems.append(
-            f"program {program!r}: the original's pre-training-only script; a liftjax sweep pre-trains once "
-            "(cached, keys pretrain_*) and fine-tunes: sweep the pre-training keys in a fine-tuning file instead"
-        )
-        return {}
-    if name not in PROGRAMS:
+    if name not in SCRIPTS:
         notes.append(
-            f"program: {program!r} read and ignored (the original's scripts liftjax runs: {', '.join(PROGRAMS)})"
+            f"program: {program!r} read and ignored (the original's scripts liftjax runs: {', '.join(SCRIPTS)})"
         )
-        return {}
-    fixed = PROGRAMS[name]
+        return {}, "finetune"
+    fixed = SCRIPTS[name]
     for key, value in fixed.items():
         given = [full for full, k in keys.items() if k == key]
         values = specs[given[0]].get("values", [specs[given[0]].get("value")]) if given else [value]
         if values != [value]:
             problems.append(f"program {program!r} runs {key} = {value}; the file asks {given[0]}: {values}")
-    notes.append(f"program: {program!r}" + (f" ({', '.join(f'{k} = {v}' for k, v in fixed.items())})" if fixed else ""))
-    return fixed
+    what = ", ".join(f"{k} = {v}" for k, v in fixed.items())
+    mode = program_mode(program)
+    if mode == "pretrain":
+        what = ", ".join(filter(None, ["a pre-training sweep", what]))
+    notes.append(f"program: {program!r}" + (f" ({what})" if what else ""))
+    return fixed, mode
 
 
 def _draw(specs: dict, keys: dict, n: int, text: str, problems: _Problems) -> list[dict]:
@@ -463,6 +482,8 @@ def apply_overrides(axes: dict, overrides: list[str]) -> dict:
         axes[name] = values
         if axes.get(DRAWN):
             axes[DRAWN] = [{k: x for k, x in row.items() if k != name} for row in axes[DRAWN]]
+        if axes.get(SEARCH):
+            axes[SEARCH] = search_space.without(axes[SEARCH], name)
         if VARIANTS in axes:
             axes[VARIANTS] = {v: {k: x for k, x in fixed.items() if k != name} for v, fixed in axes[VARIANTS].items()}
     return axes
@@ -470,20 +491,20 @@ def apply_overrides(axes: dict, overrides: list[str]) -> dict:
 
 def count(axes: dict) -> int:
     """How many cells `cells(axes)` builds (before `target: all` expands), counted without building them."""
-    grid = [len(v) for k, v in axes.items() if k not in (VARIANTS, DRAWN, "run_cap")]
+    grid = [len(v) for k, v in axes.items() if k not in SPECIAL]
     n = math.prod(grid) * len(axes.get(VARIANTS) or {"": 0}) * len(axes.get(DRAWN) or [None])
     return min(n, axes.get("run_cap") or n)
 
 
-def cells(axes: dict, max_cells: int = MAX_CELLS) -> list[dict]:
+def cells(axes: dict, max_cells: int = MAX_CELLS, backend: str | None = None) -> list[dict]:
     """Every cell of the grid (last axis fastest; a random search's drawn cells in order; per
     variant, in the file's order), each resolved to the full config; a run_cap keeps the first.
     A cell of `target: all` then stands for one cell per person (`programs.expand_targets`, which
     also refuses a target the cell's split does not allow). More than `max_cells` is refused
-    before any is built."""
+    before any is built. `backend`: the one whose "auto" values the cells take (default: JAX's)."""
     if count(axes) > max_cells:
         raise too_many(count(axes), max_cells, "the sweep")
-    grid = {k: v for k, v in axes.items() if k not in (VARIANTS, DRAWN, "run_cap")}
+    grid = {k: v for k, v in axes.items() if k not in SPECIAL}
     keys = list(grid)
     combos = (
         {**dict(zip(keys, combo)), **row, **fixed}
@@ -491,13 +512,13 @@ def cells(axes: dict, max_cells: int = MAX_CELLS) -> list[dict]:
         for row in (axes.get(DRAWN) or [{}])
         for combo in itertools.product(*(grid[k] for k in keys))
     )
-    out = [schema.resolve(c) for c in itertools.islice(combos, axes.get("run_cap"))]
+    out = [schema.resolve(c, backend) for c in itertools.islice(combos, axes.get("run_cap"))]
     return programs.expand_targets(out)
 
 
 def labels(axes: dict) -> dict:
     """The axes a sweep's results are labelled by: the grid's, and each key a variant fixes."""
-    grid = {k: v for k, v in axes.items() if k not in (VARIANTS, DRAWN, "run_cap")}
+    grid = {k: v for k, v in axes.items() if k not in SPECIAL}
     for fixed in list((axes.get(VARIANTS) or {}).values()) + list(axes.get(DRAWN) or []):
         for k, v in fixed.items():
             grid.setdefault(k, [])
@@ -506,7 +527,37 @@ def labels(axes: dict) -> dict:
     return grid
 
 
-def load(path: str | Path, overrides: list[str] = (), max_cells: int = MAX_CELLS) -> tuple[dict, list[str], str]:
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    """A sweep's cells and their programs, planned once (made by `load`)."""
+
+    cells: list[dict]  # every resolved cell, in the file's order (`target: all` expanded)
+    axes: dict  # the axes its results are labelled by (`labels`)
+    notes: list[str]  # what the file holds that was read and ignored, or fixed by its script
+    text: str  # the file as given
+    source: str  # its path
+    programs: list  # of programs.Program (pretrain_sweep.Program in mode pretrain), planned and checked
+    mode: str = "finetune"  # what its cells run: finetune or pretrain (liftjax.sweep.pretrain_sweep)
+    search: dict | None = None  # a Bayesian search's space (liftjax.sweep.bayes); its cells come by rounds
+    overrides: tuple = ()  # the key=value overrides it was loaded with
+    run_cap: int | None = None  # the run_cap given beside the file, if any
+
+
+def load(
+    path: str | Path,
+    overrides: list[str] = (),
+    max_cells: int = MAX_CELLS,
+    backend: str | None = None,
+    first: int | None = None,
+    proposals: list[dict] | None = None,
+    run_cap: int | None = None,
+) -> Sweep:
+    """The sweep of a file with `key=value` overrides, planned; UserError naming every problem of
+    the file, and any bad config, data, teacher or drift range, before anything is written.
+    `backend`: the one whose "auto" values the cells take (default: JAX's; "gpu" plans a GPU run
+    on any machine). `first`: only the first cells (a benchmark's serial baseline). A Bayesian
+    search's file gives a Sweep without cells unless `proposals` (a round's: key -> value each,
+    liftjax.sweep.bayes) are given. `run_cap`: in place of the file's (W&B's agent --count)."""
     path = Path(path)
     if not path.is_file():
         raise UserError(f"sweep file not found: {path}")
@@ -514,5 +565,13 @@ def load(path: str | Path, overrides: list[str] = (), max_cells: int = MAX_CELLS
         text = path.read_text()
     except UnicodeDecodeError as e:
         raise UserError(f"{path}: not a text file (a sweep file is YAML)") from e
-    axes, notes = parse(text, str(path), max_cells)
-    return apply_overrides(axes, list(overrides)), notes, text
+    axes, notes = parse(text, str(path), max_cells, run_cap)
+    axes = apply_overrides(axes, list(overrides))
+    mode, search = axes.get(MODE, "finetune"), axes.get(SEARCH)
+    if search is not None and proposals is None:
+        return Sweep([], labels(axes), notes, text, str(path), [], mode, search, tuple(overrides), run_cap)
+    if proposals is not None:
+        axes = {**axes, DRAWN: list(proposals)}
+    resolved = cells(axes, max_cells, backend)[:first]
+    planned = (pretrain_sweep.plan if mode == "pretrain" else programs.plan)(resolved)
+    return Sweep(resolved, labels(axes), notes, text, str(path), planned, mode, search, tuple(overrides), run_cap)

@@ -1,6 +1,6 @@
 """Experiment tracking: each cell of a sweep as one run in Weights & Biases or TensorBoard.
 
-`liftjax sweep FILE --log wandb` (or `tensorboard`, or both) logs every cell as a run of its own,
+`liftjax sweep FILE --track wandb` (or `tensorboard`, or both) logs every cell as a run of its own,
 grouped by the sweep (the output folder's name): config = the resolved cell (and its method),
 one step per session with the session's metrics under liftjax's names and the original's
 (`encoder_mae`, `encoder_reward`), and the validation rollout as the run's summary, as the
@@ -25,12 +25,11 @@ import shutil
 from pathlib import Path
 
 from liftjax.errors import UserError
+from liftjax.sweep.columns import ROLLOUT_METRICS
 
 KINDS = ("wandb", "tensorboard")
 # the original's names for liftjax's metrics (its sweeps' `metric:` names)
 ORIGINAL_NAMES = {"mae": "encoder_mae", "reward": "encoder_reward"}
-# what the validation rollout measures (its training losses and steps are zero: nothing trains after it)
-ROLLOUT_METRICS = ("mae", "reward", "teacher_mae", "diverged", "b_actual", "alpha_actual")
 
 
 def wandb_mode() -> str:
@@ -62,7 +61,7 @@ class Trackers:
     def __init__(self, kinds: list[str], out: Path, group: str, project: str = "liftjax", swept: tuple = ()):
         bad = [k for k in kinds if k not in KINDS]
         if bad:
-            raise UserError(f"--log {bad[0]!r}: expected one of {', '.join(KINDS)}")
+            raise UserError(f"--track {bad[0]!r}: expected one of {', '.join(KINDS)}")
         self.kinds, self.out, self.group, self.project = list(dict.fromkeys(kinds)), Path(out), group, project
         self.swept = [k for k in swept if k != "copy_teacher"]  # the method ends every name
         self._record = self.out / "tracking.json"
@@ -80,13 +79,13 @@ class Trackers:
             except ImportError as e:
                 package = "wandb" if kind == "wandb" else "tensorboardX"
                 raise UserError(
-                    f"--log {kind} needs the {package} package: pip install {package} (or liftjax[log])"
+                    f"--track {kind} needs the {package} package: pip install {package} (or liftjax[log])"
                 ) from e
 
     def log(self, cell_id: int, cell: dict, method: str, rows: list[dict], metric_names: list[str], warn=print) -> None:
         """The cell's session rows (in order, the validation last) as one run per tracker. A tracker
         that fails is warned about and left out for the rest of the run (the results are unaffected;
-        a rerun with --log logs the cells it missed)."""
+        a rerun with --track logs the cells it missed)."""
         for kind in list(self.kinds):
             if cell_id in self._logged[kind]:
                 continue
@@ -94,13 +93,13 @@ class Trackers:
                 (self._wandb if kind == "wandb" else self._tensorboard)(cell_id, cell, method, rows, metric_names)
             except Exception as e:  # a tracker's own failure (network, disk) never stops the sweep
                 warn(
-                    f"--log {kind} failed at cell {cell_id} ({type(e).__name__}: {e}); results.csv is unaffected, "
-                    f"logging to {kind} stops here; rerun with --log {kind} to log the cells it missed"
+                    f"--track {kind} failed at cell {cell_id} ({type(e).__name__}: {e}); results.csv is unaffected, "
+                    f"logging to {kind} stops here; rerun with --track {kind} to log the cells it missed"
                 )
                 self.kinds.remove(kind)
                 continue
             self._logged[kind].add(cell_id)
-        from liftjax.sweep.engine import atomic_write
+        from liftjax.checkpoints import atomic_write
 
         record = {k: sorted(v) for k, v in self._logged.items()}
         try:

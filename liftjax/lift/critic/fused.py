@@ -1,30 +1,10 @@
 """The fused InfoNCE critic: a Pallas kernel for the critic's pair grid and its backward.
 
-The InfoNCE loss evaluates the critic f(x, a) (an MLP of L SiLU layers of width H) on every
-(candidate x_ij, action a_i) pair: row i of a batch of B has the positive x_i in column 0 and
-N shared negatives x'_j after it. With the first layer factorised,
-    z0[i, j] = W_x x_ij + (W_a a_i + b0),
-the pair grid is formed on chip, one row (J = N + 1 candidates, padded to a power of two JP)
-at a time. `critic_pair_logits` (the forward kernel) writes only the (B, JP) logits.
-
-`infonce` wraps the forward+backward kernel in a custom VJP. Because each program holds whole
-rows, it computes the row's log-softmax and its gradient g = softmax - onehot(0) in place and
-backpropagates through the MLP right away, without a second forward pass. Of the forward it keeps
-only silu'(z_l) of each hidden layer l >= 1, in the matmul dtype; silu'(z0) is recomputed from the
-two loaded first-layer vectors. It writes the per-row losses and the small gradients (d(W_a a_i + b0)
-per row, d(W_x x_i) per row, d(W_x x'_j), accumulated in the program's output block, and the
-bias/output-weight gradients as per-program partial sums). The hidden-layer weight gradients
-dW_l = sum over pairs h_{l-1}^T dz_l need 2 x H^2 f32 accumulators (512 KiB at H = 256), more than
-an SM's shared memory and registers hold, so the kernel writes h_{l-1} and dz_l in the matmul
-dtype and an XLA matmul reduces them over the pairs.
-
-It is slower than XLA on the GPU (docs/performance.md has the measurements and what bounds it:
-each row's forward and backward state does not fit one program's registers, the weight blocks are
-re-read for every row, and the h/dz pair tensors go through HBM), so `xla` stays the default.
-
-Matmuls take the matmul dtype (float32: TF32 on the GPU; bfloat16) and accumulate in float32.
-Off the GPU the kernels run in Pallas interpret mode (tests, CPU runs): same numbers, slow.
-`Tuning(backend="mgpu")` swaps in the Mosaic GPU kernel of lift/critic/mgpu.py (GPU only).
+`critic_pair_logits` (forward) writes the (B, JP) logits of every (candidate, action) pair of a
+batch; `infonce` wraps the forward+backward kernel in a custom VJP. Matmuls take the matmul dtype
+and accumulate in float32; off the GPU the kernels run in Pallas interpret mode (same numbers,
+slow). `Tuning(backend="mgpu")` swaps in the Mosaic GPU kernel (lift/critic/mgpu.py). The design
+and what bounds it: docs/critic_kernels.md.
 """
 
 from __future__ import annotations

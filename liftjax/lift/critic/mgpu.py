@@ -1,31 +1,9 @@
 """The fused InfoNCE critic's forward+backward on Pallas Mosaic GPU (Hopper wgmma and TMA).
 
-The Mosaic GPU backend of the fused path (critic/fused.py, `Tuning(backend="mgpu")`): bfloat16 matmuls
-with float32 accumulation, the 3 x 256 critic, at most 63 negatives, an H100-class GPU.
-
-One program takes `rows` batch rows on `wgs` warpgroups (one row at a time each); each row is
-one tile of JP = 64 candidates x H = 256. Per row, four wgmma passes over the weights
-[W1, W2, W2^T, W1^T] give z1, z2, dh1 and dh0; the weights stream through an SMEM ring of `slots`
-(kc, H) K-chunks by TMA, shared by the program's warpgroups (warpgroup 0 refills a slot once all
-have read it). Each warpgroup has one SMEM buffer, its wgmma operand and its TMA stores' source,
-and a side buffer that holds the negatives' first layer hxn (bfloat16, loaded by TMA once per row,
-under dh0's matmul) except between the first matmul and dh1's, when it holds silu'(z1).
-The row's softmax goes through SMEM into a layout whose reductions stay within a warp, so the
-kernel has no cross-warp reductions (their shared scratch would race between warpgroups). To HBM
-go the logits and, in bfloat16, h0, h1, h2, dz1, dz2 and dz0 (B * JP, H); XLA reduces them
-(fused.mgpu_reduce). silu'(z1) waits for the backward in the side buffer, not in 64
-registers a thread nor in HBM; hxn in bfloat16 rounds the first layer's negatives term once more.
-
-Off the GPU, `pair_grads(..., interpret=PARAMS)` runs the same kernel in Mosaic GPU's interpret
-mode (simulated SMEM, TMA, barriers and warpgroups, slow; PARAMS are interpret mode's parameters,
-e.g. its shared-memory race detector on): tests/test_critic_kernel.py checks it there against
-`reference`, and the whole mgpu path against XLA. The production path refuses to run it off the
-GPU (`require_gpu`).
-
-The row's maths go through its (JP, H) tile a (JP, PIECE) piece at a time, so few of their values
-are live beside the 128-register accumulator (ptxas spills far less than when the maths took the
-whole tile). docs/performance.md has its timings against XLA, the knock-outs, the schedules tried
-and not merged, and what bounds the kernel.
+The Mosaic GPU backend of the fused path (critic/fused.py, `Tuning(backend="mgpu")`): bfloat16
+matmuls with float32 accumulation, the 3 x 256 critic, at most 63 negatives, an H100-class GPU;
+`require_gpu` refuses it elsewhere, and `pair_grads(..., interpret=PARAMS)` runs it in Mosaic
+GPU's interpret mode (tests). The kernel's design: docs/critic_kernels.md.
 """
 
 from __future__ import annotations

@@ -1,0 +1,224 @@
+"""Bayesian search in rounds: optuna's TPE sampler proposes N cells, liftjax runs them as one sweep.
+
+A sweep file of `method: bayes` (W&B's format: `metric: {name, goal}`, `run_cap`, parameters as
+`values`, `value`, `min`/`max` or a `distribution`) is searched round by round: the sampler
+(seeded by the file's text) proposes N cells, they run as one vectorised sweep in OUT/rounds/rK
+(resumable like any), their metric is told to the sampler, and so on until run_cap cells have
+run. OUT/search.json records each round's proposals and values: a killed search replays them
+(the same seed and history give the same proposals, which it checks) and resumes its last round.
+OUT/results.csv holds every round's rows with a `round` column.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pandas as pd
+
+from liftjax.checkpoints import atomic_write
+from liftjax.errors import UserError
+
+RECORD = "search.json"
+
+
+def _distributions(search: dict) -> dict:
+    import optuna
+
+    out = {}
+    for key, p in search["params"].items():
+        if p["kind"] == "categorical":  # by index: optuna's choices are scalars, a value may be a list
+            out[key] = optuna.distributions.CategoricalDistribution(list(range(len(p["values"]))))
+        elif p["kind"] == "int":
+            out[key] = optuna.distributions.IntDistribution(int(p["low"]), int(p["high"]))
+        else:
+            out[key] = optuna.distributions.FloatDistribution(float(p["low"]), float(p["high"]), log=p["log"])
+    return out
+
+
+def _value(p: dict, x):
+    """A trial's parameter as the cell's value."""
+    if p["kind"] == "categorical":
+        return p["values"][x]
+    if p["kind"] == "int":
+        return int(x)
+    if p["q"]:
+        return float(round(x / p["q"]) * p["q"])
+    return float(x)
+
+
+def study(search: dict, round_size: int):
+    """A seeded TPE study: the first round drawn at random, each later round from the results
+    before it (constant liar: a round's proposals differ from each other)."""
+    try:
+        import optuna
+    except ImportError:
+        raise UserError("method 'bayes' needs optuna: pip install 'liftjax[bayes]'") from None
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    sampler = optuna.samplers.TPESampler(seed=search["seed"], n_startup_trials=round_size, constant_liar=True)
+    return optuna.create_study(direction=search["goal"], sampler=sampler)
+
+
+def metric_column(search: dict, mode: str, columns) -> str:
+    """The results.csv column of the search's metric (the original's names mapped); UserError
+    naming the columns there are."""
+    from liftjax.sweep.tracking import ORIGINAL_NAMES
+
+    name = search["metric"]
+    if mode == "finetune":
+        name = {v: k for k, v in ORIGINAL_NAMES.items()}.get(name, name)
+    if name not in columns:
+        raise UserError(
+            f"metric {search['metric']!r} is not a result of this sweep (its columns: {', '.join(columns)})"
+        )
+    return name
+
+
+def round_values(results: pd.DataFrame, search: dict, mode: str) -> list[float]:
+    """Each cell's metric in one round's results.csv (the validation row of a fine-tuning cell)."""
+    column = metric_column(search, mode, results.columns)
+    val = results[results["session"].astype(str) == "val"].sort_values("cell")
+    return [float(v) for v in val[column]]
+
+
+def _round_size(sweep, round_size: int | None) -> int:
+    """Cells per round: `round_size`, or as many as fit half of one device (the engine's chunk
+    sizing, for the file's fixed keys at their defaults otherwise), at most run_cap."""
+    from liftjax.sweep import compiling, schema
+
+    run_cap = sweep.search["run_cap"]
+    if round_size is None:
+        import jax
+
+        cell = schema.resolve({k: v[0] for k, v in sweep.axes.items() if len(v) == 1})
+        round_size = min(run_cap, compiling.chunk_size(cell, run_cap, jax.device_count(), None))
+    if round_size < 1:
+        raise UserError("--round must be at least 1")
+    return round_size
+
+
+def _ask(st, dists: dict, search: dict, n: int) -> tuple[list, list[dict]]:
+    """(n trials asked of the study, their proposals as cells' values)."""
+    trials = [st.ask(dists) for _ in range(n)]
+    return trials, [{k: _value(search["params"][k], t.params[k]) for k in dists} for t in trials]
+
+
+def next_round(search: dict, round_size: int, history: list[dict]) -> list[dict]:
+    """The proposals of the round after `history` (each {"proposals", "values"} of a round run):
+    what `search` asks once it has told the sampler those results."""
+    import optuna
+
+    st, dists = study(search, round_size), _distributions(search)
+    for done in history:
+        trials, _ = _ask(st, dists, search, len(done["proposals"]))
+        for t, v in zip(trials, done["values"]):
+            st.tell(t, v) if math.isfinite(v) else st.tell(t, state=optuna.trial.TrialState.FAIL)
+    left = search["run_cap"] - sum(len(d["proposals"]) for d in history)
+    return _ask(st, dists, search, min(round_size, left))[1]
+
+
+def plan(sweep, round_size: int | None = None) -> dict:
+    """The search's plan (--dry-run): rounds, cells per round, the space, and the first round's
+    programs (its proposals are drawn at random, so known before anything runs)."""
+    from liftjax.sweep import sweepfile
+
+    s = sweep.search
+    n = _round_size(sweep, round_size)
+    proposals = next_round(s, n, [])
+    first = sweepfile.load(sweep.source, list(sweep.overrides), proposals=proposals, run_cap=sweep.run_cap)
+    space = {}
+    for k, p in s["params"].items():
+        if p["kind"] == "categorical":
+            space[k] = f"one of {p['values']}"
+        else:
+            space[k] = (
+                f"{p['kind']} in [{p['low']}, {p['high']}]"
+                + (" (log)" if p["log"] else "")
+                + (f" step {p['q']}" if p["q"] else "")
+            )
+    return {
+        "metric": s["metric"],
+        "goal": s["goal"],
+        "run_cap": s["run_cap"],
+        "round": n,
+        "rounds": math.ceil(s["run_cap"] / n),
+        "mode": sweep.mode,
+        "space": space,
+        "first_round": proposals,
+        "first_round_programs": len(first.programs),
+        "notes": sweep.notes,
+    }
+
+
+def search(sweep, out: Path, run_round, round_size: int | None = None, echo=print) -> dict:
+    """Runs (or resumes) a Bayesian search. sweep: sweepfile.load's Sweep of a bayes file (no
+    cells); run_round(round_sweep, folder): runs one round's Sweep into its folder (the engine);
+    round_size: cells per round (default: what fits one device, as the engine sizes a chunk).
+    Returns the record (OUT/search.json)."""
+    from liftjax.sweep import outdir, sweepfile
+
+    out = Path(out)
+    s = sweep.search
+    run_cap = s["run_cap"]
+    round_size = _round_size(sweep, round_size)
+    identity = {"text": sweep.text, "overrides": list(sweep.overrides), "run_cap": run_cap, "round": round_size}
+    record = _claim(out, identity)
+    handle = outdir.lock(out)
+    try:
+        import optuna
+
+        st = study(s, round_size)
+        dists = _distributions(s)
+        frames = []
+        for r in range(math.ceil(run_cap / round_size)):
+            n = min(round_size, run_cap - r * round_size)
+            trials, proposals = _ask(st, dists, s, n)
+            done = record["rounds"][r] if r < len(record["rounds"]) else None
+            if done is not None and done["proposals"] != proposals:
+                raise UserError(f"{out}: round {r}'s proposals differ from those recorded; choose another --out")
+            folder = out / "rounds" / f"r{r}"
+            rsweep = sweepfile.load(sweep.source, list(sweep.overrides), proposals=proposals, run_cap=sweep.run_cap)
+            if done is None:
+                echo(f"round {r + 1}: {n} cells ({', '.join(sorted(dists))} proposed)")
+                run_round(rsweep, folder)
+                values = round_values(pd.read_csv(folder / "results.csv"), s, sweep.mode)
+                record["rounds"].append({"proposals": proposals, "values": values})
+                atomic_write(out / RECORD, lambda p: p.write_text(json.dumps(record, indent=1) + "\n"))
+            for t, v in zip(trials, record["rounds"][r]["values"]):
+                if math.isfinite(v):
+                    st.tell(t, v)
+                else:
+                    st.tell(t, state=optuna.trial.TrialState.FAIL)
+            frames.append(pd.read_csv(folder / "results.csv").assign(round=r))
+            _write_results(out, frames)
+        best = st.best_trial
+        record["best"] = {"value": best.value, "round": best.number // round_size, "cell": best.number % round_size}
+        atomic_write(out / RECORD, lambda p: p.write_text(json.dumps(record, indent=1) + "\n"))
+        return record
+    finally:
+        handle.close()
+
+
+def _claim(out: Path, identity: dict) -> dict:
+    """The search's record in `out` (a new one for a new folder); UserError for a folder of another."""
+    path = out / RECORD
+    if path.is_file():
+        try:
+            record = json.loads(path.read_text())
+        except ValueError as e:
+            raise UserError(f"{path} is damaged ({e}); choose another --out") from None
+        if record.get("identity") != identity:
+            raise UserError(f"{out} holds another search (its {RECORD} names another file, overrides or --round)")
+        return record
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise UserError(f"{out} exists and is not a liftjax search folder; choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    record = {"identity": identity, "rounds": []}
+    atomic_write(path, lambda p: p.write_text(json.dumps(record, indent=1) + "\n"))
+    return record
+
+
+def _write_results(out: Path, frames: list) -> None:
+    table = pd.concat(frames, ignore_index=True)
+    atomic_write(out / "results.csv", lambda p: table.to_csv(p, index=False))

@@ -1,0 +1,139 @@
+"""Pre-training sweeps and Bayesian search in rounds (liftjax/sweep/pretrain_sweep.py, bayes.py)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from liftjax.cli import main
+
+FIXTURES = Path(__file__).resolve().parent / "fixtures" / "original"
+# a search at smoke sizes: 2 rounds of 4 pre-training cells (lr and dropout searched)
+SEARCH = """
+program: scripts/pretrain_mi.py
+method: bayes
+run_cap: 8
+metric: {name: encoder_mae, goal: minimize}
+parameters:
+  pretrain:
+    parameters:
+      lr: {distribution: log_uniform_values, min: 0.0001, max: 0.01}
+      epochs: {value: 2}
+      num_augmentation: {value: 20}
+      batch_size: {value: 64}
+  encoder:
+    parameters:
+      dropout: {min: 0.0, max: 0.5}
+      hidden_size: {value: 16}
+      n_layers: {value: 2}
+  pretrain_eval_samples: {value: 100}
+  episode_length: {value: 50}
+"""
+
+
+@pytest.mark.parametrize("name, rounds, metric", [("pretrain", 2, "encoder_reward"), ("pretrain_mi", 2, "encoder_mae")])
+def test_the_originals_pretraining_searches_are_accepted(capsys, name, rounds, metric):
+    """Both of the original's Bayesian pre-training files (unchanged copies) plan: rounds, N and the
+    first round's programs, which differ in shape (width, depth, batch size, epochs)."""
+    assert main(["sweep", str(FIXTURES / f"{name}.yaml"), "--run-cap", "8", "--round", "4", "--dry-run", "--json"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert (plan["rounds"], plan["round"], plan["metric"], plan["mode"]) == (rounds, 4, metric, "pretrain")
+    assert len(plan["first_round"]) == 4 and 1 <= plan["first_round_programs"] <= 4
+    assert {"pretrain_lr", "hidden_size", "n_layers", "dropout", "pretrain_batch_size"} <= set(plan["space"])
+    assert any(n.startswith("program: 'scripts/") for n in plan["notes"])
+
+
+@pytest.fixture(scope="module")
+def search(tmp_path_factory):
+    """The search run once, killed before its second round, and resumed: (folder, sweep, the round
+    sweeps' proposals of each attempt)."""
+    from liftjax.sweep import bayes, pretrain_sweep, sweepfile
+
+    d = tmp_path_factory.mktemp("search")
+    (d / "s.yaml").write_text(SEARCH)
+    sweep = sweepfile.load(d / "s.yaml")
+    attempts = [[], []]
+
+    def run_round(attempt):
+        def run(rsweep, folder):
+            attempts[attempt].append([{k: c[k] for k in ("pretrain_lr", "dropout")} for c in rsweep.cells])
+            if attempt == 0 and len(attempts[0]) == 2:
+                raise KeyboardInterrupt  # the kill, as round 2 starts
+            return pretrain_sweep.run(rsweep, folder, echo=lambda m: None)
+
+        return run
+
+    with pytest.raises(KeyboardInterrupt):
+        bayes.search(sweep, d / "out", run_round(0), 4, echo=lambda m: None)
+    record = bayes.search(sweep, d / "out", run_round(1), 4, echo=lambda m: None)
+    return d / "out", sweep, attempts, record
+
+
+@pytest.mark.slow
+def test_a_bayes_search_runs_in_rounds_and_resumes_with_the_same_proposals(search):
+    out, _, attempts, record = search
+    assert len(record["rounds"]) == 2 and all(len(r["values"]) == 4 for r in record["rounds"])
+    # the resumed search replayed round 1 (no rerun) and proposed round 2 as the killed one had
+    assert len(attempts[1]) == 1 and attempts[1][0] == attempts[0][1]
+    table = pd.read_csv(out / "results.csv")
+    assert len(table) == 8 and sorted(table["round"].unique()) == [0, 1]
+    assert (
+        set(table["method"]) == {"pretrain"} and table[["val_mae", "encoder_mae", "encoder_reward"]].notna().all().all()
+    )
+    assert record["best"]["value"] == table["encoder_mae"].min()
+
+
+@pytest.mark.slow
+def test_the_second_rounds_proposals_depend_on_the_first_rounds_results(search):
+    from liftjax.sweep import bayes
+
+    _, sweep, _, record = search
+    first = record["rounds"][0]
+    assert bayes.next_round(sweep.search, 4, [first]) == record["rounds"][1]["proposals"]  # replayed exactly
+    flipped = {**first, "values": [-v for v in first["values"]]}  # the same cells, the opposite results
+    assert bayes.next_round(sweep.search, 4, [flipped]) != record["rounds"][1]["proposals"]
+    assert bayes.next_round(sweep.search, 4, []) == first["proposals"]  # seeded by the file: the same first round
+
+
+@pytest.mark.slow
+def test_the_report_ranks_a_searchs_cells_and_plots_the_metric_over_its_keys(search):
+    out = search[0]
+    assert main(["report", str(out)]) == 0
+    ranked = pd.read_csv(out / "report" / "tables" / "ranked.csv")
+    assert len(ranked) == 8 and ranked["encoder_mae"].is_monotonic_increasing
+    assert {"pretrain_lr", "dropout", "round"} <= set(ranked.columns)
+    assert (out / "report" / "metric_by_key.png").is_file() and "best encoder_mae" in (
+        out / "report" / "report.md"
+    ).read_text()
+
+
+def test_a_search_folder_of_another_search_is_refused(tmp_path, capsys):
+    (tmp_path / "s.yaml").write_text(SEARCH)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "search.json").write_text(json.dumps({"identity": {"text": "other"}, "rounds": []}))
+    assert main(["sweep", str(tmp_path / "s.yaml"), "--round", "4", "--out", str(out)]) == 2
+    assert "holds another search" in capsys.readouterr().err
+
+
+def test_the_behaviour_cloning_loss_is_the_originals():
+    """pretrain_loss: bc (the original's pretrain.py): smooth L1 of the mode against the labels plus
+    0.1 x (std - 0.5)^2."""
+    import jax
+    import jax.numpy as jnp
+
+    from liftjax.lift.losses import LossConfig, bc_loss
+    from liftjax.lift.networks import build, init_params
+
+    loss_cfg = LossConfig(hidden=(8,))
+    decoder, _ = build(loss_cfg)
+    params = init_params(jax.random.PRNGKey(0), loss_cfg)
+    x, y = jax.random.normal(jax.random.PRNGKey(1), (5, 8)), jnp.full((5, 3), 0.9)
+    mean, log_std = decoder.apply(params["decoder"], x)
+    err = jnp.abs(jnp.tanh(mean) - y)
+    huber = jnp.where(err < 1, 0.5 * err**2, err - 0.5).mean()
+    want = huber + 0.1 * ((jnp.exp(log_std) - 0.5) ** 2).mean()
+    assert float(bc_loss(params, decoder, x, y, None)[0]) == pytest.approx(float(want), rel=1e-6)
