@@ -18,6 +18,18 @@ GOALS = ("minimize", "maximize")
 DISTRIBUTIONS = ("uniform", "int_uniform", "q_uniform", "log_uniform_values", "q_log_uniform_values", "log_uniform")
 
 
+def distribution_of(full: str, spec: dict) -> str:
+    """The W&B distribution a parameter names, or the one its min and max imply (int_uniform for
+    two integers, else uniform); UserError for a parameter with neither."""
+    dist = spec.get("distribution")
+    if dist is None:
+        lo, hi = spec.get("min"), spec.get("max")
+        if lo is None or hi is None:
+            raise UserError(f"{full}: expected 'values', 'value', or min and max (with or without a distribution)")
+        dist = "int_uniform" if isinstance(lo, int) and isinstance(hi, int) else "uniform"
+    return dist
+
+
 def _param(full: str, key: str, spec: dict) -> dict:
     """One parameter of the space as JSON: categorical (values), int or float (low, high; log, q)."""
 
@@ -32,12 +44,8 @@ def _param(full: str, key: str, spec: dict) -> dict:
         if not isinstance(values, list) or not values:
             raise UserError(f"{full}: 'values' must be a non-empty list")
         return {"full": full, "kind": "categorical", "values": [checked(v) for v in values]}
-    dist = spec.get("distribution")
+    dist = distribution_of(full, spec)
     lo, hi = spec.get("min"), spec.get("max")
-    if dist is None:
-        if lo is None or hi is None:
-            raise UserError(f"{full}: a bayes parameter takes 'values', 'value', or min and max")
-        dist = "int_uniform" if isinstance(lo, int) and isinstance(hi, int) else "uniform"
     if dist not in DISTRIBUTIONS:
         raise UserError(f"{full}: distribution {dist!r} cannot be searched (bounded ones: {', '.join(DISTRIBUTIONS)})")
     numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in (lo, hi))

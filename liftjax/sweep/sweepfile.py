@@ -383,11 +383,7 @@ def _sampler(full: str, spec: dict):
             raise UserError(f"{full}: 'probabilities' must match 'values' and sum to 1")
         return lambda rng: values[rng.choice(len(values), p=probs)]
     lo, hi = spec.get("min"), spec.get("max")
-    dist = spec.get("distribution")
-    if dist is None:
-        if lo is None or hi is None:
-            raise UserError(f"{full}: expected 'values', 'value', or min and max (with or without a distribution)")
-        dist = "int_uniform" if isinstance(lo, int) and isinstance(hi, int) else "uniform"
+    dist = search_space.distribution_of(full, spec)
     if dist not in DISTRIBUTIONS:
         raise UserError(f"{full}: distribution {dist!r} is not one of {', '.join(DISTRIBUTIONS)}")
     if dist == "constant":
