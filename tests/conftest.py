@@ -1,9 +1,13 @@
 """Shared fixtures: compiled env functions are built once per test session."""
 
 import atexit
+import functools
+import inspect
 import os
 import shutil
+import sys
 import tempfile
+from pathlib import Path
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
 # the CLI's persistent compilation cache (liftjax/compile_cache.py): one per test session, shared
@@ -64,3 +68,54 @@ def gripper():
 @pytest.fixture(scope="session")
 def user_env():
     return Compiled(envs.UserNoise(envs.make("FetchReach", robot="gripper", episode_length=50)))
+
+
+PACKAGE = str(Path(__file__).resolve().parents[1] / "liftjax")
+
+
+def record_entries(monkeypatch, modules) -> dict[str, set[tuple[str, str]]]:
+    """For each module of `modules` (by its path under liftjax/): the (caller, callee) function
+    pairs by which calls enter it from another liftjax file, in any thread, recorded from here on
+    (each of its functions wrapped; the package reaches them as module attributes)."""
+    found: dict[str, set] = {}
+    for mod in modules:
+        name = Path(mod.__file__).relative_to(PACKAGE).as_posix()
+        found[name] = set()
+        for attr, fn in list(vars(mod).items()):
+            if inspect.isfunction(fn) and fn.__module__ == mod.__name__:
+                monkeypatch.setattr(mod, attr, _recording(fn, mod.__file__, found[name]))
+    return found
+
+
+def _recording(fn, own: str, seen: set):
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        caller = sys._getframe(1).f_code
+        if caller.co_filename.startswith(PACKAGE) and caller.co_filename != own:
+            seen.add((f"{Path(caller.co_filename).relative_to(PACKAGE).as_posix()}:{caller.co_name}", fn.__name__))
+        return fn(*args, **kwargs)
+
+    return wrapper
+
+
+@pytest.fixture(scope="session")
+def tiny_saved(tmp_path_factory):
+    """TINY run by `liftjax sweep` with every session's decoders saved, two chunks of two cells:
+    (its folder, the run's folder, the (caller, callee) pairs by which its engine.run, from its
+    start, entered sweep/programs.py and sweep/schema.py)."""
+    from liftjax.cli import main
+    from liftjax.sweep import engine, programs, schema
+
+    root = tmp_path_factory.mktemp("decoders")
+    (root / "tiny.yaml").write_text(TINY)
+    out = root / "run"
+    real, found = engine.run, {}
+
+    def run(*args, **kwargs):  # planning (sweepfile.load) is done: record from here
+        found.update(record_entries(patch, (programs, schema)))
+        return real(*args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(engine, "run", run)
+        assert main(["sweep", str(root / "tiny.yaml"), "--out", str(out), "--chunk", "2", "--save", "decoders"]) == 0
+    return root, out, found

@@ -6,7 +6,6 @@ import shutil
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import TINY
 
 from liftjax import api, emg
 from liftjax.cli import main
@@ -14,13 +13,9 @@ from liftjax.errors import UserError
 
 
 @pytest.fixture(scope="module")
-def saved(tmp_path_factory):
-    """TINY run with every session's decoders saved, two chunks of two cells."""
-    root = tmp_path_factory.mktemp("decoders")
-    (root / "tiny.yaml").write_text(TINY)
-    out = root / "run"
-    assert main(["sweep", str(root / "tiny.yaml"), "--out", str(out), "--chunk", "2", "--save", "decoders"]) == 0
-    return root, out
+def saved(tiny_saved):
+    """TINY run with every session's decoders saved, two chunks of two cells (conftest's)."""
+    return tiny_saved[:2]
 
 
 @pytest.mark.slow

@@ -4,12 +4,7 @@ modules (sweep/programs.py, sweep/schema.py) at few places."""
 from __future__ import annotations
 
 import ast
-import functools
-import inspect
-import sys
 from pathlib import Path
-
-from conftest import TINY
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "liftjax"
@@ -80,42 +75,11 @@ def test_no_import_circle():
     assert cycles(import_graph()) == []
 
 
-def entries(monkeypatch, modules) -> dict[str, set[tuple[str, str]]]:
-    """For each module of `modules`: the (caller, callee) function pairs by which calls enter it
-    from another liftjax file, in any thread, recorded from here on (each of its functions wrapped;
-    the package reaches them as module attributes)."""
-    found: dict[str, set] = {}
-    package = str(PACKAGE)
-    for mod in modules:
-        name = Path(mod.__file__).relative_to(package).as_posix()
-        found[name] = set()
-        for attr, fn in list(vars(mod).items()):
-            if inspect.isfunction(fn) and fn.__module__ == mod.__name__:
-                monkeypatch.setattr(mod, attr, _recording(fn, mod.__file__, found[name], package))
-    return found
-
-
-def _recording(fn, own: str, seen: set, package: str):
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        caller = sys._getframe(1).f_code
-        if caller.co_filename.startswith(package) and caller.co_filename != own:
-            seen.add((f"{Path(caller.co_filename).relative_to(package).as_posix()}:{caller.co_name}", fn.__name__))
-        return fn(*args, **kwargs)
-
-    return wrapper
-
-
-def test_a_sweeps_run_enters_the_planning_modules_at_most_twice_each(tmp_path, monkeypatch):
-    """Following a sweep from engine.run (planned by sweepfile.load beforehand): its run enters
-    sweep/programs.py and sweep/schema.py from other modules by at most two (caller, callee) pairs
-    each. Everything planning derives is carried by the Program."""
-    from liftjax.sweep import engine, programs, schema, sweepfile
-
-    (tmp_path / "tiny.yaml").write_text(TINY)
-    sweep = sweepfile.load(tmp_path / "tiny.yaml", ["n_sessions=1"])
-    found = entries(monkeypatch, (programs, schema))
-    engine.run(sweep, tmp_path / "out", echo=lambda m: None)
+def test_a_sweeps_run_enters_the_planning_modules_at_most_twice_each(tiny_saved):
+    """Following a sweep from engine.run (planned by sweepfile.load beforehand): its run, in two
+    chunks with decoders saved, enters sweep/programs.py and sweep/schema.py from other modules by at
+    most two (caller, callee) pairs each. Everything planning derives is carried by the Program."""
+    found = tiny_saved[2]
     for f, pairs in found.items():
         assert len(pairs) <= 2, (f, sorted(pairs))
     assert ("sweep/engine.py:_prepare", "prepare") in found["sweep/programs.py"]

@@ -48,9 +48,9 @@ def test_the_originals_pretraining_searches_are_accepted(capsys, name, rounds, m
 
 @pytest.fixture(scope="module")
 def search(tmp_path_factory):
-    """The search run once, killed before its second round, and resumed: (folder, sweep, the round
-    sweeps' proposals of each attempt)."""
-    from liftjax.sweep import bayes, pretrain_sweep, sweepfile
+    """The search run once, killed in its second round (after that round's first chunk of 2 cells),
+    and resumed: (folder, sweep, the round sweeps' proposals of each attempt, the record)."""
+    from liftjax.sweep import bayes, outdir, pretrain_sweep, sweepfile
 
     d = tmp_path_factory.mktemp("search")
     (d / "s.yaml").write_text(SEARCH)
@@ -60,9 +60,17 @@ def search(tmp_path_factory):
     def run_round(attempt):
         def run(rsweep, folder):
             attempts[attempt].append([{k: c[k] for k in ("pretrain_lr", "dropout")} for c in rsweep.cells])
-            if attempt == 0 and len(attempts[0]) == 2:
-                raise KeyboardInterrupt  # the kill, as round 2 starts
-            return pretrain_sweep.run(rsweep, folder, echo=lambda m: None)
+            if attempt == 0 and len(attempts[0]) == 2:  # the kill: once round 2's first chunk is saved
+                real = outdir.save_chunk
+
+                def save_then_kill(*args):
+                    real(*args)
+                    raise KeyboardInterrupt
+
+                with pytest.MonkeyPatch.context() as patch:
+                    patch.setattr(outdir, "save_chunk", save_then_kill)
+                    return pretrain_sweep.run(rsweep, folder, chunk=2, echo=lambda m: None)
+            return pretrain_sweep.run(rsweep, folder, chunk=2, echo=lambda m: None)
 
         return run
 
@@ -76,8 +84,11 @@ def search(tmp_path_factory):
 def test_a_bayes_search_runs_in_rounds_and_resumes_with_the_same_proposals(search):
     out, _, attempts, record = search
     assert len(record["rounds"]) == 2 and all(len(r["values"]) == 4 for r in record["rounds"])
-    # the resumed search replayed round 1 (no rerun) and proposed round 2 as the killed one had
+    # the resumed search replayed round 1 (no rerun) and proposed round 2 as the killed one had,
+    # whose first chunk it resumed
     assert len(attempts[1]) == 1 and attempts[1][0] == attempts[0][1]
+    chunks = json.loads((out / "rounds" / "r1" / "run.json").read_text())["timings"]["programs"][0]["chunks"]
+    assert chunks[0] == {"chunk": 0, "resumed": True} and chunks[1]["cells"] == 2
     table = pd.read_csv(out / "results.csv")
     assert len(table) == 8 and sorted(table["round"].unique()) == [0, 1]
     assert (

@@ -92,11 +92,12 @@ def plan(cells: list[dict]) -> list[Program]:
 
 
 def dry_run(sweep) -> dict:
+    """The plan of a pre-training sweep (--dry-run): its programs, after the checks `plan` makes."""
     return {
         "cells": len(sweep.cells),
         "mode": "pretrain",
         "axes": dict(sweep.axes),
-        "programs": sweep.programs and [p.description for p in sweep.programs],
+        "programs": [p.description for p in sweep.programs],
         "notes": sweep.notes,
         "devices": [str(d) for d in jax.devices()],
     }
