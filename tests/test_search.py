@@ -148,3 +148,24 @@ def test_the_behaviour_cloning_loss_is_the_originals():
     huber = jnp.where(err < 1, 0.5 * err**2, err - 0.5).mean()
     want = huber + 0.1 * ((jnp.exp(log_std) - 0.5) ** 2).mean()
     assert float(bc_loss(params, decoder, x, y, None)[0]) == pytest.approx(float(want), rel=1e-6)
+
+
+@pytest.mark.slow
+def test_a_fine_tuning_search_reads_its_metric_from_the_validation_row_and_shares_the_pretraining(tmp_path):
+    """A bayes fine-tuning file: each round is an engine sweep, its metric the validation row's
+    (the original's encoder_mae: liftjax's mae); later rounds reuse the first round's pre-training."""
+    (tmp_path / "ft.yaml").write_text(
+        "method: bayes\nrun_cap: 2\nmetric: {name: encoder_mae, goal: minimize}\nparameters:\n"
+        "  hidden: {value: [16]}\n  pretrain_epochs: {value: 1}\n  n_augment: {value: 20}\n"
+        "  episode_length: {value: 50}\n  n_sessions: {value: 1}\n  samples_per_session: {value: 100}\n"
+        "  max_steps: {value: 4}\n  batch_size: {value: 16}\n  n_negatives: {value: 4}\n"
+        "  beta: {min: 0.0, max: 1.0}\n"
+    )
+    out = tmp_path / "out"
+    assert main(["sweep", str(tmp_path / "ft.yaml"), "--round", "1", "--out", str(out)]) == 0
+    record = json.loads((out / "search.json").read_text())
+    table = pd.read_csv(out / "results.csv")
+    val = table[table["session"] == "val"]
+    assert [r["values"] for r in record["rounds"]] == [[v] for v in val["mae"]]
+    assert sorted(table["round"].unique()) == [0, 1] and len({r["proposals"][0]["beta"] for r in record["rounds"]}) == 2
+    assert (out / "rounds" / "r0" / "pretrained").is_dir() and not (out / "rounds" / "r1" / "pretrained").exists()

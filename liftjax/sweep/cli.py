@@ -160,7 +160,9 @@ def _search_or_pretrain(args, sweep, out: Path) -> int:
     def run_round(rsweep, folder):
         if rsweep.mode == "pretrain":
             return pretrain_sweep.run(rsweep, folder, args.chunk)
-        return engine.run(rsweep, folder, chunk=args.chunk, reuse_pretrained=args.reuse_pretrained, save=args.save)
+        # a search's rounds share the first round's pre-training where theirs is the same (unsearched)
+        reuse = args.reuse_pretrained or (folder.parent / "r0" if folder.name != "r0" else None)
+        return engine.run(rsweep, folder, chunk=args.chunk, reuse_pretrained=reuse, save=args.save)
 
     if sweep.search is None:
         if args.dry_run:
