@@ -104,16 +104,23 @@ def _ask(st, dists: dict, search: dict, n: int) -> tuple[list, list[dict]]:
     return trials, [{k: _value(search["params"][k], t.params[k]) for k in dists} for t in trials]
 
 
+def _tell(st, trials: list, values: list[float]) -> None:
+    """Each trial's value to the study; a non-finite one (a diverged cell) as a failed trial."""
+    import optuna
+
+    for t, v in zip(trials, values, strict=True):
+        if math.isfinite(v):
+            st.tell(t, v)
+        else:
+            st.tell(t, state=optuna.trial.TrialState.FAIL)
+
+
 def next_round(search: dict, round_size: int, history: list[dict]) -> list[dict]:
     """The proposals of the round after `history` (each {"proposals", "values"} of a round run):
     what `search` asks once it has told the sampler those results."""
-    import optuna
-
     st, dists = study(search, round_size), _distributions(search)
     for done in history:
-        trials, _ = _ask(st, dists, search, len(done["proposals"]))
-        for t, v in zip(trials, done["values"]):
-            st.tell(t, v) if math.isfinite(v) else st.tell(t, state=optuna.trial.TrialState.FAIL)
+        _tell(st, _ask(st, dists, search, len(done["proposals"]))[0], done["values"])
     left = search["run_cap"] - sum(len(d["proposals"]) for d in history)
     return _ask(st, dists, search, min(round_size, left))[1]
 
@@ -166,8 +173,6 @@ def search(sweep, out: Path, run_round, round_size: int | None = None, echo=prin
     record = _claim(out, identity)
     handle = outdir.lock(out)
     try:
-        import optuna
-
         st = study(s, round_size)
         dists = _distributions(s)
         frames = []
@@ -178,22 +183,21 @@ def search(sweep, out: Path, run_round, round_size: int | None = None, echo=prin
             if done is not None and done["proposals"] != proposals:
                 raise UserError(f"{out}: round {r}'s proposals differ from those recorded; choose another --out")
             folder = out / "rounds" / f"r{r}"
-            rsweep = sweepfile.load(sweep.source, list(sweep.overrides), proposals=proposals, run_cap=sweep.run_cap)
             if done is None:
                 echo(f"round {r + 1}: {n} cells ({', '.join(sorted(dists))} proposed)")
-                run_round(rsweep, folder)
+                overrides = list(sweep.overrides)
+                run_round(sweepfile.load(sweep.source, overrides, proposals=proposals, run_cap=sweep.run_cap), folder)
                 values = round_values(pd.read_csv(folder / "results.csv"), s, sweep.mode)
                 record["rounds"].append({"proposals": proposals, "values": values})
                 atomic_write(out / RECORD, lambda p: p.write_text(json.dumps(record, indent=1) + "\n"))
-            for t, v in zip(trials, record["rounds"][r]["values"]):
-                if math.isfinite(v):
-                    st.tell(t, v)
-                else:
-                    st.tell(t, state=optuna.trial.TrialState.FAIL)
+            _tell(st, trials, record["rounds"][r]["values"])
             frames.append(pd.read_csv(folder / "results.csv").assign(round=r))
             _write_results(out, frames)
-        best = st.best_trial
-        record["best"] = {"value": best.value, "round": best.number // round_size, "cell": best.number % round_size}
+        values = [(v, r, c) for r, done in enumerate(record["rounds"]) for c, v in enumerate(done["values"])]
+        finite = [x for x in values if math.isfinite(x[0])]  # every cell diverged: no best
+        pick = min if s["goal"] == "minimize" else max
+        best = pick(finite, key=lambda x: x[0]) if finite else None
+        record["best"] = None if best is None else {"value": best[0], "round": best[1], "cell": best[2]}
         atomic_write(out / RECORD, lambda p: p.write_text(json.dumps(record, indent=1) + "\n"))
         return record
     finally:

@@ -182,10 +182,12 @@ def _search_or_pretrain(args, sweep, out: Path) -> int:
         print(f"note: {n}")
     record = bayes.search(sweep, out, run_round, args.round)
     best = record["best"]
-    print(
-        f"search done: {len(record['rounds'])} rounds; best {sweep.search['metric']} {best['value']:.4f} "
-        f"(round {best['round'] + 1}, cell {best['cell']}) -> {out}/results.csv"
+    where = (
+        "no cell finished with a finite value"
+        if best is None
+        else (f"best {sweep.search['metric']} {best['value']:.4f} (round {best['round'] + 1}, cell {best['cell']})")
     )
+    print(f"search done: {len(record['rounds'])} rounds; {where} -> {out}/results.csv")
     return 0
 
 
