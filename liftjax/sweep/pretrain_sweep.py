@@ -20,6 +20,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, PartitionSpec
 from tqdm import tqdm
 
 from liftjax import emg, users
@@ -104,7 +105,8 @@ def dry_run(sweep) -> dict:
 
 
 def _function(prog: Program):
-    """The program's jitted, vmapped (train key, eval key, train x, y, val x, y, hparams, bank) -> metrics."""
+    """The program's (train key, eval key, train x, y, val x, y, hparams, bank) -> metrics, vmapped
+    over the cells and split over the local devices (a chunk: a multiple of their count)."""
     teacher_params, meta = users.load(prog.static["teacher"], robot=prog.static["robot"])
     pretrain = pretraining.make_pretrain(prog.pretrain)
     rollout = finetune.make_rollout(prog.evaluation, (users.Policy.from_meta(meta), teacher_params))
@@ -115,7 +117,11 @@ def _function(prog: Program):
         _, stats = rollout(k_eval, params, finetune.SimUser(bank=bank, b=zero, k=zero, alpha=zero + 1.0))
         return {"val_mae": history["best_val_mae"], "encoder_mae": stats["mae"], "encoder_reward": stats["reward"]}
 
-    return jax.jit(jax.vmap(one))
+    # each device runs its own cells with no communication (shard_map over the cells axis): the
+    # rollout's MJX loops never wait on another device's, as in the fine-tuning engine
+    mesh = Mesh(np.array(jax.devices()), ("cells",))
+    cells = PartitionSpec("cells")
+    return jax.jit(jax.shard_map(jax.vmap(one), mesh=mesh, in_specs=cells, out_specs=cells, check_vma=False))
 
 
 def _inputs(prog: Program, cells: list[dict], sets: dict) -> tuple:
@@ -155,7 +161,8 @@ def _rows(sweep, ids: list[int], metrics: dict) -> list[dict]:
 
 
 def run(sweep, out: Path, chunk: int | None = None, echo=None) -> dict:
-    """Runs (or resumes) a pre-training sweep into `out` (on one device); returns run.json's content."""
+    """Runs (or resumes) a pre-training sweep into `out`, each chunk's cells split over the local
+    devices (one process); returns run.json's content."""
     if distributed.multi():
         raise UserError("a pre-training sweep runs in one process; start one process for it")
     out = Path(out)
@@ -166,7 +173,7 @@ def run(sweep, out: Path, chunk: int | None = None, echo=None) -> dict:
         t_start = time.perf_counter()
         rows, timings = {}, {"programs": [], "started": time.time()}
         for prog in sweep.programs:
-            size = chunk or compiling.chunk_size(prog.static, len(prog.cells), 1, None)
+            size = compiling.chunk_size(prog.static, len(prog.cells), jax.device_count(), chunk)
             chunks = [prog.cells[i : i + size] for i in range(0, len(prog.cells), size)]
             t = {"program": prog.index, "cells": len(prog.cells), "chunk": size, "chunks": []}
             timings["programs"].append(t)
