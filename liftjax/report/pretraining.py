@@ -10,8 +10,8 @@ from pathlib import Path
 import pandas as pd
 
 from liftjax.report import figures
+from liftjax.sweep.columns import PRETRAIN_METRICS as METRICS
 
-METRICS = ("val_mae", "encoder_mae", "encoder_reward")  # liftjax/sweep/pretrain_sweep.py's
 NOT_KEYS = {"cell", "method", "data", "session", "round", *METRICS}
 
 
@@ -22,13 +22,9 @@ def is_pretraining(columns) -> bool:
 def metric_of(rdir: Path) -> tuple[str, str]:
     """(the metric, its goal): a search's (search.json), else val_mae, minimised."""
     record = rdir / "search.json"
-    if record.is_file():
-        from liftjax.sweep.sweepfile import parse
-
-        axes, _ = parse(json.loads(record.read_text())["identity"]["text"], run_cap=1)
-        search = axes.get("search") or {}
-        if search.get("metric") in METRICS:
-            return search["metric"], search["goal"]
+    metric = json.loads(record.read_text()).get("metric") if record.is_file() else None
+    if metric and metric["name"] in METRICS:
+        return metric["name"], metric["goal"]
     return "val_mae", "minimize"
 
 

@@ -170,7 +170,7 @@ def search(sweep, out: Path, run_round, round_size: int | None = None, echo=prin
     run_cap = s["run_cap"]
     round_size = _round_size(sweep, round_size)
     identity = {"text": sweep.text, "overrides": list(sweep.overrides), "run_cap": run_cap, "round": round_size}
-    record = _claim(out, identity)
+    record = _claim(out, identity, {"name": s["metric"], "goal": s["goal"]})
     handle = outdir.lock(out)
     try:
         st = study(s, round_size)
@@ -204,7 +204,7 @@ def search(sweep, out: Path, run_round, round_size: int | None = None, echo=prin
         handle.close()
 
 
-def _claim(out: Path, identity: dict) -> dict:
+def _claim(out: Path, identity: dict, metric: dict) -> dict:
     """The search's record in `out` (a new one for a new folder); UserError for a folder of another."""
     path = out / RECORD
     if path.is_file():
@@ -218,7 +218,7 @@ def _claim(out: Path, identity: dict) -> dict:
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise UserError(f"{out} exists and is not a liftjax search folder; choose another --out")
     out.mkdir(parents=True, exist_ok=True)
-    record = {"identity": identity, "rounds": []}
+    record = {"identity": identity, "metric": metric, "rounds": []}
     atomic_write(path, lambda p: p.write_text(json.dumps(record, indent=1) + "\n"))
     return record
 

@@ -20,7 +20,6 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, PartitionSpec
 from tqdm import tqdm
 
 from liftjax import emg, users
@@ -29,6 +28,7 @@ from liftjax.errors import UserError
 from liftjax.lift import finetune, pretraining
 from liftjax.lift.pretraining import PretrainConfig, PretrainHParams
 from liftjax.sweep import compiling, distributed, outdir, programs, schema
+from liftjax.sweep.columns import PRETRAIN_METRICS as METRICS
 
 # what one compiled pre-training program vmaps over (the rest of a cell is its program's)
 TRACED = (
@@ -40,7 +40,6 @@ TRACED = (
     "pretrain_kl_weight",
     "pretrain_sl_weight",
 )
-METRICS = ("val_mae", "encoder_mae", "encoder_reward")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,11 +116,9 @@ def _function(prog: Program):
         _, stats = rollout(k_eval, params, finetune.SimUser(bank=bank, b=zero, k=zero, alpha=zero + 1.0))
         return {"val_mae": history["best_val_mae"], "encoder_mae": stats["mae"], "encoder_reward": stats["reward"]}
 
-    # each device runs its own cells with no communication (shard_map over the cells axis): the
-    # rollout's MJX loops never wait on another device's, as in the fine-tuning engine
-    mesh = Mesh(np.array(jax.devices()), ("cells",))
-    cells = PartitionSpec("cells")
-    return jax.jit(jax.shard_map(jax.vmap(one), mesh=mesh, in_specs=cells, out_specs=cells, check_vma=False))
+    # every argument on the cells axis, each device running its own cells (the engine's shard_map)
+    cells = compiling.shardings(False)[0]
+    return compiling.sharded(jax.vmap(one), (cells,) * 8)
 
 
 def _inputs(prog: Program, cells: list[dict], sets: dict) -> tuple:

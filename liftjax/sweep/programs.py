@@ -76,9 +76,7 @@ def program(index: int, ids: list[int], cells: list[dict], method: str = "both")
     """The program of cells[i] for i in `ids` (cells that share their static keys), checked."""
     static = cells[ids[0]]
     finetune = dataclasses.replace(schema.finetune_config(static), finetune_infonce=method != "copy_teacher")
-    data, split = split_of(static)
-    rows = pretraining_set.train_rows(data, split, static["n_augment"])
-    steps = finetune.session_steps(rows)
+    rows, steps = _schedule(static)
     check_sources(static)
     people = target_people([cells[i] for i in ids])
     swept = {k for k in schema.traced_keys(static) if len({repr(cells[i][k]) for i in ids}) > 1}
@@ -124,11 +122,16 @@ def program(index: int, ids: list[int], cells: list[dict], method: str = "both")
     )
 
 
+def _schedule(static: dict) -> tuple[int, list[int]]:
+    """(rows of the labelled pre-training set, counted; the Adam steps after each session's rollout)."""
+    data, split = split_of(static)
+    rows = pretraining_set.train_rows(data, split, static["n_augment"])
+    return rows, schema.finetune_config(static).session_steps(rows)
+
+
 def _saved_flops(static: dict, n_copy: int) -> float:
     """Critic FLOPs `n_copy` copy-the-teacher cells of these static keys spend on the fine-tuning InfoNCE."""
-    data, split = split_of(static)
-    steps = schema.finetune_config(static).session_steps(pretraining_set.train_rows(data, split, static["n_augment"]))
-    return critic_flops(schema.loss_config(static), static["batch_size"], 1) * sum(steps) * n_copy
+    return critic_flops(schema.loss_config(static), static["batch_size"], 1) * sum(_schedule(static)[1]) * n_copy
 
 
 def critic_work(prog: Program) -> float:
@@ -206,29 +209,33 @@ def _data(data_path, people="recordings"):
     return emg.dataset.people(emg.load(data_path), people)
 
 
+def _split_keys(static: dict) -> tuple:
+    """What the cell's split depends on, hashable: (data, people, target, validation, split rule)."""
+    validation = None if static["validation"] is None else tuple(static["validation"])
+    target = static["target"] if static["split"] == "target" else None
+    return static["data"], static["people"], target, validation, static["split"]
+
+
+def _split(data_path, people, target, validation, rule):
+    data = _data(data_path, people)
+    return data, pretraining_set.default_split(data, target, None if validation is None else list(validation), rule)
+
+
 def split_of(static: dict):
     """(EMG data, split) the cell pre-trains with."""
-    validation = None if static["validation"] is None else list(static["validation"])
-    target = static["target"] if static["split"] == "target" else None
-    data = _data(static["data"], static["people"])
-    return data, pretraining_set.default_split(data, target, validation, static["split"])
+    return _split(*_split_keys(static))
 
 
 @functools.lru_cache(maxsize=2)
-def _pretraining_set(data_path, people, target, validation, rule, seed, n_augment, distribution):
-    data = _data(data_path, people)
-    split = pretraining_set.default_split(data, target, None if validation is None else list(validation), rule)
+def _pretraining_set(split_keys: tuple, seed, n_augment, distribution):
+    data, split = _split(*split_keys)
     return data, split, pretraining.training_set(data, split, seed, n_augment, distribution)
 
 
 def _training_data(static: dict):
     """(EMG data, split, PretrainingSet): built once for the programs of a sweep that share it."""
-    validation = None if static["validation"] is None else tuple(static["validation"])
-    target = static["target"] if static["split"] == "target" else None
-    seed, n, distribution = static["pretrain_seed"], static["n_augment"], static["augment_distribution"]
-    return _pretraining_set(
-        static["data"], static["people"], target, validation, static["split"], seed, n, distribution
-    )
+    keys = (static["pretrain_seed"], static["n_augment"], static["augment_distribution"])
+    return _pretraining_set(_split_keys(static), *keys)
 
 
 def _valid_targets(cell: dict) -> list[str]:

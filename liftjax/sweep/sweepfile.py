@@ -323,22 +323,20 @@ def program_mode(program) -> str | None:
 
 def _script(program, keys: dict, specs: dict, notes: list, problems: _Problems) -> tuple[dict, str]:
     """(the keys the original's script fixes (train_mi.py: one session), the mode it runs in), or a problem."""
-    if program is None:
+    mode = program_mode(program)
+    if mode is None:
+        if program is not None:
+            notes.append(
+                f"program: {program!r} read and ignored (the original's scripts liftjax runs: {', '.join(SCRIPTS)})"
+            )
         return {}, "finetune"
-    name = Path(str(program)).name
-    if name not in SCRIPTS:
-        notes.append(
-            f"program: {program!r} read and ignored (the original's scripts liftjax runs: {', '.join(SCRIPTS)})"
-        )
-        return {}, "finetune"
-    fixed = SCRIPTS[name]
+    fixed = SCRIPTS[Path(str(program)).name]
     for key, value in fixed.items():
         given = [full for full, k in keys.items() if k == key]
         values = specs[given[0]].get("values", [specs[given[0]].get("value")]) if given else [value]
         if values != [value]:
             problems.append(f"program {program!r} runs {key} = {value}; the file asks {given[0]}: {values}")
     what = ", ".join(f"{k} = {v}" for k, v in fixed.items())
-    mode = program_mode(program)
     if mode == "pretrain":
         what = ", ".join(filter(None, ["a pre-training sweep", what]))
     notes.append(f"program: {program!r}" + (f" ({what})" if what else ""))
