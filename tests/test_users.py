@@ -187,3 +187,99 @@ def test_shipped_teachers_load_by_name():
     _, meta = checkpoint.load("original", robot="gripper")
     assert meta["config"]["min_std"] == 0.1 and meta["config"]["target_entropy"] == -3.0
     assert Policy.from_meta(meta).min_std == 0.1
+
+
+def test_biased_softplus_is_the_originals_std_mapping():
+    """std = max(softplus(x + inv_softplus(0.99)) + 0.01, 0.1): 1.0 at x = 0, the floor a clamp
+    (no gradient below it), where brax's softplus(x) + 0.1 keeps a gradient."""
+    biased = make_networks(18, (8,), 0.1, "biased_softplus").parametric_action_distribution
+    brax = make_networks(18, (8,), 0.1, "softplus").parametric_action_distribution
+    raw = jnp.array([0.0, -8.0, 2.0])
+    params = jnp.concatenate([jnp.zeros(3), raw])
+    expect = np.maximum(np.log1p(np.exp(np.asarray(raw) + np.log(np.expm1(0.99)))) + 0.01, 0.1)
+    np.testing.assert_allclose(biased.create_dist(params).scale, expect, rtol=1e-6)
+    assert abs(float(biased.create_dist(params).scale[0]) - 1.0) < 1e-6
+    grad = jax.grad(lambda p: biased.create_dist(p).scale.sum())(params)[3:]
+    assert float(grad[1]) == 0.0 and float(grad[0]) > 0
+    assert float(jax.grad(lambda p: brax.create_dist(p).scale.sum())(params)[4]) > 0
+
+
+def test_sac_variants_train_in_one_program(tmp_path):
+    """The traced user-model differences (normaliser, truncation) vary within one program; the
+    static ones (std mapping, collection) hold for all of its runs; each checkpoint's config says
+    its own values and loads into the policy it was trained as."""
+    from liftjax.users.policy import BiasedSoftplusTanh
+    from liftjax.users.teachers import train
+
+    cfg = sac.SACConfig(
+        total_env_steps=96,
+        n_envs=4,
+        updates_per_step=2,
+        collect_steps=3,
+        random_steps=24,
+        hidden=(16,),
+        replay_size=512,
+        batch_size=16,
+        std_mapping="biased_softplus",
+    )
+    variants = {"norm": {}, "raw": {"normalize_observations": False, "bootstrap_truncation": True}}
+    records = train(cfg, tmp_path, seed=3, n_seeds=1, variants=variants)
+    assert [r["variant"] for r in records] == ["norm", "raw"]
+    assert records[0]["grad_steps"] == ((96 // 4 - 24 // 4) // 3) * 3 * 2
+    for name, normalized in (("norm", True), ("raw", False)):
+        params, meta = checkpoint.load(tmp_path / name / "seed_3")
+        assert meta["config"]["normalize_observations"] is normalized
+        assert meta["config"]["bootstrap_truncation"] is (not normalized)
+        assert meta["config"]["collect_steps"] == 3 and meta["config"]["std_mapping"] == "biased_softplus"
+        assert isinstance(Policy.from_meta(meta).networks.parametric_action_distribution, BiasedSoftplusTanh)
+        at_init = np.allclose(params.normalizer.mean, 0) and np.allclose(params.normalizer.std, 1)
+        assert at_init is (not normalized)  # raw: the networks read the observation as it is
+    with pytest.raises(UserError, match="std_mapping cannot vary"):
+        train(cfg, tmp_path / "bad", variants={"x": {"std_mapping": "softplus"}})
+
+
+def test_teacher_train_preset_original_sets_each_difference():
+    """`teacher train --preset original` takes the original's value of every user-model key;
+    a flag given beside it wins."""
+    import argparse
+
+    from liftjax.users.cli import add_sac_arguments, sac_config
+
+    p = argparse.ArgumentParser()
+    add_sac_arguments(p)
+    cfg = sac_config(p.parse_args(["--preset", "original"]))
+    assert (cfg.normalize_observations, cfg.std_mapping, cfg.bootstrap_truncation) == (False, "biased_softplus", True)
+    assert (cfg.n_envs, cfg.collect_steps, cfg.updates_per_iteration) == (1, 1000, 1000)
+    cfg = sac_config(p.parse_args(["--preset", "original", "--envs", "8", "--collect-steps", "125"]))
+    assert (cfg.n_envs, cfg.updates_per_step, cfg.updates_per_iteration) == (8, 8, 1000)
+    assert sac_config(p.parse_args([])) == sac.SACConfig()
+    assert sac_config(p.parse_args(["--normalize-observations", "off"])).normalize_observations is False
+    with pytest.raises(UserError, match="--collect-steps"):
+        sac_config(p.parse_args(["--collect-steps", "0"]))
+
+
+def test_user_model_tables(shipped, tmp_path, capsys):
+    """The two target tables: the policy std over the notebook's 8 x 8 believed (b, k) and the
+    Fig. 5 misspecification over 5 x 5, in the original's CSV layout; the teacher's own cell
+    (b = k = 0) is misspecified by exactly 0; `teacher tables` writes both and compares."""
+    import csv
+
+    from liftjax.cli import main
+    from liftjax.users.teachers import TableProtocol, compare_std, make_tables, table_rows
+
+    params, meta, policy = shipped
+    tables = jax.jit(make_tables(policy, meta["robot"], TableProtocol(episodes=2, episode_length=6)))(params, KEY)
+    assert tables["policy_std"].shape == (8, 8) and tables["misspecification"].shape == (5, 5)
+    assert float(tables["misspecification"][0, 0]) == 0.0 and float(tables["misspecification"].max()) > 0
+    std_rows, mis_rows = table_rows(tables)
+    reference = list(csv.DictReader(open("docs/results/original_policy_std.csv")))
+    assert [(r["believed_b"], r["believed_k"]) for r in std_rows] == [
+        (float(r["believed_b"]), float(r["believed_k"])) for r in reference
+    ]
+    assert len(mis_rows) == 25 and all(r["policy_std"] >= policy.min_std for r in std_rows)
+    cmp = compare_std(std_rows, reference)
+    assert 0 < cmp["mean_abs_diff"] <= cmp["max_abs_diff"] and len(cmp["by_b"]) == 8
+    bad = tmp_path / "bad.csv"
+    bad.write_text("b,k\n1,2\n")
+    assert main(["teacher", "tables", "--out", str(tmp_path / "t"), "--reference", str(bad)]) == 2
+    assert "believed_b" in capsys.readouterr().err and not (tmp_path / "t").exists()

@@ -24,8 +24,9 @@ def rollout(
 ):
     """(final state, per-step trajectory) of `episodes` parallel episodes of one user type under
     decoder noise (k, b): the user believes z = (user.k, user.b); the env applies `true_noise`.
-    The trajectory holds, per step and episode, reward, magnitude (mean |a| of the intended
-    action) and mae (mean |user mode - teacher mode|)."""
+    The trajectory holds, per step and episode, obs (the env's 16-d observation the user acted
+    on), reward, magnitude (mean |a| of the intended action) and mae (mean |user mode - teacher
+    mode|)."""
     z = jnp.stack([user.k, user.b])
     k_reset, k_run = jax.random.split(key)
     state = jax.vmap(env.reset_with, in_axes=(0, None, None))(jax.random.split(k_reset, episodes), z, true_noise)
@@ -38,6 +39,7 @@ def rollout(
         teacher_mode = jax.vmap(lambda o: policy.teacher_mode(params, o))(obs)
         nxt = jax.vmap(env.step)(state, act)
         out = {
+            "obs": obs,
             "reward": nxt.reward,
             "magnitude": jnp.abs(act).mean(-1),
             "mae": jnp.abs(user_mode - teacher_mode).mean(-1),

@@ -19,6 +19,7 @@ from liftjax.envs import _mjx  # noqa: F401  (first: brax imports MJX, quietly h
 # isort: split
 
 import dataclasses
+import math
 
 import distrax
 import jax
@@ -34,8 +35,26 @@ ATANH_CLIP = 1.0 - 1e-6
 STD_FLOOR = 1e-3  # far below any input that varies in training (docs/user_model.md)
 
 
-def make_networks(obs_size: int, hidden=HIDDEN, min_std: float = MIN_STD) -> sac_networks.SACNetworks:
-    """brax's SAC networks whose pre-tanh std is softplus(raw) + min_std."""
+class BiasedSoftplusTanh(distribution.NormalTanhDistribution):
+    """The original's std mapping (tensordict's NormalParamExtractor("biased_softplus_1.0",
+    scale_lb=min_std)): std = max(softplus(raw + inv_softplus(0.99)) + 0.01, min_std), so raw = 0
+    gives 1.0 and the floor is a clamp (no gradient below it), where brax adds min_std."""
+
+    def create_dist(self, parameters):
+        loc, raw = jnp.split(parameters, 2, axis=-1)
+        scale = jnp.maximum(jax.nn.softplus(raw + _BIAS) + 0.01, self._min_std)
+        return distribution._NormalDistribution(loc=loc, scale=scale)
+
+
+_BIAS = math.log(math.expm1(0.99))  # tensordict's inv_softplus(bias - min_val), bias 1.0, min_val 0.01
+STD_MAPPING_CLASSES = {"softplus": distribution.NormalTanhDistribution, "biased_softplus": BiasedSoftplusTanh}
+
+
+def make_networks(
+    obs_size: int, hidden=HIDDEN, min_std: float = MIN_STD, std_mapping: str = "softplus"
+) -> sac_networks.SACNetworks:
+    """brax's SAC networks whose pre-tanh std is softplus(raw) + min_std ("softplus") or the
+    original's max(biased softplus, min_std) ("biased_softplus", BiasedSoftplusTanh)."""
     nets = sac_networks.make_sac_networks(
         obs_size,
         3,
@@ -43,12 +62,17 @@ def make_networks(obs_size: int, hidden=HIDDEN, min_std: float = MIN_STD) -> sac
         hidden_layer_sizes=tuple(hidden),
         activation=linen.relu,
     )
-    return nets.replace(parametric_action_distribution=distribution.NormalTanhDistribution(3, min_std=min_std))
+    return nets.replace(parametric_action_distribution=STD_MAPPING_CLASSES[std_mapping](3, min_std=min_std))
 
 
 def checkpoint_min_std(meta: dict) -> float:
     """The minimum std a checkpoint was trained with (0.001, brax's, for checkpoints that predate the key)."""
     return float(meta.get("config", {}).get("min_std", 0.001))
+
+
+def checkpoint_std_mapping(meta: dict) -> str:
+    """The std mapping a checkpoint was trained with ("softplus" for checkpoints that predate the key)."""
+    return str(meta.get("config", {}).get("std_mapping", "softplus"))
 
 
 @struct.dataclass
@@ -82,12 +106,13 @@ class Policy:
 
     @classmethod
     def from_meta(cls, meta: dict, **kwargs) -> "Policy":
-        """The policy a checkpoint's meta describes (its hidden sizes and minimum std)."""
-        return cls(make_networks(meta["obs_size"], meta["hidden"], checkpoint_min_std(meta)), **kwargs)
+        """The policy a checkpoint's meta describes (its hidden sizes, minimum std and std mapping)."""
+        nets = make_networks(meta["obs_size"], meta["hidden"], checkpoint_min_std(meta), checkpoint_std_mapping(meta))
+        return cls(nets, **kwargs)
 
     @property
     def min_std(self) -> float:
-        """The minimum pre-tanh std, added to the softplus std: the networks' distribution's."""
+        """The minimum pre-tanh std (added to the softplus std, or its clamp): the networks' distribution's."""
         return self.networks.parametric_action_distribution._min_std
 
     def gaussian(self, params: PolicyParams, obs: jax.Array, z: jax.Array):
@@ -97,7 +122,7 @@ class Policy:
             std=jnp.where(norm.std < self.std_floor, jnp.inf, norm.std)
         )  # left out: (x - mean) / inf = 0
         logits = self.networks.policy_network.apply(norm, params.policy, jnp.concatenate([obs, z]))
-        normal = self.networks.parametric_action_distribution.create_dist(logits)  # scale softplus + min_std
+        normal = self.networks.parametric_action_distribution.create_dist(logits)  # the checkpoint's std mapping
         return normal.loc, normal.scale
 
     def variance_scale(self, obs: jax.Array, alpha: jax.Array) -> jax.Array:

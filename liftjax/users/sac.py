@@ -1,17 +1,25 @@
 """Meta-RL SAC for the conditioned user policy, from brax's SAC networks, losses and replay buffer.
 
-`make_train(config)` returns a pure `train(key) -> (TrainState, metrics)` (jit-able whole):
-n_envs user-noise envs (beliefs z drawn per episode from z_range^2) step in lockstep; every
-env step adds n_envs transitions and runs `updates_per_step` gradient steps of batch 256, so
-the update-to-data ratio is updates_per_step / n_envs. Episodes end by truncation and reset
-with a fresh key (new goal and belief). Paper settings: 3 x 256 ReLU for policy and critic,
-lr 3e-4, batch 256, discount 0.99, automatic temperature from 1.0. The original's SAC (torchrl)
-settings, the defaults here: target entropy -3 (-|A|; brax's own is -1.5), the temperature loss
--log_alpha * (log_prob + target_entropy) (brax's multiplies by alpha instead), minimum std 0.1,
-gradient norm clipped at 1.0 (actor and critic), episode length 50.
+`make_train(config)` returns a pure `train(key, variant=None) -> (TrainState, metrics)` (jit-able
+and vmap-able whole): n_envs user-noise envs (beliefs z drawn per episode from z_range^2) step in
+lockstep; an iteration collects `collect_steps` lockstep steps (collect_steps x n_envs
+transitions) and then runs collect_steps x `updates_per_step` gradient steps of batch 256, so the
+update-to-data ratio is updates_per_step / n_envs. Episodes end by truncation and reset with a
+fresh key (new goal and belief); the stored next observation is the episode's own last one, so
+the truncated step can be bootstrapped (`bootstrap_truncation`) or left out of the critic loss
+(brax's). `Variant` holds the settings that are traced (one program vmapped over variants).
+
+Paper settings: 3 x 256 ReLU for policy and critic, lr 3e-4, batch 256, discount 0.99, automatic
+temperature from 1.0. The original's SAC (torchrl) settings, the defaults here: target entropy -3
+(-|A|; brax's own is -1.5), the temperature loss -log_alpha * (log_prob + target_entropy) (brax's
+multiplies by alpha instead), minimum std 0.1, gradient norm clipped at 1.0 (actor and critic),
+episode length 50. The user-model differences from the original (observation normaliser, std
+mapping, truncation, collection) are SACConfig keys whose original values PRESETS["original"] sets.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -25,6 +33,23 @@ from flax import struct
 from liftjax import envs
 from liftjax.users.policy import PolicyParams, make_networks
 from liftjax.users.sac_config import SACConfig
+
+
+@struct.dataclass
+class Variant:
+    """The SAC settings that are traced (0/1 floats, any leading shape under vmap): whether the
+    running observation normaliser is updated (0: it stays at mean 0, std 1, so the networks read
+    the raw observation) and whether the truncated step is bootstrapped."""
+
+    normalize_observations: jax.Array
+    bootstrap_truncation: jax.Array
+
+    @classmethod
+    def of(cls, cfg: SACConfig) -> "Variant":
+        return cls(jnp.float32(cfg.normalize_observations), jnp.float32(cfg.bootstrap_truncation))
+
+
+TRACED = tuple(f.name for f in dataclasses.fields(Variant))
 
 
 @struct.dataclass
@@ -49,12 +74,12 @@ def make_env(cfg: SACConfig) -> envs.UserNoise:
 
 
 def make_train(cfg: SACConfig, progress=None):
-    """(train(key) -> (TrainState, per-iteration metrics), init). progress: None, or a host function
-    progress(iteration, iterations) the compiled loop calls about 50 times (once per batch of
-    vmapped seeds)."""
+    """(train(key, variant=None) -> (TrainState, per-iteration metrics), init). variant: a Variant
+    (traced), None for cfg's own values. progress: None, or a host function progress(iteration,
+    iterations) the compiled loop calls about 50 times (once per batch of vmapped runs)."""
     env = make_env(cfg)
     obs_size = env.observation_size
-    nets = make_networks(obs_size, cfg.hidden, cfg.min_std)
+    nets = make_networks(obs_size, cfg.hidden, cfg.min_std, cfg.std_mapping)
     dist = nets.parametric_action_distribution
     _, critic_loss, actor_loss = sac_losses.make_losses(
         nets, reward_scaling=cfg.reward_scaling, discounting=cfg.discount, action_size=3
@@ -121,7 +146,7 @@ def make_train(cfg: SACConfig, progress=None):
         )
         return ts, {"alpha_loss": a_loss, "critic_loss": c_loss, "actor_loss": p_loss, "alpha": alpha}
 
-    def env_step(ts: TrainState, env_state, key, random: bool):
+    def env_step(ts: TrainState, env_state, key, variant: Variant, random: bool):
         ka, kr = jax.random.split(key)
         if random:
             action = jax.random.uniform(ka, (cfg.n_envs, 3), minval=-1.0, maxval=1.0)
@@ -135,17 +160,23 @@ def make_train(cfg: SACConfig, progress=None):
             reward=nxt.reward,
             discount=jnp.ones(cfg.n_envs),
             next_observation=nxt.obs,
-            extras={"state_extras": {"truncation": nxt.info["truncation"]}, "policy_extras": {}},
+            extras={
+                "state_extras": {"truncation": nxt.info["truncation"] * (1.0 - variant.bootstrap_truncation)},
+                "policy_extras": {},
+            },
         )
         fresh = v_reset(jax.random.split(kr, cfg.n_envs))
         done = nxt.done.astype(bool)
         reset = jax.tree_util.tree_map(
             lambda f, n: jnp.where(done.reshape(done.shape + (1,) * (n.ndim - 1)), f, n), fresh, nxt
         )
-        ts = ts.replace(normalizer=running_statistics.update(ts.normalizer, env_state.obs))
+        updated = running_statistics.update(ts.normalizer, env_state.obs)
+        keep = variant.normalize_observations > 0
+        ts = ts.replace(normalizer=jax.tree_util.tree_map(lambda u, o: jnp.where(keep, u, o), updated, ts.normalizer))
         return ts, reset, tr, nxt
 
-    def train(key):
+    def train(key, variant: Variant | None = None):
+        variant = Variant.of(cfg) if variant is None else variant
         k_init, k_env, k_buf, k_loop = jax.random.split(key, 4)
         ts = init(k_init)
         env_state = v_reset(jax.random.split(k_env, cfg.n_envs))
@@ -154,13 +185,13 @@ def make_train(cfg: SACConfig, progress=None):
 
         def prefill(carry, key):
             ts, env_state, buf = carry
-            ts, env_state, tr, _ = env_step(ts, env_state, key, random=True)
+            ts, env_state, tr, _ = env_step(ts, env_state, key, variant, random=True)
             return (ts, env_state, buffer.insert(buf, tr)), None
 
         k_pre, k_loop = jax.random.split(k_loop)
         (ts, env_state, buf), _ = jax.lax.scan(prefill, (ts, env_state, buf), jax.random.split(k_pre, n_random))
 
-        n_iter = max(1, cfg.iterations - n_random)
+        n_iter = max(1, (cfg.total_env_steps // cfg.n_envs - n_random) // cfg.collect_steps)
         every = max(1, n_iter // 50)
 
         def iteration(carry, xs):
@@ -170,8 +201,15 @@ def make_train(cfg: SACConfig, progress=None):
                 report = lambda: jax.debug.callback(progress, i + 1, n_iter)  # noqa: E731
                 jax.lax.cond((i + 1) % every == 0, report, lambda: None)
             k_env, k_sgd = jax.random.split(key)
-            ts, env_state, tr, nxt = env_step(ts, env_state, k_env, random=False)
-            buf = buffer.insert(buf, tr)
+
+            def collect(carry, key):
+                ts, env_state = carry
+                ts, env_state, tr, nxt = env_step(ts, env_state, key, variant, random=False)
+                return (ts, env_state), (tr, nxt.reward, nxt.info["is_success"])
+
+            keys = jax.random.split(k_env, cfg.collect_steps)
+            (ts, env_state), (tr, reward, success) = jax.lax.scan(collect, (ts, env_state), keys)
+            buf = buffer.insert(buf, jax.tree_util.tree_map(lambda v: v.reshape((-1,) + v.shape[2:]), tr))
 
             def update(carry, key):
                 ts, buf = carry
@@ -179,10 +217,10 @@ def make_train(cfg: SACConfig, progress=None):
                 ts, m = sgd_step(ts, batch, key)
                 return (ts, buf), m
 
-            (ts, buf), m = jax.lax.scan(update, (ts, buf), jax.random.split(k_sgd, cfg.updates_per_step))
+            (ts, buf), m = jax.lax.scan(update, (ts, buf), jax.random.split(k_sgd, cfg.updates_per_iteration))
             m = jax.tree_util.tree_map(jnp.mean, m)
-            m["reward"] = nxt.reward.mean()
-            m["success"] = nxt.info["is_success"].mean()
+            m["reward"] = reward.mean()
+            m["success"] = success.mean()
             return (ts, env_state, buf), m
 
         xs = (jax.random.split(k_loop, n_iter), jnp.arange(n_iter))

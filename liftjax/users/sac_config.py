@@ -1,4 +1,9 @@
-"""The teacher's SAC settings (liftjax.users.sac trains with them): plain values, no JAX."""
+"""The teacher's SAC settings (liftjax.users.sac trains with them): plain values, no JAX.
+
+The defaults are liftjax's; `PRESETS["original"]` sets the original code's (KilianFt/LIFT,
+torchrl) value of each user-model difference: raw observations, its std mapping, bootstrapping
+through truncation, one env collecting 1,000 frames before 1,000 updates (docs/user_model.md).
+"""
 
 from __future__ import annotations
 
@@ -24,7 +29,31 @@ class SACConfig:
     target_entropy: float = -3.0
     min_std: float = 0.1  # added to the pre-tanh softplus std
     grad_clip: float | None = 1.0  # global norm, actor and critic; None: no clipping
+    normalize_observations: bool = True  # brax's running normaliser; False: the raw observation (the original)
+    std_mapping: str = "softplus"  # STD_MAPPINGS: "softplus" (brax) or "biased_softplus" (the original's)
+    bootstrap_truncation: bool = False  # False: the truncated step leaves the critic loss (brax); True: torchrl's
+    collect_steps: int = 1  # lockstep env steps collected before an iteration's updates (the original: 1,000)
 
     @property
     def iterations(self) -> int:
-        return max(1, self.total_env_steps // self.n_envs)
+        """Iterations of collect_steps lockstep env steps (each followed by its updates)."""
+        return max(1, self.total_env_steps // (self.n_envs * self.collect_steps))
+
+    @property
+    def updates_per_iteration(self) -> int:
+        return self.updates_per_step * self.collect_steps
+
+
+STD_MAPPINGS = ("softplus", "biased_softplus")
+# `liftjax teacher train --preset NAME`: the values it sets (flags given beside it win).
+PRESETS = {
+    "liftjax": {},
+    "original": {
+        "normalize_observations": False,  # its MLPs read the concatenated observation as it is
+        "std_mapping": "biased_softplus",  # NormalParamExtractor("biased_softplus_1.0", scale_lb=0.1)
+        "bootstrap_truncation": True,  # torchrl's TD(0) target stops only at `terminated`
+        "n_envs": 1,  # env_per_collector
+        "collect_steps": 1000,  # frames_per_batch, then frames_per_batch x utd_ratio updates
+        "updates_per_step": 1,  # utd_ratio 1
+    },
+}
