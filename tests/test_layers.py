@@ -75,6 +75,33 @@ def test_no_import_circle():
     assert cycles(import_graph()) == []
 
 
+def test_every_module_reaching_mjx_imports_it_quietly_first():
+    """mujoco.mjx prints "Failed to import warp" on stdout at its first import (brax imports it):
+    every liftjax module that imports brax or mujoco imports liftjax.envs._mjx (which silences it)
+    before them, so no import path of liftjax writes to stdout; and the two that did, do not."""
+    import subprocess
+    import sys
+
+    late = []
+    for name, f in _modules().items():
+        first_mjx, first_heavy = None, None
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
+                if isinstance(node, ast.ImportFrom) and node.module == "liftjax.envs":
+                    names = [f"liftjax.envs.{a.name}" for a in node.names]
+                if "liftjax.envs._mjx" in names:
+                    first_mjx = min(first_mjx or node.lineno, node.lineno)
+                if any(n.split(".")[0] in ("brax", "mujoco") for n in names):
+                    first_heavy = min(first_heavy or node.lineno, node.lineno)
+        if first_heavy is not None and name != "liftjax.envs._mjx" and not (first_mjx and first_mjx < first_heavy):
+            late.append(name)
+    assert late == []
+    for module in ("liftjax.users.checkpoint", "liftjax.users.sac"):
+        r = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True, cwd=ROOT)
+        assert r.returncode == 0 and r.stdout == "", (module, r.stdout)
+
+
 def test_a_sweeps_run_enters_the_planning_modules_at_most_twice_each(tiny_saved):
     """Following a sweep from engine.run (planned by sweepfile.load beforehand): its run, in two
     chunks with decoders saved, enters sweep/programs.py and sweep/schema.py from other modules by at

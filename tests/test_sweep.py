@@ -28,10 +28,10 @@ def tiny(tmp_path_factory):
     return path
 
 
-def run_cli(*args, env=None, **kw):
+def run_cli(*args, env=None, cwd=ROOT, **kw):
     return subprocess.run(
         [sys.executable, "-m", "liftjax.cli", *args],
-        cwd=ROOT,
+        cwd=cwd,
         capture_output=True,
         text=True,
         env={**os.environ, **(env or {})},
@@ -299,6 +299,27 @@ def test_kill_and_resume_loses_nothing(tiny, reference, tmp_path):
     pd.testing.assert_frame_equal(pd.read_csv(out / "results.csv"), pd.read_csv(reference / "results.csv"))
     run = json.loads((out / "run.json").read_text())
     assert sum(c.get("resumed", False) for c in run["timings"]["programs"][0]["chunks"]) == len(done)
+
+
+@pytest.mark.slow
+def test_resume_from_a_relative_home_or_symlinked_out_recomputes_nothing(tiny, reference, tmp_path):
+    """The same finished run named four ways (relative to the working folder, under ~, through a
+    symbolic link, absolute): each rerun resumes every chunk, computes none again, and keeps
+    results.csv whole; a --reuse-pretrained that names no sweep folder is refused."""
+    run = tmp_path / "run"
+    shutil.copytree(reference, run)
+    (tmp_path / "link").symlink_to(run, target_is_directory=True)
+    for out, cwd in (("run", tmp_path), ("~/run", ROOT), (str(tmp_path / "link"), ROOT), (str(run), ROOT)):
+        r = run_cli("sweep", str(tiny), "--out", out, "--chunk", "1", cwd=cwd, env={"HOME": str(tmp_path)})
+        assert r.returncode == 0, r.stderr
+        assert "computing it again" not in r.stdout + r.stderr, out
+        chunks = json.loads((run / "run.json").read_text())["timings"]["programs"][0]["chunks"]
+        assert len(chunks) == 4 and all(c.get("resumed") for c in chunks), out
+        pd.testing.assert_frame_equal(pd.read_csv(run / "results.csv"), pd.read_csv(reference / "results.csv"))
+    (tmp_path / "plain").write_text("x")
+    for bad, what in ((tmp_path / "missing", "does not exist"), (tmp_path / "plain", "is not a folder")):
+        r = run_cli("sweep", str(tiny), "--out", str(run), "--chunk", "1", "--reuse-pretrained", str(bad))
+        assert r.returncode == 2 and what in r.stderr, r.stderr
 
 
 @pytest.mark.slow

@@ -93,7 +93,13 @@ def run(
     as a run (liftjax/sweep/tracking.py; W&B `project`). progress_mode: "chunks" or "steps"
     (liftjax/sweep/progress.py). save: None, "decoders" (every cell's decoder after every session)
     or "last-decoders" (after the last), into out/decoders (liftjax/sweep/decoders.py)."""
-    out = Path(out)
+    out = Path(out).expanduser().resolve()  # once, here: a relative, ~ or symlinked --out resumes as an absolute one
+    if reuse_pretrained is not None:
+        reuse_pretrained = Path(reuse_pretrained).expanduser().resolve()
+        if not (reuse_pretrained / "pretrained").is_dir():
+            what = "is not a folder" if not reuse_pretrained.is_dir() else "holds no pretrained/ folder"
+            what = "does not exist" if not reuse_pretrained.exists() else what
+            raise UserError(f"--reuse-pretrained {reuse_pretrained} {what}: name a sweep folder that pre-trained")
     if save is not None and save not in decoders.SAVE:
         raise UserError(f"--save {save!r}: expected one of {', '.join(decoders.SAVE)}")
     if serial and distributed.multi():

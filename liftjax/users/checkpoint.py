@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from liftjax.envs import _mjx  # noqa: F401  (first: brax imports MJX, quietly here)
+
+# isort: split
+
 from pathlib import Path
 
 import jax

@@ -19,6 +19,10 @@ mapping, truncation, collection) are SACConfig keys whose original values PRESET
 
 from __future__ import annotations
 
+from liftjax.envs import _mjx  # noqa: F401  (first: brax imports MJX, quietly here)
+
+# isort: split
+
 import dataclasses
 
 import jax
