@@ -80,6 +80,9 @@ def test_report_leaves_diverged_cells_out_and_says_so(tmp_path):
         ("max_steps=0", "max_steps: 0 is out of range"),
         ("lr=.nan", "lr: expected a finite number"),
         ("noise=.inf", "noise: expected a finite number"),
+        ("max_steps=4294967297", "max_steps: 4294967297 is out of range (must be between 1 and 2147483647)"),
+        ("epochs=4294967297", "epochs: 4294967297 is out of range"),
+        ("n_sessions=100000000000", "n_sessions: 100000000000 is out of range (must be between 1 and 100000)"),
     ],
 )
 def test_bad_sizes_and_values_are_refused_before_anything_is_written(tmp_path, capsys, override, message):
@@ -88,6 +91,11 @@ def test_bad_sizes_and_values_are_refused_before_anything_is_written(tmp_path, c
         assert main(["sweep", ROOT_SMOKE, override, *extra]) == 2
         assert message in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_a_cells_step_count_past_int32_is_refused_at_once(capsys):
+    assert main(["sweep", ROOT_SMOKE, "n_sessions=100000", "max_steps=2000000", "epochs=100000", "--dry-run"]) == 2
+    assert "Adam steps over its 100000 sessions, past the 2,147,483,647" in capsys.readouterr().err
 
 
 def test_yaml_1_1_exponent_is_a_number():

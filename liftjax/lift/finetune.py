@@ -31,6 +31,7 @@ from liftjax.users.policy import Policy, PolicyParams, UserType
 # training loss above MAX_LOSS is orders of magnitude beyond a healthy run's.
 MAX_MAE = 1.0
 MAX_LOSS = 1e6
+MAX_SESSIONS = 100_000  # far past any experiment (the paper: 5); a cell plans a list per session
 PROGRESS_EVERY = 100  # gradient steps between calls of make_finetune's `progress`
 LOSS_KEYS = ("loss", "mi", "kl", "teacher_nll", "pt_loss", "pt_mi", "pt_kl", "sl")
 
@@ -38,7 +39,7 @@ LOSS_KEYS = ("loss", "mi", "kl", "teacher_nll", "pt_loss", "pt_mi", "pt_kl", "sl
 @dataclasses.dataclass(frozen=True)
 class FinetuneConfig:
     robot: str = key("gripper", "FetchReach robot: gripper or arm", choices=("gripper", "arm"))
-    n_sessions: int = key(5, "interactive sessions", low=1)
+    n_sessions: int = key(5, "interactive sessions", low=1, high=MAX_SESSIONS)
     samples_per_session: int = key(2000, "env steps collected per session", low=1)
     episode_length: int = key(100, "FetchReach episode length during sessions", low=1)
     schedule: str = key(

@@ -77,6 +77,11 @@ def program(index: int, ids: list[int], cells: list[dict], method: str = "both")
     static = cells[ids[0]]
     finetune = dataclasses.replace(schema.finetune_config(static), finetune_infonce=method != "copy_teacher")
     rows, steps = _schedule(static)
+    if sum(steps) > schema.INT32_MAX:
+        raise UserError(
+            f"a cell would train {sum(steps):,} Adam steps over its {len(steps)} sessions, past the "
+            f"{schema.INT32_MAX:,} a program counts: lower n_sessions, epochs or max_steps"
+        )
     check_sources(static)
     people = target_people([cells[i] for i in ids])
     swept = {k for k in schema.traced_keys(static) if len({repr(cells[i][k]) for i in ids}) > 1}

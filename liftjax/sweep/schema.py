@@ -159,6 +159,7 @@ PRESETS = {
         "pretrain_select": "last",  # enable_checkpointing=False: the last epoch's encoder is saved
     },
 }
+INT32_MAX = 2**31 - 1
 _FLOAT_TEXT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)$")  # 5e-1: a string to YAML 1.1, a number here
 
 
@@ -209,6 +210,8 @@ def check(key: str, value: Any) -> Any:
     if choices is not None and value not in choices:
         raise UserError(f"{key}: {value!r} is not one of {', '.join(choices)}")
     low, high = KEYS[key].bounds
+    if kind is int and high is None:
+        high = INT32_MAX  # the programs count steps, sessions and sizes in int32
     if low is not None or high is not None:
         if (low is not None and value < low) or (high is not None and value > high):
             span = f"at least {low}" if high is None else f"between {low} and {high}"
