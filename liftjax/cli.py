@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(top.args) if plain else parser.parse_intermixed_args(top.args)
     args.command = top.command
     from liftjax import compile_cache, determinism
-    from liftjax.errors import UserError
+    from liftjax.errors import Interrupted, UserError
 
     if top.deterministic or getattr(args, "deterministic", False):
         determinism.enable()
@@ -98,6 +98,10 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as e:
         print(f"liftjax {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except (KeyboardInterrupt, Interrupted) as e:
+        kept = f": {e}" if isinstance(e, Interrupted) else ""
+        print(f"\nliftjax {args.command}: interrupted{kept}", file=sys.stderr)
+        return 130
     except BrokenPipeError:  # the reader went away (`liftjax config ... | head`): nothing left to say
         sys.stderr.close()
         return 0

@@ -323,6 +323,28 @@ def test_resume_from_a_relative_home_or_symlinked_out_recomputes_nothing(tiny, r
 
 
 @pytest.mark.slow
+def test_ctrl_c_says_what_it_kept_in_one_line(tiny, tmp_path):
+    """SIGINT mid-run: no traceback, one line naming the chunks kept and how to resume, exit 130."""
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "liftjax.cli", "sweep", str(tiny), "--out", str(out), "--chunk", "1"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.time() + 600
+    while not (out / "chunks" / "p0_c0" / "meta.json").exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=300)[1]
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    lines = [line for line in err.splitlines() if "interrupted" in line]
+    assert len(lines) == 1 and "finished chunk(s) kept in" in lines[0] and "rerun the same command" in lines[0]
+
+
+@pytest.mark.slow
 def test_damaged_chunk_is_computed_again(tiny, reference, tmp_path):
     """A chunk whose arrays are damaged (or whose meta.json is cut short) is computed again on
     resume, and the finished results are the uninterrupted run's; results.csv is never cut."""

@@ -93,7 +93,7 @@ def configure(p) -> None:
 
 
 def _main(args) -> int:
-    from liftjax.sweep import distributed, engine, sweepfile  # JAX loads here, not for --help
+    from liftjax.sweep import distributed, sweepfile  # JAX loads here, not for --help
 
     distributed.initialize(
         args.coordinator, args.num_processes, args.process_id, auto=args.distributed, timeout_s=args.init_timeout
@@ -104,6 +104,18 @@ def _main(args) -> int:
 
         raise UserError("--chunk must be at least 1")
     out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
+    try:
+        return _run(args, sweep, out)
+    except KeyboardInterrupt:
+        from liftjax.errors import Interrupted
+
+        kept = sum(1 for _ in out.rglob("chunks/*/meta.json")) if out.is_dir() else 0
+        raise Interrupted(f"{kept} finished chunk(s) kept in {out}; rerun the same command to resume") from None
+
+
+def _run(args, sweep, out: Path) -> int:
+    from liftjax.sweep import engine
+
     if sweep.search is not None or sweep.mode == "pretrain":
         return _search_or_pretrain(args, sweep, out)
     if args.dry_run:

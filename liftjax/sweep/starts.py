@@ -25,7 +25,7 @@ def start(prepared, out_dir: Path, log=print, reuse: Path | None = None) -> tupl
         if (Path(reuse) / "pretrained" / prog.pretrain_hash / "meta.json").is_file():
             cache = Path(reuse) / "pretrained" / prog.pretrain_hash
         else:
-            log(f"{reuse} holds no pre-trained decoder of this program's pre-training ({prog.pretrain_hash}): pre-training")
+            log(f"{reuse} holds no pre-trained decoder of this pre-training ({prog.pretrain_hash}): pre-training")
     if (cache / "meta.json").is_file():
         pre = checkpoint.load(cache, prog.finetune.loss)
         log(f"pre-trained decoder loaded from {cache} (val MAE {pre.meta['best_val_mae']:.4f})")
