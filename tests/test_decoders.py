@@ -59,7 +59,13 @@ def test_decode_writes_the_decoders_actions_and_their_mae(saved, capsys):
     assert "476 rows decoded" in capsys.readouterr().err
     pretrained = next((out / "pretrained").iterdir())
     assert main(["decode", str(pretrained), "--data", str(csv)]) == 0
+    nan = rows[:12, :8].copy()
+    nan[[3, 7], 2] = [np.nan, np.inf]
+    np.save(root / "nan.npy", nan)
+    np.save(root / "wide.npy", rows[:4])
     for argv, message in (
+        (["decode", str(out), "--cell", "1", "--data", str(root / "nan.npy")], "(NaN or inf) in row(s) 3, 7"),
+        (["decode", str(out), "--cell", "1", "--data", str(root / "wide.npy")], "shape (rows, 8), got (4, 11)"),
         (["decode", str(out), "--data", str(csv)], "name the cell with --cell"),
         (["decode", str(out), "--cell", "1", "--data", str(root / "none.csv")], "no such file"),
         (["decode", str(out), "--cell", "1", "--data", str(root / "tiny.yaml")], "expected a .npy, .npz or .csv"),

@@ -258,6 +258,10 @@ def test_damaged_and_crafted_feature_exports_are_refused(tmp_path, capsys):
 def test_garbage_recordings_and_a_missing_evaluation_set_are_refused(tmp_path, capsys):
     assert main(["data", "info", "--data", str(_mad(tmp_path / "g", values=20000))]) == 2
     assert "outside the Myo armband's [-128, 127]" in capsys.readouterr().err
+    empty = _mad(tmp_path / "e")
+    (empty / "EvaluationDataset" / "E0" / "training0" / "classe_3.dat").write_bytes(b"")
+    assert main(["data", "info", "--data", str(empty)]) == 2
+    assert "classe_3.dat: the recording is empty (0 bytes)" in capsys.readouterr().err
     no_eval = _mad(tmp_path / "p", evaluation=False)
     out = tmp_path / "out"
     assert main(["sweep", ROOT_SMOKE, f"data={no_eval}", "--out", str(out)]) == 2

@@ -132,6 +132,8 @@ def to_unit(raw: np.ndarray) -> np.ndarray:
 def read_raw(path: Path) -> np.ndarray:
     """(samples, 8) int16 in the armband's [-128, 127] from one raw file (checked)."""
     size = path.stat().st_size
+    if size == 0:
+        raise UserError(f"{path}: the recording is empty (0 bytes): restore it from the dataset or remove its folder")
     if size % (2 * N_CHANNELS):
         raise UserError(f"{path}: size {size} bytes is not a multiple of 16 (8 int16 channels)")
     raw = np.fromfile(path, dtype="<i2").reshape(-1, N_CHANNELS)

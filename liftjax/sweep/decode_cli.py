@@ -39,6 +39,13 @@ def _main(args) -> int:
     from liftjax.sweep.decoders import open_decoder
 
     features, actions = _read(args.data, args.person)
+    features = np.asarray(features, np.float64)
+    if features.ndim != 2 or features.shape[1] != 8:
+        raise UserError(f"--data {args.data}: expected features of shape (rows, 8), got {features.shape}")
+    bad = np.flatnonzero(~np.isfinite(features).all(axis=1))
+    if bad.size:
+        rows = ", ".join(map(str, bad[:5])) + (f" and {bad.size - 5} more" if bad.size > 5 else "")
+        raise UserError(f"--data {args.data}: non-finite features (NaN or inf) in row(s) {rows} (0-based)")
     decoder = open_decoder(args.dir, args.cell, args.session)
     decoded = decoder(features)
     table = pd.DataFrame(decoded, columns=list(COLUMNS))
