@@ -68,6 +68,8 @@ def test_shipped_sweeps():
         ("parameters: {mi: {parameters: {beta_1: {value: 0.5}}}}", "'mi.beta_1': the original's fine-tuning InfoNCE"),
         ("parameters: {use_wandb: {value: true}}", "'use_wandb': logging is a flag here"),
         ("parameters: [1, 2", "not valid YAML"),
+        ("parameters: {noise: {value: 1, values: [1, 2]}}", "noise: both 'value' and 'values' given"),
+        ("parameters: {mi: {parameters: {beta_2: {value: 1, values: [1]}}}}", "mi.beta_2: both 'value' and 'values'"),
     ],
 )
 def test_bad_sweep_files(text, message):

@@ -168,6 +168,8 @@ def _flatten(params, prefix: str, out: dict, problems: _Problems) -> None:
             problems.append(f"{full}: expected a mapping with 'values', 'value' or 'parameters'")
         elif "parameters" in spec:
             _flatten(spec["parameters"], full + ".", out, problems)
+        elif "value" in spec and "values" in spec:
+            problems.append(f"{full}: both 'value' and 'values' given (W&B would use one): keep the one you mean")
         else:
             out[full] = spec
 
