@@ -38,12 +38,22 @@ __all__ = ["Setup", "evaluate", "hparams", "load_decoder", "results", "users"]
 
 
 def _columns(caller: str, cls, values: dict) -> dict:
-    """values by the sweep's names of cls's key fields, as float32 arrays; unknown names refused."""
+    """values by the sweep's names of cls's key fields, as float32 arrays, each element checked as a
+    sweep file's value is (schema.check: type, finiteness, bounds); unknown names and empty lists refused."""
     names = [spec["name"] or f.name for f, spec in specs(cls)]
     unknown = set(values) - set(names)
     if unknown:
         raise UserError(f"{caller}(): unknown key(s) {sorted(unknown)}; it takes {names}")
-    return {k: np.asarray(v, np.float32) for k, v in values.items()}
+    out = {}
+    for k, v in values.items():
+        flat = [x.item() if isinstance(x, np.generic) else x for x in np.ravel(np.asarray(v, dtype=object))]
+        if not flat:
+            raise UserError(f"{caller}(): {k} is empty")
+        try:
+            out[k] = np.asarray([schema.check(k, x) for x in flat], np.float32).reshape(np.shape(v))
+        except UserError as e:
+            raise UserError(f"{caller}(): {e}") from None
+    return out
 
 
 def users(**values) -> dict:

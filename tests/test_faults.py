@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from liftjax.cli import main
+from liftjax.errors import UserError
 from liftjax.users import checkpoint
 from tests.test_report import fake_results, grid
 
@@ -500,3 +501,26 @@ def test_unwritable_report_and_export_destinations_and_tracker_records(tmp_path,
     t.log(0, {}, "lift", [], [], warn=warned.append)
     t.log(1, {}, "lift", [], [], warn=warned.append)
     assert len(warned) == 1 and "the sweep goes on" in warned[0]
+
+
+@pytest.mark.parametrize(
+    "call, values, message",
+    [
+        ("hparams", {"beta": -1}, "hparams(): beta: -1.0 is out of range"),
+        ("hparams", {"lr": -1}, "hparams(): lr: -1.0 is out of range"),
+        ("hparams", {"beta": float("nan")}, "hparams(): beta: expected a finite number"),
+        ("hparams", {"beta": "fast"}, "hparams(): beta: expected a number, got 'fast'"),
+        ("users", {"alpha": [0]}, "users(): alpha: 0.0 is out of range"),
+        ("users", {"noise": [0.5, float("nan")]}, "users(): noise: expected a finite number"),
+        ("users", {"noise": []}, "users(): noise is empty"),
+        ("users", {"nois": [0.5]}, "users(): unknown key(s) ['nois']"),
+    ],
+)
+def test_the_api_checks_values_where_they_are_given(call, values, message):
+    """api.users / api.hparams check each value as a sweep file's (one schema), at the call."""
+    from liftjax import api
+
+    with pytest.raises(UserError) as e:
+        getattr(api, call)(**values)
+    assert message in str(e.value)
+    assert api.users(noise=[0.0, 0.5], noise_slope=0.25)["noise"].tolist() == [0.0, 0.5]
