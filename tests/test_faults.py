@@ -183,6 +183,7 @@ def test_repeated_and_non_finite_rows_are_named_not_counted_twice(tmp_path, caps
     assert "repeated rows" in capsys.readouterr().err
     assert len(pd.read_csv(tmp_path / "runs.csv")) == len(cells)
     assert main(["report", str(tmp_path / "ua")]) == 0
+    assert f"warning: {csv}: {len(once)} repeated rows" in capsys.readouterr().err
     text = (tmp_path / "ua" / "report" / "report.md").read_text()
     assert f"{len(once)} repeated rows" in text and f"{len(cells)} of {len(cells)} cells finished" in text
     other = once.copy()

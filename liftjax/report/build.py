@@ -99,9 +99,13 @@ def read_results(results_dir: str | Path) -> pd.DataFrame:
     if not csv.is_file():
         raise UserError(f"no results.csv in {results_dir}: not a liftjax sweep directory (or nothing finished yet)")
     df, dropped = _read_results(csv)
+    _warn(csv, dropped)
+    return df
+
+
+def _warn(csv: Path, dropped: list[str]) -> None:
     for note in dropped:
         print(f"warning: {csv}: {note}", file=sys.stderr)
-    return df
 
 
 def _read_results(csv: Path) -> tuple[pd.DataFrame, list[str]]:
@@ -274,6 +278,7 @@ def build(
         run = _run_json(rdir)
         return pretraining.build(rdir, df, out, _provenance(run, df), _footer(run, df))
     df, dropped = _read_results(csv)
+    _warn(csv, dropped)  # said on the terminal too, not only inside report.md
     user_rows = _read_user_model(user_model) if user_model is not None else None
     diverged = sorted(df.loc[df["diverged"].astype(bool), "cell"].unique()) if "diverged" in df else []
     done_all = df
