@@ -110,6 +110,19 @@ def test_the_second_rounds_proposals_depend_on_the_first_rounds_results(search):
 
 
 @pytest.mark.slow
+def test_a_pretraining_search_exports_and_reads_as_any_sweep(search, tmp_path):
+    from liftjax import api
+
+    out = search[0]
+    assert main(["export", str(out), "--out", str(tmp_path / "runs.csv")]) == 0
+    runs = pd.read_csv(tmp_path / "runs.csv")
+    assert len(runs) == 8 and runs["name"].is_unique and runs["summary.encoder_mae"].notna().all()
+    assert {"config.pretrain_lr", "config.round"} <= set(runs.columns)
+    assert len(api.results(out)) == 8
+    assert main(["export", str(out / "rounds" / "r0"), "--out", str(tmp_path / "r0.csv")]) == 0  # one round
+
+
+@pytest.mark.slow
 def test_the_report_ranks_a_searchs_cells_and_plots_the_metric_over_its_keys(search):
     out = search[0]
     assert main(["report", str(out)]) == 0
@@ -169,3 +182,13 @@ def test_a_fine_tuning_search_reads_its_metric_from_the_validation_row_and_share
     assert [r["values"] for r in record["rounds"]] == [[v] for v in val["mae"]]
     assert sorted(table["round"].unique()) == [0, 1] and len({r["proposals"][0]["beta"] for r in record["rounds"]}) == 2
     assert (out / "rounds" / "r0" / "pretrained").is_dir() and not (out / "rounds" / "r1" / "pretrained").exists()
+    # cells are numbered across the rounds, so the search reports, exports and reads as any sweep
+    assert table.groupby("round")["cell"].unique().map(list).tolist() == [[0], [1]]
+    assert table["round_cell"].tolist() == [0] * len(table) and record["best"]["cell"] in (0, 1)
+    assert main(["report", str(out)]) == 0 and (out / "report" / "report.md").is_file()
+    assert main(["export", str(out), "--out", str(tmp_path / "runs.csv")]) == 0
+    runs = pd.read_csv(tmp_path / "runs.csv")
+    assert len(runs) == 2 and sorted(runs["config.round"]) == [0, 1]
+    from liftjax import api
+
+    assert len(api.results(out)) == len(table)

@@ -94,13 +94,23 @@ REQUIRED = ("cell", "session", "method", "mae", "reward")
 
 def read_results(results_dir: str | Path) -> pd.DataFrame:
     """A sweep directory's results.csv, without the rows `_read_results` leaves out (a warning on
-    stderr names each kind)."""
+    stderr names each kind); a pre-training sweep's (one row per cell, its metrics) as it is."""
     csv = Path(results_dir) / "results.csv"
     if not csv.is_file():
         raise UserError(f"no results.csv in {results_dir}: not a liftjax sweep directory (or nothing finished yet)")
+    if pretraining.is_pretraining(_header(csv)):
+        return pd.read_csv(csv)
     df, dropped = _read_results(csv)
     _warn(csv, dropped)
     return df
+
+
+def _header(csv: Path):
+    """results.csv's columns ([] where it cannot be read: _read_results names what is wrong)."""
+    try:
+        return pd.read_csv(csv, nrows=0).columns
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, ValueError):
+        return []
 
 
 def _warn(csv: Path, dropped: list[str]) -> None:
@@ -265,11 +275,7 @@ def build(
     csv = rdir / "results.csv"
     if not csv.is_file():
         raise UserError(f"no results.csv in {rdir}: not a liftjax sweep directory (or nothing finished yet)")
-    try:
-        head = pd.read_csv(csv, nrows=0).columns
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, ValueError):
-        head = []  # not readable: _read_results names what is wrong
-    if pretraining.is_pretraining(head):  # a pre-training sweep or search
+    if pretraining.is_pretraining(_header(csv)):  # a pre-training sweep or search
         df = pd.read_csv(csv)
         out = Path(out) if out else rdir / "report"
         if out.exists() and not out.is_dir():

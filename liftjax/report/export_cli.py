@@ -29,7 +29,8 @@ def cell_table(results_dir: str | Path):
 
     from liftjax.lift.finetune import LOSS_KEYS
     from liftjax.report.build import read_results
-    from liftjax.sweep.columns import ROLLOUT_METRICS
+    from liftjax.report.pretraining import is_pretraining
+    from liftjax.sweep.columns import PRETRAIN_METRICS, ROLLOUT_METRICS
     from liftjax.sweep.tracking import ORIGINAL_NAMES
 
     def is_metric(column: str) -> bool:
@@ -37,14 +38,20 @@ def cell_table(results_dir: str | Path):
 
     results_dir = Path(results_dir)
     df = read_results(results_dir)
+    name = results_dir.resolve().name
+    if is_pretraining(df.columns):  # a pre-training sweep's row is its cell's already
+        table = pd.DataFrame({"cell": df["cell"], "name": [f"{name}-cell{c}" for c in df["cell"]], "group": name})
+        for c in df.columns.drop("cell"):
+            table[f"summary.{c}" if c in PRETRAIN_METRICS else f"config.{c}"] = df[c].to_numpy()
+        return table
     meta = {"cell", "session", "method"}
     metrics = [c for c in ROLLOUT_METRICS if c in df]
     labels = [c for c in df.columns if c not in meta and not is_metric(c)]
     val = df[df["session"].astype(str) == "val"].set_index("cell")
     sessions = df[df["session"].astype(str) != "val"]
     table = pd.DataFrame(index=val.index)
-    table["name"] = [f"{results_dir.resolve().name}-cell{c}" for c in val.index]
-    table["group"] = results_dir.resolve().name
+    table["name"] = [f"{name}-cell{c}" for c in val.index]
+    table["group"] = name
     table["config.method"] = val["method"]
     for c in labels:
         table[f"config.{c}"] = val[c]

@@ -55,7 +55,7 @@ def build(rdir: Path, df: pd.DataFrame, out: Path, provenance: str, footer: str)
     title = f"{metric} ({goal}d) over the searched keys" + (", coloured by round" if "round" in df else "")
     best = table.iloc[0]
     lead = f"{len(df)} pre-training cells; best {metric} {best[metric]:.4f}" + (
-        f" (round {int(best['round']) + 1}, cell {int(best['cell'])})"
+        f" (round {int(best['round'])}, cell {int(best['cell'])})"
         if "round" in table
         else f" (cell {int(best['cell'])})"
     )

@@ -6,7 +6,8 @@ A sweep file of `method: bayes` (W&B's format: `metric: {name, goal}`, `run_cap`
 (resumable like any), their metric is told to the sampler, and so on until run_cap cells have
 run. OUT/search.json records each round's proposals and values: a killed search replays them
 (the same seed and history give the same proposals, which it checks) and resumes its last round.
-OUT/results.csv holds every round's rows with a `round` column.
+OUT/results.csv holds every round's rows, cells numbered across the rounds, with `round` (0, 1,
+..., as the folders rounds/r0, r1, ...) and `round_cell` (the cell's number in its round's folder).
 """
 
 from __future__ import annotations
@@ -184,20 +185,24 @@ def search(sweep, out: Path, run_round, round_size: int | None = None, echo=prin
                 raise UserError(f"{out}: round {r}'s proposals differ from those recorded; choose another --out")
             folder = out / "rounds" / f"r{r}"
             if done is None:
-                echo(f"round {r + 1}: {n} cells ({', '.join(sorted(dists))} proposed)")
+                echo(f"round {r} (rounds/r{r}): {n} cells ({', '.join(sorted(dists))} proposed)")
                 overrides = list(sweep.overrides)
                 run_round(sweepfile.load(sweep.source, overrides, proposals=proposals, run_cap=sweep.run_cap), folder)
                 values = round_values(pd.read_csv(folder / "results.csv"), s, sweep.mode)
                 record["rounds"].append({"proposals": proposals, "values": values})
                 atomic_write(out / RECORD, lambda p: p.write_text(json.dumps(record, indent=1) + "\n"))
             _tell(st, trials, record["rounds"][r]["values"])
-            frames.append(pd.read_csv(folder / "results.csv").assign(round=r))
+            frames.append(_round_rows(pd.read_csv(folder / "results.csv"), r, record["rounds"]))
             _write_results(out, frames)
         values = [(v, r, c) for r, done in enumerate(record["rounds"]) for c, v in enumerate(done["values"])]
         finite = [x for x in values if math.isfinite(x[0])]  # every cell diverged: no best
         pick = min if s["goal"] == "minimize" else max
         best = pick(finite, key=lambda x: x[0]) if finite else None
-        record["best"] = None if best is None else {"value": best[0], "round": best[1], "cell": best[2]}
+        record["best"] = (
+            None
+            if best is None
+            else {"value": best[0], "round": best[1], "cell": _first_cell(record["rounds"], best[1]) + best[2]}
+        )
         atomic_write(out / RECORD, lambda p: p.write_text(json.dumps(record, indent=1) + "\n"))
         return record
     finally:
@@ -221,6 +226,17 @@ def _claim(out: Path, identity: dict, metric: dict) -> dict:
     record = {"identity": identity, "metric": metric, "rounds": []}
     atomic_write(path, lambda p: p.write_text(json.dumps(record, indent=1) + "\n"))
     return record
+
+
+def _first_cell(rounds: list[dict], r: int) -> int:
+    """The search's cell number of round r's first cell (cells are numbered across the rounds)."""
+    return sum(len(done["values"]) for done in rounds[:r])
+
+
+def _round_rows(df: pd.DataFrame, r: int, rounds: list[dict]) -> pd.DataFrame:
+    """Round r's rows in the search's results.csv: `cell` numbered across the rounds (so a cell
+    and session identify a row, as in any sweep's), `round` and the round's own `round_cell`."""
+    return df.assign(round=r, round_cell=df["cell"], cell=df["cell"] + _first_cell(rounds, r))
 
 
 def _write_results(out: Path, frames: list) -> None:

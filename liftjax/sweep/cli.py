@@ -197,7 +197,7 @@ def _search_or_pretrain(args, sweep, out: Path) -> int:
     where = (
         "no cell finished with a finite value"
         if best is None
-        else (f"best {sweep.search['metric']} {best['value']:.4f} (round {best['round'] + 1}, cell {best['cell']})")
+        else (f"best {sweep.search['metric']} {best['value']:.4f} (round {best['round']}, cell {best['cell']})")
     )
     print(f"search done: {len(record['rounds'])} rounds; {where} -> {out}/results.csv")
     return 0
