@@ -203,6 +203,11 @@ def test_tracking_logs_each_cell_once_and_export_gives_one_row_per_cell(tmp_path
         assert scalars["val/encoder_mae"][0][1] == pytest.approx(rows.loc["val", "mae"], rel=1e-6)
         hparams = _tensorboard_scalars(out / "tensorboard" / f"noise={float(cell):g},lift" / "hparams")
         assert hparams["hparam/mae"][0][1] == pytest.approx(rows.loc["val", "mae"], rel=1e-6)  # the HParams tab
+    # TensorBoard itself (installed by the [log] and [test] extras) reads the same scalars
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    board = EventAccumulator(str(out / "tensorboard" / "noise=0,lift")).Reload()
+    assert [e.step for e in board.Scalars("mae")] == [0, 1]
     # the same command again: the sweep resumes, nothing is logged twice
     r = subprocess.run([sys.executable, "-m", "liftjax.cli", *args], capture_output=True, text=True, cwd=ROOT, env=env)
     assert r.returncode == 0, r.stderr
