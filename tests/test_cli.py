@@ -185,6 +185,8 @@ def test_tracking_logs_each_cell_once_and_export_gives_one_row_per_cell(tmp_path
     args = ["sweep", str(tiny), "--out", str(out), "--track", "wandb", "--log", "tensorboard"]
     r = subprocess.run([sys.executable, "-m", "liftjax.cli", *args], capture_output=True, text=True, cwd=ROOT, env=env)
     assert r.returncode == 0, r.stderr
+    assert f"upload them: wandb sync {out}/wandb/offline-run-*" in r.stdout
+    assert f"view them: tensorboard --logdir {out}/tensorboard" in r.stdout
     assert json.loads((out / "tracking.json").read_text()) == {"wandb": [0, 1], "tensorboard": [0, 1]}
     runs = sorted((out / "wandb").glob("offline-run-*/run-*.wandb"))
     assert len(runs) == 2

@@ -162,6 +162,11 @@ def _run(args, sweep, out: Path) -> int:
         save=args.save,
     )
     print(f"{info['cells']} cells done in {info['timings']['total_s']:.1f} s -> {out}/results.csv")
+    if args.track:
+        from liftjax.sweep import tracking
+
+        for line in tracking.where(args.track, out, args.wandb_project):
+            print(line)
     return 0
 
 

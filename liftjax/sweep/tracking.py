@@ -45,6 +45,21 @@ def wandb_mode() -> str:
         return "offline"
 
 
+def where(kinds, out: Path, project: str) -> list[str]:
+    """What a tracked run says at its end: where each tracker's runs went, and the command that
+    uploads (W&B offline) or shows (TensorBoard) them."""
+    lines = []
+    if "wandb" in kinds:
+        mode = wandb_mode()
+        if mode == "offline":
+            lines.append(f"W&B runs (offline) in {out}/wandb; upload them: wandb sync {out}/wandb/offline-run-*")
+        else:
+            lines.append(f"W&B runs ({mode}) in project {project!r}; their local files in {out}/wandb")
+    if "tensorboard" in kinds:
+        lines.append(f"TensorBoard runs in {out}/tensorboard; view them: tensorboard --logdir {out}/tensorboard")
+    return lines
+
+
 def _metrics(row: dict, metric_names: list[str]) -> dict:
     out = {k: row[k] for k in metric_names if k in row and row[k] == row[k]}  # NaN (a metric not computed) left out
     out.update({ORIGINAL_NAMES[k]: out[k] for k in ORIGINAL_NAMES if k in out})
