@@ -49,6 +49,8 @@ def _columns(caller: str, cls, values: dict) -> dict:
         flat = [x.item() if isinstance(x, np.generic) else x for x in np.ravel(np.asarray(v, dtype=object))]
         if not flat:
             raise UserError(f"{caller}(): {k} is empty")
+        if schema.KEYS[k].kind is bool:  # a flag: true/false, or 0/1 as an array holds it
+            flat = [bool(x) if isinstance(x, (int, float)) and x in (0, 1) else x for x in flat]
         try:
             out[k] = np.asarray([schema.check(k, x) for x in flat], np.float32).reshape(np.shape(v))
         except UserError as e:

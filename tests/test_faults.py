@@ -515,6 +515,7 @@ def test_unwritable_report_and_export_destinations_and_tracker_records(tmp_path,
         ("users", {"noise": [0.5, float("nan")]}, "users(): noise: expected a finite number"),
         ("users", {"noise": []}, "users(): noise is empty"),
         ("users", {"nois": [0.5]}, "users(): unknown key(s) ['nois']"),
+        ("hparams", {"copy_teacher": [0, 0.5]}, "hparams(): copy_teacher: expected true or false, got 0.5"),
     ],
 )
 def test_the_api_checks_values_where_they_are_given(call, values, message):
@@ -525,3 +526,4 @@ def test_the_api_checks_values_where_they_are_given(call, values, message):
         getattr(api, call)(**values)
     assert message in str(e.value)
     assert api.users(noise=[0.0, 0.5], noise_slope=0.25)["noise"].tolist() == [0.0, 0.5]
+    assert api.hparams(copy_teacher=[0, 1, True])["copy_teacher"].tolist() == [0.0, 1.0, 1.0]
