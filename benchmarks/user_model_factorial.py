@@ -133,6 +133,45 @@ def write_csv(path: Path, rows: list[dict], fields=None) -> None:
         w.writerows(rows)
 
 
+def _row(group, variant, seed, cfg: SACConfig, std_rows, mis_rows, m, record, reference) -> dict:
+    """factorial.csv's row of one run: its settings, its tables against the reference, its teacher."""
+    cmp, mis = compare_std(std_rows, reference), misspecification_summary(mis_rows)
+    std = {(x["believed_b"], x["believed_k"]): x["policy_std"] for x in std_rows}
+    return {
+        "group": group,
+        "variant": variant,
+        "seed": seed,
+        "std_mapping": cfg.std_mapping,
+        "normalize_observations": cfg.normalize_observations,
+        "bootstrap_truncation": cfg.bootstrap_truncation,
+        "n_envs": cfg.n_envs,
+        "collect_steps": cfg.collect_steps,
+        "std_mean_abs_diff": cmp["mean_abs_diff"],
+        "std_max_abs_diff": cmp["max_abs_diff"],
+        "std_b0": cmp["by_b"][0],
+        "std_b1": cmp["by_b"][-1],
+        "std_k0": cmp["by_k"][0],
+        "std_k1": cmp["by_k"][-1],
+        "std_b0k0": std[(0.0, 0.0)],
+        "std_b1k0": std[(1.0, 0.0)],
+        "std_b1k1": std[(1.0, 1.0)],
+        "std_b0k1": std[(0.0, 1.0)],
+        "misspecification_max": mis["max"],
+        "misspecification_at_b": mis["at_b"],
+        "misspecification_at_k": mis["at_k"],
+        "teacher_success": m["success"],
+        "teacher_final_distance": m["final_distance"],
+        "compile_s": record.get("compile_s"),
+        "train_s": record.get("train_s"),
+        "device": record.get("device"),
+    }
+
+
+def _write_tables(out: Path, tag: str, std_rows, mis_rows) -> None:
+    write_csv(out / "tables" / f"{tag}_policy_std.csv", std_rows)
+    write_csv(out / "tables" / f"{tag}_misspecification.csv", mis_rows)
+
+
 def run_group(name, cfg, variants, args, reference) -> list[dict]:
     out = Path(args.out)
     t0 = time.perf_counter()
@@ -141,45 +180,33 @@ def run_group(name, cfg, variants, args, reference) -> list[dict]:
     measured = measure([Path(r["checkpoint"]) for r in records], jax.random.PRNGKey(args.seed))
     rows = []
     for r, m in zip(records, measured):
-        variant = r["variant"]
         std_rows, mis_rows = table_rows(m["tables"])
-        tag = f"{name}_{variant}_seed{r['seed']}"
-        write_csv(out / "tables" / f"{tag}_policy_std.csv", std_rows)
-        write_csv(out / "tables" / f"{tag}_misspecification.csv", mis_rows)
-        cmp = compare_std(std_rows, reference)
-        mis = misspecification_summary(mis_rows)
-        std = {(x["believed_b"], x["believed_k"]): x["policy_std"] for x in std_rows}
-        run_cfg = dataclasses.replace(cfg, **variants[variant])
-        rows.append(
-            {
-                "group": name,
-                "variant": variant,
-                "seed": r["seed"],
-                "std_mapping": run_cfg.std_mapping,
-                "normalize_observations": run_cfg.normalize_observations,
-                "bootstrap_truncation": run_cfg.bootstrap_truncation,
-                "n_envs": run_cfg.n_envs,
-                "collect_steps": run_cfg.collect_steps,
-                "std_mean_abs_diff": cmp["mean_abs_diff"],
-                "std_max_abs_diff": cmp["max_abs_diff"],
-                "std_b0": cmp["by_b"][0],
-                "std_b1": cmp["by_b"][-1],
-                "std_k0": cmp["by_k"][0],
-                "std_k1": cmp["by_k"][-1],
-                "std_b0k0": std[(0.0, 0.0)],
-                "std_b1k0": std[(1.0, 0.0)],
-                "std_b1k1": std[(1.0, 1.0)],
-                "std_b0k1": std[(0.0, 1.0)],
-                "misspecification_max": mis["max"],
-                "misspecification_at_b": mis["at_b"],
-                "misspecification_at_k": mis["at_k"],
-                "teacher_success": m["success"],
-                "teacher_final_distance": m["final_distance"],
-                "compile_s": r["compile_s"],
-                "train_s": r["train_s"],
-                "device": r["device"],
-            }
-        )
+        _write_tables(out, f"{name}_{r['variant']}_seed{r['seed']}", std_rows, mis_rows)
+        run_cfg = dataclasses.replace(cfg, **variants[r["variant"]])
+        rows.append(_row(name, r["variant"], r["seed"], run_cfg, std_rows, mis_rows, m, r, reference))
+    return rows
+
+
+def measure_given(paths: list[str], args, reference) -> list[dict]:
+    """Rows of checkpoints trained elsewhere (group "measured", variant the folder's name), each
+    measured as the factorial's own runs are (a checkpoint from before the user-model keys: the
+    defaults, raw observations where its normaliser never left mean 0, std 1)."""
+    rows = []
+    for path in map(Path, paths):
+        _, meta = checkpoint.load(path)
+        fields = {f.name for f in dataclasses.fields(SACConfig)}
+        config = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items() if k in fields}
+        params, _ = checkpoint.load(path)
+        at_init = bool(np.allclose(params.normalizer.mean, 0) and np.allclose(params.normalizer.std, 1))
+        config.setdefault("std_mapping", "softplus")  # checkpoints from before the keys: liftjax's values,
+        config.setdefault("normalize_observations", not at_init)  # raw where the normaliser never moved
+        config.setdefault("bootstrap_truncation", False)
+        m = measure([path], jax.random.PRNGKey(args.seed))[0]
+        std_rows, mis_rows = table_rows(m["tables"])
+        _write_tables(Path(args.out), f"measured_{path.name}", std_rows, mis_rows)
+        record, cfg = meta.get("training", {}), SACConfig(**config)
+        rows.append(_row("measured", path.name, record.get("seed"), cfg, std_rows, mis_rows, m, record, reference))
+        print(f"measured {path}", file=sys.stderr, flush=True)
     return rows
 
 
@@ -205,7 +232,7 @@ def pick(rows: list[dict], max_misspecification: float = 0.40, min_success: floa
         "qualified": bool(ok),
         "means": mean[best],
         "seed": int(seed_row["seed"]),
-        "checkpoint": f"checkpoints/{best[0]}/{best[1]}/seed_{seed_row['seed']}",
+        "checkpoint": best[1] if best[0] == "measured" else f"checkpoints/{best[0]}/{best[1]}/seed_{seed_row['seed']}",
         "rule": pick.__doc__.split("Returns")[0].strip(),
     }
 
@@ -220,6 +247,13 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--groups", nargs="+", default=["softplus", "biased_softplus", "collection"])
     p.add_argument("--reference", default=str(REFERENCE), help="the original's policy-std table (CSV)")
+    p.add_argument(
+        "--measure",
+        nargs="+",
+        default=None,
+        metavar="CHECKPOINT",
+        help="train nothing: measure these checkpoints into OUT/factorial.csv (group measured)",
+    )
     args = p.parse_args()
     with open(args.reference) as f:
         reference = list(csv.DictReader(f))
@@ -227,7 +261,12 @@ def main() -> None:
     table = out / "factorial.csv"
     rows = list(csv.DictReader(open(table))) if table.exists() else []
     done = {r["group"] for r in rows}
-    for name in args.groups:
+    if args.measure:
+        again = {Path(p).name for p in args.measure}
+        kept = [r for r in rows if not (r["group"] == "measured" and r["variant"] in again)]
+        rows = kept + measure_given(args.measure, args, reference)
+        write_csv(table, rows, FIELDS)
+    for name in [] if args.measure else args.groups:
         cfg, variants = groups(args)[name]
         if name in done:
             print(f"{name}: in {table} already", file=sys.stderr)
@@ -240,7 +279,7 @@ def main() -> None:
     common.write(
         "user_model_factorial",
         {"rows": rows, "pick": choice, "steps": args.steps, "envs": args.envs, "seeds": args.seeds},
-        tag=f"{args.steps // 1000}k",
+        tag="measured" if args.measure else f"{args.steps // 1000}k",
     )
     print(json.dumps(choice))
 

@@ -1,8 +1,9 @@
 # Which of the original code's differences closes the gap to the paper's Fig. 3 (docs/results.md):
 # the original's model (`preset: original`), then each of three of its parts put back to liftjax's
 # value one at a time: the teacher (trained with the original's SAC settings, or brax's: the
-# `teacher` key), the decoder's dropout (0.1 after each hidden layer, acting in the rollouts too, or
-# none) and who the target is (the target's recordings in both sub-datasets by its name, or the
+# `teacher` key; `original_e100`, the teacher its first 3 variants ran with, docs/results.md),
+# the decoder's dropout (0.1 after each hidden layer, acting in the rollouts too, or none) and
+# who the target is (the target's recordings in both sub-datasets by its name, or the
 # evaluation set's person alone: the `people` key). 4 variants of b, k in {0, .5, 1}, alpha = 1,
 # 4 seeds, both methods: 288 cells at the paper's workload (5 x 2,000 steps a cell), 8 programs
 # (each variant's keys are static). The other four corners of the 2 x 2 x 2 design are variants to
@@ -36,7 +37,7 @@ parameters:
       only_copy_teacher:
         values: [false, true]
 variants:
-  original: {teacher: original, dropout: 0.1, rollout_dropout: true, people: names}
+  original: {teacher: original_e100, dropout: 0.1, rollout_dropout: true, people: names}
   brax_teacher: {teacher: brax, dropout: 0.1, rollout_dropout: true, people: names}
-  no_dropout: {teacher: original, dropout: 0.0, rollout_dropout: false, people: names}
-  own_recordings: {teacher: original, dropout: 0.1, rollout_dropout: true, people: recordings}
+  no_dropout: {teacher: original_e100, dropout: 0.0, rollout_dropout: false, people: names}
+  own_recordings: {teacher: original_e100, dropout: 0.1, rollout_dropout: true, people: recordings}

@@ -63,8 +63,9 @@ class EngineKeys:
     )
     teacher: str | None = key(
         None,
-        "teacher checkpoint dir, or a shipped one by name: brax (brax's SAC settings; null means it) or original "
-        "(the original code's SAC settings)",
+        "teacher checkpoint dir, or a shipped one by name: brax (brax's SAC settings; null means it), original "
+        "(every user-model setting the original code's) or original_e100 (its SAC settings, brax's normaliser, "
+        "100-step episodes)",
         kind="path",
     )
     pretrain_seed: int = key(0, "seed of the augmentation and pre-training", low=0, high=2**32 - 1, pretrain="always")
@@ -149,7 +150,7 @@ PRESETS = {
         "copy_teacher_entropy": "over_beta",  # entropy_beta / beta_2 outside the beta-weighted term
         "alpha_apply_range": [0.0, 3.0],  # its alpha_apply_range
         "schedule": "upsampled",  # combine_pt_ft_data
-        "teacher": "original",  # its TeacherConfig's SAC settings (scale_lb 0.1, target entropy -3, ...)
+        "teacher": "original",  # trained with every user-model setting its own (teacher train --preset original)
         "dropout": 0.1,  # EncoderConfig.dropout, after each hidden layer of the encoder
         "rollout_dropout": True,  # its encoder is never put in eval mode, so dropout acts in the rollouts
         "people": "names",  # load_all_mad_datasets: a name's recordings in both sets are one person

@@ -15,12 +15,18 @@ from liftjax import checkpoints
 from liftjax.errors import UserError
 from liftjax.users.policy import Policy, PolicyParams, make_networks
 
-DEFAULT = Path(__file__).parent / "checkpoints" / "teacher_gripper"
+_SHIPPED = Path(__file__).parent / "checkpoints"
+DEFAULT = _SHIPPED / "teacher_gripper"
 # Teachers shipped with the package, by name (a checkpoint path works wherever a name does):
-# "brax" (the default: brax's SAC settings, 200k frames) and "original" (the original code's SAC
-# settings, 150k frames of 100-step episodes; of four seeds trained at once, the one of the highest
-# mode success, docs/user_model.md).
-NAMED = {"brax": DEFAULT, "original": Path(__file__).parent / "checkpoints" / "teacher_gripper_original"}
+# "brax" (the default: brax's SAC settings, 200k frames), "original" (every user-model key at the
+# original code's value, `teacher train --preset original` with 64 envs, 150k frames) and
+# "original_e100" (the original's SAC settings with brax's normaliser and 100-step episodes: the
+# teacher of the grid runs in docs/results.md); docs/user_model.md.
+NAMED = {
+    "brax": DEFAULT,
+    "original": _SHIPPED / "teacher_gripper_original",
+    "original_e100": _SHIPPED / "teacher_gripper_original_e100",
+}
 
 
 def resolve(path: str | Path | None) -> Path:
