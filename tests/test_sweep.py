@@ -280,20 +280,26 @@ def test_compile_cache_reused_and_a_corrupt_entry_recompiled(tiny, reference, tm
             assert "Error reading persistent compilation cache entry for 'jit_finetune'" in r.stderr
 
 
-@pytest.mark.slow
-def test_kill_and_resume_loses_nothing(tiny, reference, tmp_path):
-    out = tmp_path / "killed"
+def _interrupt(tiny, out, after: str, sig, stderr=subprocess.DEVNULL):
+    """The sweep `tiny` in chunks of one cell into `out`, sent `sig` once chunk `after` is saved."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "liftjax.cli", "sweep", str(tiny), "--out", str(out), "--chunk", "1"],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+        stderr=stderr,
+        text=True,
     )
     deadline = time.time() + 600
-    while not (out / "chunks" / "p0_c1" / "meta.json").exists() and proc.poll() is None and time.time() < deadline:
+    while not (out / "chunks" / after / "meta.json").exists() and proc.poll() is None and time.time() < deadline:
         time.sleep(0.2)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    proc.send_signal(sig)
+    return proc
+
+
+@pytest.mark.slow
+def test_kill_and_resume_loses_nothing(tiny, reference, tmp_path):
+    out = tmp_path / "killed"
+    _interrupt(tiny, out, "p0_c1", signal.SIGKILL).wait()
     done = sorted(p.name for p in (out / "chunks").iterdir() if (p / "meta.json").exists())
     assert 1 <= len(done) < 4, done
     r = run_cli("sweep", str(tiny), "--out", str(out), "--chunk", "1")
@@ -327,18 +333,7 @@ def test_resume_from_a_relative_home_or_symlinked_out_recomputes_nothing(tiny, r
 @pytest.mark.slow
 def test_ctrl_c_says_what_it_kept_in_one_line(tiny, tmp_path):
     """SIGINT mid-run: no traceback, one line naming the chunks kept and how to resume, exit 130."""
-    out = tmp_path / "interrupted"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "liftjax.cli", "sweep", str(tiny), "--out", str(out), "--chunk", "1"],
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    deadline = time.time() + 600
-    while not (out / "chunks" / "p0_c0" / "meta.json").exists() and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGINT)
+    proc = _interrupt(tiny, tmp_path / "interrupted", "p0_c0", signal.SIGINT, stderr=subprocess.PIPE)
     err = proc.communicate(timeout=300)[1]
     assert proc.returncode == 130, err
     assert "Traceback" not in err

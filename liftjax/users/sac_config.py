@@ -35,11 +35,6 @@ class SACConfig:
     collect_steps: int = 1  # lockstep env steps collected before an iteration's updates (the original: 1,000)
 
     @property
-    def iterations(self) -> int:
-        """Iterations of collect_steps lockstep env steps (each followed by its updates)."""
-        return max(1, self.total_env_steps // (self.n_envs * self.collect_steps))
-
-    @property
     def updates_per_iteration(self) -> int:
         return self.updates_per_step * self.collect_steps
 
