@@ -108,6 +108,8 @@ def initialize(
     watchdog = threading.Timer(timeout_s, _gave_up, (f"could not join {what} within {timeout_s} s: {advice}",))
     watchdog.daemon = True
     watchdog.start()
+    global _wait_s
+    _wait_s = timeout_s
     try:
         jax.distributed.initialize(
             coordinator_address=coordinator,
@@ -134,6 +136,27 @@ def multi() -> bool:
 def primary() -> bool:
     """Whether this process writes (process 0; the only one without the distributed runtime)."""
     return jax.process_index() == 0
+
+
+_wait_s = INIT_TIMEOUT_S  # --init-timeout, as initialize was given it
+
+
+def rendezvous(name: str) -> None:
+    """Every process waits here for the others through the coordinator (no collective), at most
+    --init-timeout seconds, then a UserError naming what it waited for. Called before a program's
+    first chunk: a collective's first use sets up gloo's context, which waits only 30 s for the
+    other processes, less than a busy machine's compile can differ between them."""
+    if not multi():
+        return
+    from jax._src import distributed as jax_distributed
+
+    try:
+        jax_distributed.global_state.client.wait_at_barrier(name, timeout_in_ms=_wait_s * 1000)
+    except jax.errors.JaxRuntimeError as e:
+        raise UserError(
+            f"process {jax.process_index()} waited {_wait_s} s at {name!r} for the other processes "
+            f"({first_line(e)[:160]}): raise --init-timeout on a busy machine, or check the others still run"
+        ) from e
 
 
 def barrier(name: str) -> None:

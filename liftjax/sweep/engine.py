@@ -166,6 +166,8 @@ def _execute(sweep, out: Path, runs: list[_ProgramRun], serial, echo, reuse, tra
             else:
                 start, normalizer = _start(r, out, echo, reuse, first_starts, shardings[-1])
                 compiled = _compiled(sweep, r, shardings, echo)
+                if not r.timings["chunks"] or all(ch.get("resumed") for ch in r.timings["chunks"]):
+                    distributed.rendezvous(f"liftjax-program-{r.program.index}")  # before its first collective
                 bar.chunk_started(len(ids), r.program.steps + [0])
                 metrics = _run_chunk(sweep, r, c, compiled, start, normalizer, shardings, out, echo)
                 bar.chunk_done(len(ids), r.cell_steps(ids))
