@@ -324,6 +324,20 @@ def test_resume_from_a_relative_home_or_symlinked_out_recomputes_nothing(tiny, r
         chunks = json.loads((run / "run.json").read_text())["timings"]["programs"][0]["chunks"]
         assert len(chunks) == 4 and all(c.get("resumed") for c in chunks), out
         pd.testing.assert_frame_equal(pd.read_csv(run / "results.csv"), pd.read_csv(reference / "results.csv"))
+    # a rerun from the relative path killed a while in: nothing finished is lost (it rewrote results.csv
+    # from its first recomputed chunk before, and a kill then left a third of the rows)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "liftjax.cli", "sweep", str(tiny), "--out", "run", "--chunk", "1"],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        proc.wait(timeout=25)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    pd.testing.assert_frame_equal(pd.read_csv(run / "results.csv"), pd.read_csv(reference / "results.csv"))
     (tmp_path / "plain").write_text("x")
     for bad, what in ((tmp_path / "missing", "does not exist"), (tmp_path / "plain", "is not a folder")):
         r = run_cli("sweep", str(tiny), "--out", str(run), "--chunk", "1", "--reuse-pretrained", str(bad))
