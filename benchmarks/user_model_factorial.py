@@ -44,6 +44,7 @@ from liftjax.users.teachers import (  # noqa: E402
     misspecification_summary,
     table_rows,
     train,
+    write_csv,
 )
 
 REFERENCE = Path(__file__).resolve().parents[1] / "docs" / "results" / "original_policy_std.csv"
@@ -102,9 +103,9 @@ def groups(args) -> dict[str, tuple[SACConfig, dict]]:
     }
 
 
-def measure(paths: list[Path], key) -> list[dict]:
-    """The tables and the teacher's mode quality of checkpoints of one policy shape, vmapped."""
-    loaded = [checkpoint.load(p) for p in paths]
+def measure(loaded: list[tuple], key) -> list[dict]:
+    """The tables and the teacher's mode quality of loaded checkpoints ((params, meta) each) of one
+    policy shape, vmapped."""
     meta = loaded[0][1]
     policy = Policy.from_meta(meta)
     params = jax.tree_util.tree_map(lambda *v: jnp.stack(v), *[p for p, _ in loaded])
@@ -114,7 +115,7 @@ def measure(paths: list[Path], key) -> list[dict]:
     quality = jax.jit(jax.vmap(lambda p: evaluate(policy, p, env, key, teacher, jnp.zeros(2), 200, False)))(params)
     tables, quality = jax.device_get((tables, quality))
     out = []
-    for i in range(len(paths)):
+    for i in range(len(loaded)):
         out.append(
             {
                 "tables": {k: v[i] for k, v in tables.items()},
@@ -123,14 +124,6 @@ def measure(paths: list[Path], key) -> list[dict]:
             }
         )
     return out
-
-
-def write_csv(path: Path, rows: list[dict], fields=None) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(fields or rows[0]))
-        w.writeheader()
-        w.writerows(rows)
 
 
 def _row(group, variant, seed, cfg: SACConfig, std_rows, mis_rows, m, record, reference) -> dict:
@@ -177,7 +170,7 @@ def run_group(name, cfg, variants, args, reference) -> list[dict]:
     t0 = time.perf_counter()
     records = train(cfg, out / "checkpoints" / name, args.seed, args.seeds, variants)
     print(f"{name}: trained {len(records)} runs in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-    measured = measure([Path(r["checkpoint"]) for r in records], jax.random.PRNGKey(args.seed))
+    measured = measure([checkpoint.load(r["checkpoint"]) for r in records], jax.random.PRNGKey(args.seed))
     rows = []
     for r, m in zip(records, measured):
         std_rows, mis_rows = table_rows(m["tables"])
@@ -193,15 +186,12 @@ def measure_given(paths: list[str], args, reference) -> list[dict]:
     defaults, raw observations where its normaliser never left mean 0, std 1)."""
     rows = []
     for path in map(Path, paths):
-        _, meta = checkpoint.load(path)
+        params, meta = checkpoint.load(path)
         fields = {f.name for f in dataclasses.fields(SACConfig)}
         config = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items() if k in fields}
-        params, _ = checkpoint.load(path)
         at_init = bool(np.allclose(params.normalizer.mean, 0) and np.allclose(params.normalizer.std, 1))
-        config.setdefault("std_mapping", "softplus")  # checkpoints from before the keys: liftjax's values,
         config.setdefault("normalize_observations", not at_init)  # raw where the normaliser never moved
-        config.setdefault("bootstrap_truncation", False)
-        m = measure([path], jax.random.PRNGKey(args.seed))[0]
+        m = measure([(params, meta)], jax.random.PRNGKey(args.seed))[0]
         std_rows, mis_rows = table_rows(m["tables"])
         _write_tables(Path(args.out), f"measured_{path.name}", std_rows, mis_rows)
         record, cfg = meta.get("training", {}), SACConfig(**config)

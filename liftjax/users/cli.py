@@ -228,7 +228,14 @@ def _tables(args) -> int:
     import jax
 
     from liftjax.users import Policy, checkpoint
-    from liftjax.users.teachers import TableProtocol, compare_std, make_tables, misspecification_summary, table_rows
+    from liftjax.users.teachers import (
+        TableProtocol,
+        compare_std,
+        make_tables,
+        misspecification_summary,
+        table_rows,
+        write_csv,
+    )
 
     params, meta = checkpoint.load(args.checkpoint)
     protocol = TableProtocol(episodes=args.episodes, episode_length=args.episode_length)
@@ -237,12 +244,8 @@ def _tables(args) -> int:
     )
     std_rows, mis_rows = table_rows(jax.device_get(tables))
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    for name, rows in (("user_policy_std.csv", std_rows), ("misspecification.csv", mis_rows)):
-        with open(out / name, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+    write_csv(out / "user_policy_std.csv", std_rows)
+    write_csv(out / "misspecification.csv", mis_rows)
     summary = {
         "checkpoint": str(checkpoint.resolve(args.checkpoint)),
         "protocol": dataclasses.asdict(protocol),

@@ -121,6 +121,18 @@ def compare_std(std_rows: list[dict], reference_rows: list[dict]) -> dict:
     }
 
 
+def write_csv(path, rows: list[dict], fields=None) -> None:
+    """rows as a CSV at `path` (its folder made), the columns `fields` or the first row's keys."""
+    import csv
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(fields or rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
 def misspecification_summary(mis_rows: list[dict]) -> dict:
     """The Fig. 5 table's maximum and where it is (noise_b, slope_k)."""
     top = max(mis_rows, key=lambda r: r["misspecification"])
