@@ -5,6 +5,10 @@
 # once on the pre-training people (the last 3 of them validate), so no evaluation person
 # pre-trains or selects the decoder, and the target person is a traced axis: one compiled
 # program per method. Needs `data` (the real dataset or its export): data=PATH.
+# `preset: original` names people by name and validates on eval/Male8 and pretrain/Female4 (the
+# original's, for its one target); here each sub-dataset's person is one (`people: recordings`) and
+# the shared split's own validation people hold (`validation: null`), so all 18 evaluation people
+# are targets and the 19 training people's 27,623 rows reach 2,000 steps a session.
 program: scripts/train_mi_iter.py
 method: grid
 metric:
@@ -15,6 +19,10 @@ parameters:
     value: original
   split:
     value: shared
+  people:
+    value: recordings
+  validation:
+    value: null
   target:
     value: all
   seed:

@@ -188,11 +188,15 @@ def test_shipped_paper_sweeps_train_the_originals_steps(capsys):
         ("user_adaptation_sampled", [2000] * 5, 53_541, []),
         ("teacher_importance", [4200], 53_541, []),
         ("teacher_importance", [5100], 65_179, ["preset=liftjax", "pretrain_kl_weight=0.1"]),
+        ("every_person", [2000] * 5, 27_623, []),
     ):
         cmd = ["sweep", str(ROOT / "sweeps" / f"{name}.yaml"), f"data={REAL_DATA}", *extra, "--dry-run", "--json"]
         assert main(cmd) == 0
         plan = json.loads(capsys.readouterr().out)
         assert all(p["steps_per_session"] == steps and p["pretraining_rows"] == rows for p in plan["programs"]), name
+        if name == "every_person":  # all 18 evaluation people, each a target of the shared pre-training
+            people = sorted(f"eval/{p.name}" for p in (REAL_DATA / "EvaluationDataset").iterdir())
+            assert len(people) == 18 and all(sorted(p["targets"]) == people for p in plan["programs"])
 
 
 def test_paper_sized_copy_teacher_cells_get_their_own_program():
