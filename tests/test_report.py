@@ -1,6 +1,8 @@
 """`liftjax report` on a sweep's output (issue: reports)."""
 
+import base64
 import json
+import re
 
 import numpy as np
 import pandas as pd
@@ -73,10 +75,12 @@ def test_report_user_adaptation(tmp_path, capsys):
         "sessions.png",
         "user_model.png",
     ]
-    md = (out / "report.md").read_text()
+    md, page = (out / "report.md").read_text(), (out / "report.html").read_text()
     for f in figs:
         assert (out / f).read_bytes()[:4] == PNG and (out / f).stat().st_size > 10_000, f
-        assert f in md and f in (out / "report.html").read_text()
+        assert f in md and base64.b64encode((out / f).read_bytes()).decode() in page  # embedded
+    sources = re.findall(r'src="([^"]*)"', page)  # one file: no image outside it
+    assert len(sources) == len(figs) and all(s.startswith("data:image/png;base64,") for s in sources)
     assert "32 of 32 cells finished" in md
     assert "LIFT's gain by believed noise b" in md and "Best cell per α" in md and "Reward gap" in md
 

@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from liftjax.errors import UserError
-from liftjax.report import figures, numbers, pretraining
+from liftjax.report import figures, numbers, page, pretraining
 
 
 def _missing(out_dir: Path, df: pd.DataFrame) -> tuple[int, int]:
@@ -393,13 +393,8 @@ def build(
         summary.to_html(),
     ]
     for title, text, files in sections:
-        body += [f"<h2>{html.escape(title)}</h2>", f"<p>{html.escape(text)}</p>"] + [
-            f'<img src="{f}" alt="{f}" style="max-width:100%">' for f in files
-        ]
+        body += [f"<h2>{html.escape(title)}</h2>", f"<p>{html.escape(text)}</p>"] + [page.figure(out, f) for f in files]
     for title, text, table in tables:
         body += [f"<h2>{html.escape(title)}</h2>", f"<p>{html.escape(text)}</p>", _shown(table).to_html()]
-    (out / "report.html").write_text(
-        "<!doctype html><html><head><meta charset='utf-8'><title>liftjax report"
-        "</title></head><body>" + "\n".join(body) + "</body></html>\n"
-    )
+    page.write(out / "report.html", body)
     return out

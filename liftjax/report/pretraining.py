@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from liftjax.report import figures
+from liftjax.report import figures, page
 from liftjax.sweep.columns import PRETRAIN_METRICS as METRICS
 
 NOT_KEYS = {"cell", "method", "data", "session", "round", *METRICS}
@@ -66,11 +66,7 @@ def build(rdir: Path, df: pd.DataFrame, out: Path, provenance: str, footer: str)
     (out / "report.md").write_text("\n".join(md))
     body = [f"<h1>liftjax report: {html.escape(str(rdir))}</h1>", f"<p>{html.escape(lead)}</p>"]
     body += [f"<p>{html.escape(provenance.replace('**', '').replace('`', ''))}</p>", f"<h2>{html.escape(title)}</h2>"]
-    body += [f'<img src="{f}" alt="{f}" style="max-width:100%">' for f in files]
+    body += [page.figure(out, f) for f in files]
     body += ["<h2>Cells ranked by the metric</h2>", shown.to_html(index=False)]
-    (out / "report.html").write_text(
-        "<!doctype html><html><head><meta charset='utf-8'><title>liftjax report</title></head><body>"
-        + "\n".join(body)
-        + "</body></html>\n"
-    )
+    page.write(out / "report.html", body)
     return out
