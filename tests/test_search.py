@@ -95,6 +95,25 @@ def test_a_bayes_search_runs_in_rounds_and_resumes_with_the_same_proposals(searc
         set(table["method"]) == {"pretrain"} and table[["val_mae", "encoder_mae", "encoder_reward"]].notna().all().all()
     )
     assert record["best"]["value"] == table["encoder_mae"].min()
+    best = table.loc[table["encoder_mae"].idxmin()]
+    assert record["best"]["params"] == {"pretrain_lr": best["pretrain_lr"], "dropout": best["dropout"]}
+
+
+@pytest.mark.slow
+def test_a_search_writes_its_trials_to_an_optuna_storage_once_each(search):
+    """OUT/study.db holds each cell once (the killed round's resume rewrote it, not appended),
+    with its parameters, value and cell, for optuna-dashboard."""
+    import optuna
+
+    out, _, _, record = search
+    assert record["storage"]["url"] == f"sqlite:///{(out / 'study.db').resolve()}"
+    study = optuna.load_study(study_name=record["storage"]["study"], storage=record["storage"]["url"])
+    table = pd.read_csv(out / "results.csv").sort_values("cell")
+    trials = sorted(study.trials, key=lambda t: t.user_attrs["cell"])
+    assert [t.user_attrs["cell"] for t in trials] == table["cell"].tolist()
+    assert [t.value for t in trials] == pytest.approx(table["encoder_mae"].tolist())
+    assert [t.params["pretrain_lr"] for t in trials] == pytest.approx(table["pretrain_lr"].tolist())
+    assert study.best_value == pytest.approx(record["best"]["value"])
 
 
 @pytest.mark.slow
@@ -129,9 +148,10 @@ def test_the_report_ranks_a_searchs_cells_and_plots_the_metric_over_its_keys(sea
     ranked = pd.read_csv(out / "report" / "tables" / "ranked.csv")
     assert len(ranked) == 8 and ranked["encoder_mae"].is_monotonic_increasing
     assert {"pretrain_lr", "dropout", "round"} <= set(ranked.columns)
-    assert (out / "report" / "metric_by_key.png").is_file() and "best encoder_mae" in (
-        out / "report" / "report.md"
-    ).read_text()
+    md = (out / "report" / "report.md").read_text()
+    assert (out / "report" / "metric_by_key.png").is_file() and "best encoder_mae" in md
+    for f in ("search_history.png", "search_importances.png"):  # drawn by optuna from the study
+        assert (out / "report" / f).is_file() and f in md
 
 
 def test_a_search_folder_of_another_search_is_refused(tmp_path, capsys):
@@ -164,7 +184,7 @@ def test_the_behaviour_cloning_loss_is_the_originals():
 
 
 @pytest.mark.slow
-def test_a_fine_tuning_search_reads_its_metric_from_the_validation_row_and_shares_the_pretraining(tmp_path):
+def test_a_fine_tuning_search_reads_its_metric_from_the_validation_row_and_shares_the_pretraining(tmp_path, capsys):
     """A bayes fine-tuning file: each round is an engine sweep, its metric the validation row's
     (the original's encoder_mae: liftjax's mae); later rounds reuse the first round's pre-training."""
     (tmp_path / "ft.yaml").write_text(
@@ -176,6 +196,9 @@ def test_a_fine_tuning_search_reads_its_metric_from_the_validation_row_and_share
     )
     out = tmp_path / "out"
     assert main(["sweep", str(tmp_path / "ft.yaml"), "--round", "1", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out  # the best cell's parameters and where the study is
+    assert "best parameters: beta=" in printed
+    assert f"optuna-dashboard sqlite:///{(out / 'study.db').resolve()}" in printed
     record = json.loads((out / "search.json").read_text())
     table = pd.read_csv(out / "results.csv")
     val = table[table["session"] == "val"]
@@ -185,7 +208,7 @@ def test_a_fine_tuning_search_reads_its_metric_from_the_validation_row_and_share
     # cells are numbered across the rounds, so the search reports, exports and reads as any sweep
     assert table.groupby("round")["cell"].unique().map(list).tolist() == [[0], [1]]
     assert table["round_cell"].tolist() == [0] * len(table) and record["best"]["cell"] in (0, 1)
-    assert main(["report", str(out)]) == 0 and (out / "report" / "report.md").is_file()
+    assert main(["report", str(out)]) == 0 and "search_history.png" in (out / "report" / "report.md").read_text()
     assert main(["export", str(out), "--out", str(tmp_path / "runs.csv")]) == 0
     runs = pd.read_csv(tmp_path / "runs.csv")
     assert len(runs) == 2 and sorted(runs["config.round"]) == [0, 1]

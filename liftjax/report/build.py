@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from liftjax.errors import UserError
-from liftjax.report import figures, numbers, page, pretraining
+from liftjax.report import figures, numbers, page, pretraining, search
 
 
 def _missing(out_dir: Path, df: pd.DataFrame) -> tuple[int, int]:
@@ -342,6 +342,9 @@ def build(
         sections.append(
             ("Teacher importance", "Validation MAE of LIFT over β × λ (paper Fig. 2).", ["beta_lambda.png"])
         )
+    searched = search.section(rdir, out, footer)
+    if searched is not None:
+        sections.append(searched)
     tables = _tables(df, varies("noise"), varies("beta"))
     tables += paper_tables
     if user_rows is not None:

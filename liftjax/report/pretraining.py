@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from liftjax.report import figures, page
+from liftjax.report import figures, page, search
 from liftjax.sweep.columns import PRETRAIN_METRICS as METRICS
 
 NOT_KEYS = {"cell", "method", "data", "session", "round", *METRICS}
@@ -61,12 +61,19 @@ def build(rdir: Path, df: pd.DataFrame, out: Path, provenance: str, footer: str)
     )
     shown = table.head(20).round(4)
     md = [f"# liftjax report: {rdir}", "", lead, "", provenance, "", f"## {title}", ""]
-    md += [f"![{f}]({f})" for f in files] + ["", "## Cells ranked by the metric (`tables/ranked.csv`)", ""]
+    md += [f"![{f}]({f})" for f in files] + [""]
+    searched = search.section(rdir, out, footer)
+    if searched is not None:
+        md += [f"## {searched[0]}", "", searched[1], ""] + [f"![{f}]({f})" for f in searched[2]] + [""]
+    md += ["## Cells ranked by the metric (`tables/ranked.csv`)", ""]
     md += [shown.to_markdown(index=False), ""]
     (out / "report.md").write_text("\n".join(md))
     body = [f"<h1>liftjax report: {html.escape(str(rdir))}</h1>", f"<p>{html.escape(lead)}</p>"]
     body += [f"<p>{html.escape(provenance.replace('**', '').replace('`', ''))}</p>", f"<h2>{html.escape(title)}</h2>"]
     body += [page.figure(out, f) for f in files]
+    if searched is not None:
+        body += [f"<h2>{searched[0]}</h2>", f"<p>{html.escape(searched[1])}</p>"]
+        body += [page.figure(out, f) for f in searched[2]]
     body += ["<h2>Cells ranked by the metric</h2>", shown.to_html(index=False)]
     page.write(out / "report.html", body)
     return out

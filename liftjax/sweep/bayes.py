@@ -6,6 +6,10 @@ A sweep file of `method: bayes` (W&B's format: `metric: {name, goal}`, `run_cap`
 (resumable like any), their metric is told to the sampler, and so on until run_cap cells have
 run. OUT/search.json records each round's proposals and values: a killed search replays them
 (the same seed and history give the same proposals, which it checks) and resumes its last round.
+After each round the trials so far are written to an optuna storage (OUT/study.db, SQLite, or any
+URL given), the study named after OUT, for optuna-dashboard and optuna.visualization; search.json,
+not the storage, is what a resumed search replays. The best cell, its value and parameters are in
+search.json's "best".
 OUT/results.csv holds every round's rows, cells numbered across the rounds, with `round` (0, 1,
 ..., as the folders rounds/r0, r1, ...) and `round_cell` (the cell's number in its round's folder).
 """
@@ -22,6 +26,8 @@ from liftjax.checkpoints import atomic_write
 from liftjax.errors import UserError
 
 RECORD = "search.json"
+STUDY_DB = "study.db"
+_SCALARS = (type(None), bool, int, float, str)  # what optuna stores as a categorical choice
 
 
 def _distributions(search: dict) -> dict:
@@ -47,6 +53,51 @@ def _value(p: dict, x):
     if p["q"]:
         return float(round(x / p["q"]) * p["q"])
     return float(x)
+
+
+def storage_url(out: Path, storage: str | None) -> str:
+    """The optuna storage a search writes its trials to: `storage`, or OUT/study.db."""
+    return storage or f"sqlite:///{(Path(out) / STUDY_DB).resolve()}"
+
+
+def _stored(value):
+    """A parameter's value as the storage keeps it (a categorical list value as its JSON text)."""
+    return value if isinstance(value, _SCALARS) else json.dumps(value)
+
+
+def write_storage(search: dict, record: dict, storage: str, name: str) -> None:
+    """The trials of `record`'s rounds as the study `name` in `storage` (rewritten whole, so a
+    resumed search leaves each trial once): parameters as the cells ran them, the metric as the
+    value (a non-finite one: a failed trial), the cell and round as user attributes."""
+    import optuna
+
+    try:
+        optuna.delete_study(study_name=name, storage=storage)
+    except KeyError:
+        pass
+    except Exception as e:  # a URL optuna cannot open: name it
+        raise UserError(f"optuna storage {storage!r}: {e}") from None
+    dists = {}
+    for key, p in search["params"].items():
+        if p["kind"] == "categorical":
+            dists[key] = optuna.distributions.CategoricalDistribution([_stored(v) for v in p["values"]])
+        else:
+            dists[key] = _distributions({"params": {key: p}})[key]
+    st = optuna.create_study(storage=storage, study_name=name, direction=search["goal"])
+    trials = []
+    for r, done in enumerate(record["rounds"]):
+        for c, (proposal, value) in enumerate(zip(done["proposals"], done["values"], strict=True)):
+            ok = math.isfinite(value)
+            trials.append(
+                optuna.trial.create_trial(
+                    params={k: _stored(proposal[k]) for k in dists},
+                    distributions=dists,
+                    value=value if ok else None,
+                    state=optuna.trial.TrialState.COMPLETE if ok else optuna.trial.TrialState.FAIL,
+                    user_attrs={"round": r, "cell": _first_cell(record["rounds"], r) + c},
+                )
+            )
+    st.add_trials(trials)
 
 
 def study(search: dict, round_size: int):
@@ -159,11 +210,12 @@ def plan(sweep, round_size: int | None = None) -> dict:
     }
 
 
-def search(sweep, out: Path, run_round, round_size: int | None = None, echo=print) -> dict:
+def search(sweep, out: Path, run_round, round_size: int | None = None, echo=print, storage: str | None = None) -> dict:
     """Runs (or resumes) a Bayesian search. sweep: sweepfile.load's Sweep of a bayes file (no
     cells); run_round(round_sweep, folder): runs one round's Sweep into its folder (the engine);
-    round_size: cells per round (default: what fits one device, as the engine sizes a chunk).
-    Returns the record (OUT/search.json)."""
+    round_size: cells per round (default: what fits one device, as the engine sizes a chunk);
+    storage: the optuna storage URL the trials go to (default OUT/study.db). Returns the record
+    (OUT/search.json), its "best" the best cell's value, round, cell and parameters."""
     from liftjax.sweep import outdir, sweepfile
 
     out = Path(out)
@@ -173,6 +225,8 @@ def search(sweep, out: Path, run_round, round_size: int | None = None, echo=prin
     identity = {"text": sweep.text, "overrides": list(sweep.overrides), "run_cap": run_cap, "round": round_size}
     record = _claim(out, identity, {"name": s["metric"], "goal": s["goal"]})
     handle = outdir.lock(out)
+    storage = storage_url(out, storage)
+    record["storage"] = {"url": storage, "study": out.resolve().name}
     try:
         st = study(s, round_size)
         dists = _distributions(s)
@@ -192,6 +246,7 @@ def search(sweep, out: Path, run_round, round_size: int | None = None, echo=prin
                 record["rounds"].append({"proposals": proposals, "values": values})
                 atomic_write(out / RECORD, lambda p: p.write_text(json.dumps(record, indent=1) + "\n"))
             _tell(st, trials, record["rounds"][r]["values"])
+            write_storage(s, {"rounds": record["rounds"][: r + 1]}, storage, record["storage"]["study"])
             frames.append(_round_rows(pd.read_csv(folder / "results.csv"), r, record["rounds"]))
             _write_results(out, frames)
         values = [(v, r, c) for r, done in enumerate(record["rounds"]) for c, v in enumerate(done["values"])]
@@ -201,7 +256,12 @@ def search(sweep, out: Path, run_round, round_size: int | None = None, echo=prin
         record["best"] = (
             None
             if best is None
-            else {"value": best[0], "round": best[1], "cell": _first_cell(record["rounds"], best[1]) + best[2]}
+            else {
+                "value": best[0],
+                "round": best[1],
+                "cell": _first_cell(record["rounds"], best[1]) + best[2],
+                "params": record["rounds"][best[1]]["proposals"][best[2]],
+            }
         )
         atomic_write(out / RECORD, lambda p: p.write_text(json.dumps(record, indent=1) + "\n"))
         return record

@@ -87,6 +87,12 @@ def configure(p) -> None:
         metavar="N",
         help="method: bayes: cells per round, run as one sweep (default: what fits one device)",
     )
+    p.add_argument(
+        "--storage",
+        default=None,
+        metavar="URL",
+        help="method: bayes: the optuna storage its trials are written to (default: sqlite in OUT/study.db)",
+    )
     p.add_argument("--dry-run", action="store_true", help="print cells and programs; run nothing")
     p.add_argument("--json", action="store_true", help="with --dry-run: JSON output")
     p.set_defaults(func=_main)
@@ -197,7 +203,7 @@ def _search_or_pretrain(args, sweep, out: Path) -> int:
         return 0
     for n in sweep.notes:
         print(f"note: {n}")
-    record = bayes.search(sweep, out, run_round, args.round)
+    record = bayes.search(sweep, out, run_round, args.round, storage=args.storage)
     best = record["best"]
     where = (
         "no cell finished with a finite value"
@@ -205,6 +211,9 @@ def _search_or_pretrain(args, sweep, out: Path) -> int:
         else (f"best {sweep.search['metric']} {best['value']:.4f} (round {best['round']}, cell {best['cell']})")
     )
     print(f"search done: {len(record['rounds'])} rounds; {where} -> {out}/results.csv")
+    if best is not None:
+        print("  best parameters: " + ", ".join(f"{k}={v}" for k, v in best["params"].items()))
+    print(f'  its record: {out}/{bayes.RECORD} ("best"); the study: optuna-dashboard {record["storage"]["url"]}')
     return 0
 
 
