@@ -273,6 +273,10 @@ def test_compile_cache_reused_and_a_corrupt_entry_recompiled(tiny, reference, tm
         pd.testing.assert_frame_equal(
             pd.read_csv(tmp_path / run / "results.csv"), pd.read_csv(reference / "results.csv")
         )
+        said = r.stdout + r.stderr  # the compile is announced, and a cache hit named
+        timings = json.loads((tmp_path / run / "run.json").read_text())["timings"]["programs"][0]
+        assert "program 0 (1 of 1): compiled in" in said
+        assert ("(from the compilation cache)" in said) == timings["compile_cached"] == (run == "second")
         if run == "first":
             stored = entries()
             assert len(stored) == 1

@@ -91,12 +91,31 @@ def input_shapes(inputs: tuple, start_shape, size: int) -> tuple:
     return (*jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), chunk), start_shape)
 
 
+_hits: dict[int, int] = {}  # persistent-cache hits by compiling thread (jax.monitoring's event)
+_listening = threading.Lock()
+
+
+def _count_hit(event: str, **_) -> None:
+    if event == "/jax/compilation_cache/cache_hits":
+        t = threading.get_ident()
+        _hits[t] = _hits.get(t, 0) + 1
+
+
+def _listen() -> None:
+    if _listening.acquire(blocking=False):  # once per process, never released
+        jax.monitoring.register_event_listener(_count_hit)
+
+
 def compile_program(prepared, size: int, shardings):
-    """(the prepared program's batched finetune compiled for chunks of `size` cells, its compile seconds)."""
+    """(the prepared program's batched finetune compiled for chunks of `size` cells, its compile
+    seconds, whether it was loaded from the persistent compilation cache)."""
+    _listen()
+    me = threading.get_ident()
+    before = _hits.get(me, 0)
     t0 = time.perf_counter()
     shapes = input_shapes(prepared.inputs, prepared.start_shape, size)
     compiled = sharded(prepared.batched, shardings).lower(*shapes).compile()
-    return compiled, time.perf_counter() - t0
+    return compiled, time.perf_counter() - t0, _hits.get(me, 0) > before
 
 
 def background(fn, *args) -> Future:

@@ -13,6 +13,7 @@ import dataclasses
 import json
 import time
 from concurrent.futures import Future
+from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
 
 import jax
@@ -22,6 +23,8 @@ from tqdm import tqdm
 from liftjax.errors import UserError, first_line
 from liftjax.sweep import compiling, decoders, distributed, estimate, outdir, programs, progress, starts, tracking
 from liftjax.sweep.columns import column
+
+COMPILE_NOTE_EVERY = 10.0  # seconds between the lines that say a program is still compiling
 
 
 @dataclasses.dataclass
@@ -34,7 +37,8 @@ class _ProgramRun:
     chunks: list[list[int]] = dataclasses.field(default_factory=list)  # its cell ids, chunk by chunk
     saved: list = dataclasses.field(default_factory=list)  # each chunk's saved metrics, or None: to compute
     prepared: programs.Prepared | None = None
-    compiled: Future | None = None  # (compiled function, compile seconds)
+    compiled: Future | None = None  # (compiled function, compile seconds, loaded from the cache)
+    compile_t0: float = 0.0  # when its compile began (perf_counter)
     timings: dict = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
@@ -212,6 +216,7 @@ def _prepare(r: _ProgramRun, sweep, shardings, on_steps, keep, echo) -> None:
     )
     t0 = time.perf_counter()
     r.prepared = programs.prepare(p, sweep.cells, on_steps, keep)
+    r.compile_t0 = time.perf_counter()
     r.compiled = compiling.background(compiling.compile_program, r.prepared, r.size, shardings)
     r.timings["prepare_s"] = time.perf_counter() - t0
 
@@ -243,7 +248,7 @@ def _compiled(sweep, r: _ProgramRun, shardings, echo):
     r.timings["teacher"] = {k: r.prepared.teacher_meta.get(k) for k in ("robot", "hidden", "training")}
     t0 = time.perf_counter()
     try:
-        compiled, r.timings["compile_s"] = r.compiled.result()
+        compiled, r.timings["compile_s"], r.timings["compile_cached"] = _await_compile(r, len(sweep.programs), echo)
     except Exception as e:  # XLA and Mosaic GPU raise several types
         if r.prepared.program.static["critic_kernel"] != "mgpu":
             raise
@@ -258,12 +263,29 @@ def _compiled(sweep, r: _ProgramRun, shardings, echo):
             sweep.cells[c] = {**sweep.cells[c], "critic_kernel": "xla"}
         previous = r.prepared
         r.prepared = programs.prepare(r.program, sweep.cells, previous.progress, previous.keep, critic_kernel="xla")
-        compiled, r.timings["compile_s"] = compiling.compile_program(r.prepared, r.size, shardings)
+        echo(f"program {i}: compiling on XLA")
+        result = compiling.compile_program(r.prepared, r.size, shardings)
+        compiled, r.timings["compile_s"], r.timings["compile_cached"] = result
         r.compiled = Future()
-        r.compiled.set_result((compiled, r.timings["compile_s"]))
+        r.compiled.set_result(result)
         r.timings["critic_fallback"] = {"from": "mgpu", "to": "xla", "reason": reason}
     r.timings["compile_wait_s"] = time.perf_counter() - t0
     return compiled
+
+
+def _await_compile(r: _ProgramRun, n_programs: int, echo):
+    """The background compile's (compiled, seconds, from the cache), saying while it is awaited
+    every COMPILE_NOTE_EVERY s how long it has taken, and once it is done how long and whether the
+    persistent compilation cache held it."""
+    name = f"program {r.program.index} ({r.program.index + 1} of {n_programs})"
+    while True:
+        try:
+            result = r.compiled.result(timeout=COMPILE_NOTE_EVERY)
+            break
+        except FutureTimeout:
+            echo(f"{name}: compiling, {time.perf_counter() - r.compile_t0:.0f} s so far")
+    echo(f"{name}: compiled in {result[1]:.1f} s" + (" (from the compilation cache)" if result[2] else ""))
+    return result
 
 
 def named_kernels(sweep) -> set[str]:
