@@ -6,6 +6,7 @@ import re
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from liftjax.cli import main
 
@@ -235,3 +236,18 @@ def test_report_states_its_provenance(tmp_path, monkeypatch):
         f.startswith("Data: the synthetic EMG stand-in. Sweep file sweeps/x.yaml, device NVIDIA H200, commit abc123")
         for f in footers
     ), footers
+
+
+def test_an_interval_of_few_seeds_stops_at_the_metrics_bound_and_says_n():
+    """Two seeds' MAE 0.01 and 0.09: the t-interval's half-width (0.51) would take it below 0; the
+    figures show it clipped at 0, as [low, high], with n beside it."""
+    from liftjax.report import figures
+
+    t = figures.summarise(pd.DataFrame({"b": [0, 0], "mae": [0.01, 0.09]}), ["b"], "mae").iloc[0]
+    assert t["mean"] - t["ci95"] < 0 and t["low"] == 0.0 and t["high"] == pytest.approx(t["mean"] + t["ci95"])
+    assert figures._cell_text(t["mean"], t["ci95"], t["n"], t["low"], t["high"]) == "0.050\n[0.000, 0.558]\nn=2"
+    reward = figures.summarise(pd.DataFrame({"b": [0, 0], "reward": [-0.01, -0.09]}), ["b"], "reward").iloc[0]
+    assert reward["high"] == 0.0
+    gain = figures.summarise(pd.DataFrame({"b": [0, 0], "gain": [0.01, 0.09]}), ["b"], "gain").iloc[0]
+    assert gain["low"] == pytest.approx(gain["mean"] - gain["ci95"])  # a gain has no bound
+    assert figures._cell_text(0.05, 0.01, 4, 0.04, 0.06) == "0.050\n±0.010\nn=4"

@@ -315,7 +315,8 @@ def build(
                     f"User adaptation, α = {alpha:g}",
                     "Validation-rollout intent MAE and reward over believed noise b × slope k for "
                     "copy-the-teacher, LIFT and LIFT's improvement (paper Fig. 3, 6 and 7); "
-                    "seed means ± 95% t-interval.",
+                    "seed means ± 95% t-interval and n, the interval shown as [low, high] where it is "
+                    "clipped at the metric's bound (an MAE is never below 0, a reward never above 0).",
                     files,
                 )
             )

@@ -1,4 +1,5 @@
-"""The paper's figures from a sweep's results.csv (seed means, 95% t-intervals)."""
+"""The paper's figures from a sweep's results.csv (seed means, 95% t-intervals clipped at the
+metric's bound, each with its n)."""
 
 from __future__ import annotations
 
@@ -34,9 +35,18 @@ def ci95(values: pd.Series) -> float:
     return float(stats.t.ppf(0.975, n - 1) * values.std(ddof=1) / np.sqrt(n))
 
 
+# Where a metric cannot go (an MAE is never negative, a reward never positive): a t-interval of few
+# seeds that crosses the bound is clipped there, and the figures say so.
+BOUNDS = {"mae": (0.0, np.inf), "teacher_mae": (0.0, np.inf), "reward": (-np.inf, 0.0)}
+
+
 def summarise(df: pd.DataFrame, by: list[str], metric: str) -> pd.DataFrame:
+    """Per group of `by`: mean, ci95 (the t-interval's half-width), n, and the interval's ends
+    low/high clipped to the metric's BOUNDS (NaN where n = 1)."""
     g = df.groupby(by)[metric]
-    return pd.DataFrame({"mean": g.mean(), "ci95": g.apply(ci95), "n": g.count()}).reset_index()
+    t = pd.DataFrame({"mean": g.mean(), "ci95": g.apply(ci95), "n": g.count()}).reset_index()
+    lo, hi = BOUNDS.get(metric, (-np.inf, np.inf))
+    return t.assign(low=(t["mean"] - t["ci95"]).clip(lower=lo), high=(t["mean"] + t["ci95"]).clip(upper=hi))
 
 
 def save(fig, path, footer: str = "") -> None:
@@ -60,10 +70,14 @@ def number(v: float) -> str:
     return f"{v:.2g}" if abs(v) >= 1e-4 else f"{v:.1e}"
 
 
-def _cell_text(mean: float, ci: float, n) -> str:
+def _cell_text(mean: float, ci: float, n, low=None, high=None) -> str:
+    """The mean, its interval (± the half-width, or [low, high] where a bound clipped it) and n."""
+    count = f"\nn={int(n)}" if n is not None and np.isfinite(n) else ""
     if not np.isfinite(ci):
-        return number(mean) + (f"\nn={int(n)}" if n is not None and np.isfinite(n) else "")
-    return f"{number(mean)}\n±{number(ci)}"
+        return number(mean) + count
+    if low is not None and not (np.isclose(low, mean - ci) and np.isclose(high, mean + ci)):
+        return f"{number(mean)}\n[{number(low)}, {number(high)}]{count}"
+    return f"{number(mean)}\n±{number(ci)}{count}"
 
 
 def _heatmap(
@@ -74,6 +88,10 @@ def _heatmap(
     piv = table.pivot(index=rows, columns=cols, values="mean").sort_index(ascending=False)
     ci = table.pivot(index=rows, columns=cols, values="ci95").reindex_like(piv)
     count = table.pivot(index=rows, columns=cols, values="n").reindex_like(piv) if "n" in table else None
+    ends = [
+        table.pivot(index=rows, columns=cols, values=e).reindex_like(piv) if e in table else None
+        for e in ("low", "high")
+    ]
     vmin, vmax = limits if limits is not None else (None, None)
     if center:
         vmax = np.nanmax(np.abs(piv.values)) or 1.0
@@ -87,7 +105,12 @@ def _heatmap(
                 ax.text(
                     j,
                     i,
-                    _cell_text(piv.values[i, j], ci.values[i, j], None if count is None else count.values[i, j]),
+                    _cell_text(
+                        piv.values[i, j],
+                        ci.values[i, j],
+                        None if count is None else count.values[i, j],
+                        *(None if e is None else e.values[i, j] for e in ends),
+                    ),
                     ha="center",
                     va="center",
                     fontsize=9,
@@ -154,7 +177,7 @@ def sessions_plot(df: pd.DataFrame, path, footer: str = "") -> None:
                     ax.errorbar(
                         t["session_n"],
                         t["mean"],
-                        yerr=t["ci95"],
+                        yerr=np.nan_to_num([t["mean"] - t["low"], t["high"] - t["mean"]]),  # clipped at the bound
                         ls=style,
                         color=color,
                         marker="o",
