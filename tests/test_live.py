@@ -5,6 +5,7 @@ from liftjax.live import stream
 
 stream.local_only()  # before pylsl loads: discovery stays on this machine
 
+import re  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
@@ -101,6 +102,36 @@ def test_live_run_and_replay_as_two_processes(mad, decoder, tmp_path, capsys):
         np.testing.assert_allclose(r["actions"], decoder(want), atol=1e-5)
 
 
+def test_a_replay_names_its_channels_and_units_in_the_stream_description(mad):
+    """The replay's EMG outlet and its labels outlet, as a reader on the network sees them: each
+    channel's label, unit and type in XDF's channels/channel layout."""
+    lsl = stream.pylsl()
+    replay = threading.Thread(target=stream.replay, args=(mad, "eval/E0", "t-desc", 8.0), daemon=True)
+    replay.start()
+    seen = {}
+    for name in ("t-desc", "t-desc-labels"):
+        inlet = lsl.StreamInlet(lsl.resolve_byprop("name", name, 1, 5)[0])
+        ch, labels = inlet.info(timeout=5).desc().child("channels").child("channel"), []
+        while not ch.empty():
+            labels.append((ch.child_value("label"), ch.child_value("unit"), ch.child_value("type")))
+            ch = ch.next_sibling()
+        seen[name] = labels
+        inlet.open_stream(timeout=5)
+    replay.join()
+    assert seen["t-desc"] == [(f"EMG{i}", "Myo raw units [-128, 127]", "EMG") for i in range(1, 9)]
+    assert [label for label, _, _ in seen["t-desc-labels"]] == ["class"]
+
+
+def test_a_decoders_pretraining_data_is_known_and_synthetic_named():
+    norm = emg.Normalizer(np.zeros(8, np.float32), np.ones(8, np.float32))
+    made = lambda meta: Decoder({}, norm, LOSS, {"checkpoint": "c", **meta})  # noqa: E731
+    assert made({"synthetic": True, "data": "synthetic (no EMG dataset configured)"}).pretrained_on == "synthetic"
+    assert made({"synthetic": False, "data": "/d/MAD"}).pretrained_on == "/d/MAD"
+    assert made({"config": {"data": None}}).pretrained_on == "synthetic"
+    assert made({"config": {"data": "/d/MAD"}}).warn_if_synthetic("x") is None
+    assert "c was pre-trained on synthetic EMG" in made({"config": {"data": None}}).warn_if_synthetic("the stream 's'")
+
+
 def test_bad_streams_and_a_decoder_of_another_size_are_refused(decoder, tmp_path):
     lsl = stream.pylsl()
     four = lsl.StreamOutlet(lsl.StreamInfo("t-four", "EMG", 4, 200, lsl.cf_float32, "t-four"))
@@ -136,7 +167,10 @@ def test_session_updates_between_blocks_swap_the_decoder_and_save_each_version(m
     argv = ["live", "run", str(out), "--cell", "1", "--stream", "t-sessions", "--stall", "1", "--record", str(record)]
     code = main([*argv, "--session-samples", "15", "--save-dir", str(versions)])
     proc.wait(30)
-    assert code == 1 and "session update 2: " in capsys.readouterr().err
+    said = capsys.readouterr()
+    assert code == 1 and "session update 2: " in said.err
+    assert "pre-trained on synthetic EMG" in said.err  # the tiny sweep's decoder, on a recorded stream
+    assert re.search(r"windows_per_s: \d+\.\d{3}\n", said.out)  # the summary rounded
     saved = [decoders.open_decoder(versions / f"version_{k}") for k in range(3)]
     assert saved[0].meta["config"]["noise"] == 1.0 and saved[2].meta["live_version"] == 2
     with np.load(record) as r:

@@ -46,6 +46,24 @@ class Decoder:
             raise UserError(f"features of shape {x.shape}: expected (..., {N_FEATURES}), one MAV value per channel")
         return self.normalizer(x)
 
+    @property
+    def pretrained_on(self) -> str:
+        """The EMG its pre-training read: "synthetic" (liftjax's stand-in) or the dataset's path."""
+        if "synthetic" in self.meta:  # a pre-training checkpoint's meta
+            return "synthetic" if self.meta["synthetic"] else str(self.meta.get("data"))
+        data = self.meta["config"].get("data") if "config" in self.meta else self.meta.get("data", "")
+        return "synthetic" if data is None or str(data).startswith("synthetic") else str(data)
+
+    def warn_if_synthetic(self, what: str) -> str | None:
+        """A warning where this decoder, pre-trained on the synthetic stand-in, decodes `what`
+        (recorded EMG); None where it was pre-trained on recordings."""
+        if self.pretrained_on != "synthetic":
+            return None
+        return (
+            f"warning: {self.meta['checkpoint']} was pre-trained on synthetic EMG (liftjax's stand-in), and decodes "
+            f"{what}, recorded EMG: its actions say little about a real decoder (pre-train with data=PATH)"
+        )
+
     @classmethod
     def from_pretrained(cls, path) -> "Decoder":
         """The decoder of a pre-training checkpoint (a sweep's OUT/pretrained/HASH)."""

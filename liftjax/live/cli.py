@@ -88,6 +88,9 @@ def _run(args) -> int:
         raise UserError(f"--session-samples must be at least 1, not {args.session_samples}")
     _lsl_scope(args)
     decoder = open_decoder(args.dir, args.cell, args.session)
+    warning = decoder.warn_if_synthetic(f"the stream {args.stream!r}")
+    if warning:
+        _err(f"liftjax live run: {warning}")
     res = decoding.decode_stream(
         decoder,
         args.stream,
@@ -117,7 +120,7 @@ def _run(args) -> int:
         arrays = {k: res[k] for k in ("features", "actions", "stamps", "latency_s", "version")}
         atomic_write(Path(args.record), lambda p: np.savez(open(p, "wb"), **arrays))
         summary["record"] = args.record
-    print(json.dumps(summary) if args.json else "\n".join(f"{k:>16}: {v}" for k, v in summary.items()))
+    print(json.dumps(summary) if args.json else "\n".join(f"{k:>16}: {_shown(v)}" for k, v in summary.items()))
     if res["stalled"]:
         _err(f"liftjax live run: {res['stopped']}: stopped (what was decoded is above)")
         return 1
@@ -126,3 +129,12 @@ def _run(args) -> int:
 
 def _err(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
+
+
+def _shown(v):
+    """A summary value as the terminal shows it: floats to 3 significant decimals (the JSON keeps them whole)."""
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    if isinstance(v, list):
+        return [{k: _shown(x) for k, x in d.items()} if isinstance(d, dict) else _shown(d) for d in v]
+    return v

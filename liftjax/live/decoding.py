@@ -16,9 +16,12 @@ import numpy as np
 
 from liftjax.emg import dataset
 from liftjax.errors import UserError
+from liftjax.live import stream
 from liftjax.live.stream import RATE, Windower, pylsl
 
 ACTION_CHANNELS = 3
+ACTION_LABELS = ("a0", "a1", "a2")  # the decoded 3-DOF action: radial/ulnar, flexion/extension, close/open
+ACTION_UNIT = "normalised action [-1, 1]"
 
 
 def open_inlet(source: str, timeout: float):
@@ -72,9 +75,8 @@ def decode_stream(
     decoder(np.zeros((1, dataset.N_CHANNELS), np.float32))  # compiled before the first window
     sessions = _Sessions(decoder, session_samples, save_dir, log) if session_samples else None  # compiled too
     inlet = open_inlet(source, timeout)
-    out = lsl.StreamOutlet(
-        lsl.StreamInfo(out_name, "Control", ACTION_CHANNELS, lsl.IRREGULAR_RATE, lsl.cf_float32, out_name)
-    )
+    info = lsl.StreamInfo(out_name, "Control", ACTION_CHANNELS, lsl.IRREGULAR_RATE, lsl.cf_float32, out_name)
+    out = lsl.StreamOutlet(stream.describe(info, ACTION_LABELS, ACTION_UNIT, "Control"))
     windower = Windower()
     feats, actions, stamps, latency, used = [], [], [], [], []
     start = last = time.perf_counter()

@@ -26,6 +26,22 @@ from liftjax.errors import UserError
 
 RATE = 200.0  # Hz, the Myo armband's EMG rate
 EMG_TYPE = "EMG"
+EMG_CHANNELS = tuple(f"EMG{i + 1}" for i in range(dataset.N_CHANNELS))
+EMG_UNIT = "Myo raw units [-128, 127]"
+
+
+def describe(info, labels, unit: str, kind: str):
+    """`info` (a pylsl StreamInfo) with each channel's label, unit and type in its description,
+    as XDF's channel metadata has them (what LabRecorder and readers of XDF show); returns it."""
+    channels = info.desc().append_child("channels")
+    for label in labels:
+        ch = channels.append_child("channel")
+        ch.append_child_value("label", label)
+        ch.append_child_value("unit", unit)
+        ch.append_child_value("type", kind)
+    return info
+
+
 LOCAL_CONFIG = """[ports]
 IPv6 = disable
 [multicast]
@@ -109,7 +125,9 @@ def replay(
     lsl = pylsl()
     parts = recordings(root, person)
     info = lsl.StreamInfo(name, EMG_TYPE, dataset.N_CHANNELS, RATE, lsl.cf_float32, f"liftjax-{person}")
-    labels = lsl.StreamOutlet(lsl.StreamInfo(f"{name}-labels", "Markers", 1, RATE, lsl.cf_int32, f"{name}-labels"))
+    info = describe(info, EMG_CHANNELS, EMG_UNIT, EMG_TYPE)
+    marks = lsl.StreamInfo(f"{name}-labels", "Markers", 1, RATE, lsl.cf_int32, f"{name}-labels")
+    labels = lsl.StreamOutlet(describe(marks, ["class"], "class id (0 rest ... 6 hand open)", "Markers"))
     outlet = lsl.StreamOutlet(info, chunk)
     samples = np.concatenate([raw for _, raw in parts])
     classes = np.concatenate([np.full(len(raw), c, np.int32) for c, raw in parts])

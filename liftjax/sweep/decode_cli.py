@@ -38,7 +38,7 @@ def _main(args) -> int:
 
     from liftjax.sweep.decoders import open_decoder
 
-    features, actions = _read(args.data, args.person)
+    features, actions, synthetic = _read(args.data, args.person)
     features = np.asarray(features, np.float64)
     if features.ndim != 2 or features.shape[1] != 8:
         raise UserError(f"--data {args.data}: expected features of shape (rows, 8), got {features.shape}")
@@ -47,6 +47,9 @@ def _main(args) -> int:
         rows = ", ".join(map(str, bad[:5])) + (f" and {bad.size - 5} more" if bad.size > 5 else "")
         raise UserError(f"--data {args.data}: non-finite features (NaN or inf) in row(s) {rows} (0-based)")
     decoder = open_decoder(args.dir, args.cell, args.session)
+    warning = None if synthetic else decoder.warn_if_synthetic(args.data if args.person is None else args.person)
+    if warning:
+        print(f"liftjax decode: {warning}", file=sys.stderr)
     decoded = decoder(features)
     table = pd.DataFrame(decoded, columns=list(COLUMNS))
     if args.out:
@@ -64,8 +67,8 @@ def _main(args) -> int:
 
 
 def _read(path: str, person: str | None):
-    """(features (n, 8), action labels (n, 3) or None) from a features file or a dataset's person."""
-    import numpy as np
+    """(features (n, 8), action labels (n, 3) or None, whether they are synthetic) from a features
+    file (taken as recorded) or a dataset's person."""
 
     from liftjax import emg
 
@@ -73,7 +76,16 @@ def _read(path: str, person: str | None):
         data = emg.load(None if path == "synthetic" else path)
         if person not in data.people:
             raise UserError(f"--person {person!r} is not in {data.source}; it holds {', '.join(data.people)}")
-        return data.people[person].features, data.people[person].actions
+        return data.people[person].features, data.people[person].actions, data.synthetic
+    return (*_read_file(path), False)
+
+
+def _read_file(path: str):
+    """(features, action labels or None) of a .npy, .npz or .csv file."""
+    import numpy as np
+
+    from liftjax import emg
+
     file = Path(path)
     if not file.is_file():
         raise UserError(f"--data {path}: no such file")
