@@ -360,3 +360,17 @@ def test_pretraining_keeps_the_last_epoch_when_asked():
     np.testing.assert_allclose(
         jnp.mean(jnp.abs(decode(decoder, last, x[:32]) - y[:32])), hist["val_mae"][-1], rtol=1e-5
     )
+
+
+def test_a_bad_pretrained_decoder_is_not_divergence_but_a_bad_fine_tuned_one_is():
+    """The rollout rule: MAE 1.09 from the pre-trained decoder (round 0: a person unlike the
+    pre-training people, which fine-tuning recovers from) is a measurement; after training it, or
+    any non-finite metric, marks the cell diverged."""
+    from liftjax.lift.finetune import rollout_diverged
+
+    bad, fine = (
+        {"mae": jnp.float32(1.09), "reward": jnp.float32(-0.02)},
+        {"mae": jnp.float32(0.3), "reward": jnp.float32(-0.02)},
+    )
+    assert not bool(rollout_diverged(bad, 0)) and bool(rollout_diverged(bad, 1))
+    assert not bool(rollout_diverged(fine, 3)) and bool(rollout_diverged({**fine, "reward": jnp.float32(jnp.nan)}, 0))

@@ -26,9 +26,9 @@ pack() {
 TARPID=$!
 left=$(( ${CALL_LIMIT:-570} - ($(date +%s) - T0) ))
 echo "factorial: $left s left"
-# GROUPS: the factorial's groups in order (default all three); SEEDS: seeds a variant (default 3)
+# FACTORIAL_GROUPS (GROUPS is bash's own): the factorial's groups in order (default all three); SEEDS: seeds a variant (default 3)
 timeout "$left" python3 benchmarks/user_model_factorial.py --out runs/user_model --seeds "${SEEDS:-3}" --envs 128 \
-  --groups ${GROUPS:-softplus biased_softplus collection} \
+  --groups ${FACTORIAL_GROUPS:-softplus biased_softplus collection} \
   2>&1 | grep -v "Failed to import" | tee "$OUT/user_model.log" | tail -40
 kill $TARPID 2>/dev/null; wait $TARPID 2>/dev/null
 pack

@@ -27,8 +27,10 @@ from liftjax.lift.networks import build, decode
 from liftjax.users.policy import Policy, PolicyParams, UserType
 
 # The divergence rule's bounds (besides non-finite values; docs/reliability.md). An intent MAE
-# above 1 is worse than decoding every action as 0 (whose MAE is the mean |intent| <= 1); a mean
-# training loss above MAX_LOSS is orders of magnitude beyond a healthy run's.
+# above 1 after fine-tuning is worse than decoding every action as 0 (whose MAE is the mean
+# |intent| <= 1); the pre-trained decoder's own rollout (round 0) may be (a person unlike the
+# pre-training people), which no fine-tuning caused. A mean training loss above MAX_LOSS is orders
+# of magnitude beyond a healthy run's.
 MAX_MAE = 1.0
 MAX_LOSS = 1e6
 MAX_SESSIONS = 100_000  # far past any experiment (the paper: 5); a cell plans a list per session
@@ -164,6 +166,12 @@ def select_cells(keys, user: SimUser, hparams: HParams, idx) -> tuple:
 
 def _stats_finite(stats: dict) -> jax.Array:
     return jnp.all(jnp.asarray([jnp.isfinite(v) for v in stats.values()]))
+
+
+def rollout_diverged(stats: dict, round_index) -> jax.Array:
+    """Whether a rollout's metrics mark its cell diverged: any not finite, or (after the first
+    session's training, round_index > 0) an intent MAE above MAX_MAE. Traced."""
+    return ~_stats_finite(stats) | ((round_index > 0) & (stats["mae"] > MAX_MAE))
 
 
 def _drift(key, value, drift, bounds):
@@ -325,7 +333,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pro
             k_roll, k_train, k_drift_b, k_drift_a = xs["keys"]
             here = user.replace(b=b, alpha=alpha)
             (obs, x, _), stats = rollout(k_roll, params, here)
-            diverged = diverged | ~_stats_finite(stats) | (stats["mae"] > MAX_MAE)
+            diverged = diverged | rollout_diverged(stats, xs["round"])
             # the validation round writes past the last session's samples (capacity clamps it); nothing reads them
             buf_x = jax.lax.dynamic_update_slice(buf_x, x, (xs["start"], 0))
             buf_obs = jax.lax.dynamic_update_slice(buf_obs, obs, (xs["start"], 0))
