@@ -21,7 +21,7 @@ from liftjax.report import figures, numbers
 ABLATION_KEYS = ("preset", "schedule", "sample_intent", "episode_length", "pretrain_kl_weight", "copy_teacher_entropy")
 
 
-def user_adaptation(df: pd.DataFrame, paper: str | None) -> None:
+def user_adaptation(df: pd.DataFrame, paper: str | None, fig8: str | None = None) -> None:
     print("## user_adaptation")
     for table in (
         numbers.gain_by(df, "noise"),
@@ -42,8 +42,13 @@ def user_adaptation(df: pd.DataFrame, paper: str | None) -> None:
     print("diverged cells:", int(df.groupby("cell")["diverged"].any().sum()), end="\n\n")
     if paper:
         cells = numbers.paper_cells(df, numbers.read_paper(paper))
+        print(cells.round(4).to_string(), end="\n\n")
         print(numbers.paper_rows(df, cells).round(4).to_string(), end="\n\n")
         print(numbers.paper_summary(cells).round(4).to_string(), end="\n\n")
+    if fig8:
+        points = numbers.paper_sessions(df, pd.read_csv(fig8))
+        print(points.round(4).to_string(), end="\n\n")
+        print(f"Fig. 8 points within 0.04: {(points['d'].abs() <= 0.04).sum()} of {len(points)}", end="\n\n")
 
 
 def teacher_importance(df: pd.DataFrame) -> None:
@@ -104,9 +109,16 @@ def factorial(df: pd.DataFrame, paper: str, fig8: str) -> None:
         print(f"by session: {numbers.by_session(sub, 'mae').round(4).to_dict('index')}", end="\n\n")
 
 
-def every_person(df: pd.DataFrame) -> None:
-    """LIFT's gain per target person and the spread across people beside the spread across seeds."""
+def every_person(df: pd.DataFrame, figures_dir: str | None = None) -> None:
+    """LIFT's gain per target person and the spread across people beside the spread across seeds,
+    with each person's session-0 MAE (the pre-trained decoder's); every cell counts (the report
+    leaves out cells marked diverged, which the rule before the run's fix marked for a session-0
+    MAE above 1 alone); `figures_dir`: person_gains.png there."""
     print("## every_person")
+    first = df[df["session"].astype(str) == "0"].groupby("target")["mae"].mean().rename("session0_mae")
+    print(first.round(4).to_string(), end="\n\n")
+    if figures_dir:
+        figures.person_gains(df, f"{figures_dir}/person_gains.png")
     for table in (numbers.gain_by(df, "noise"), numbers.person_spread(df)):
         print(table.round(4).to_string(), end="\n\n")
     for b, sub in df.groupby("noise"):
@@ -125,14 +137,15 @@ if __name__ == "__main__":
     p.add_argument("--people", help="every_person's results.csv")
     p.add_argument("--factorial", help="sweeps/factorial.yaml's results.csv (with --paper and --fig8)")
     p.add_argument("--fig8", default="../shared/paper/fig8_sessions.csv")
+    p.add_argument("--figures", help="with --people: write its figure (person_gains.png) into this folder")
     a = p.parse_args()
     if a.ua:
-        user_adaptation(pd.read_csv(a.ua), a.paper)
+        user_adaptation(pd.read_csv(a.ua), a.paper, a.fig8)
     if a.ti:
         teacher_importance(pd.read_csv(a.ti))
     if a.ablation:
         ablation(pd.read_csv(a.ablation))
     if a.people:
-        every_person(pd.read_csv(a.people))
+        every_person(pd.read_csv(a.people), a.figures)
     if a.factorial:
         factorial(pd.read_csv(a.factorial), a.paper, a.fig8)

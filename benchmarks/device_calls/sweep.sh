@@ -7,6 +7,8 @@
 # A carried .gpu/NAME_run.tgz is unpacked first (a cut-off call resumes from it); the run folder
 # runs/NAME is tarred to $OUT/NAME_run.tgz every 45 s and at the end, with its results.csv and
 # run.json beside it. CALL_LIMIT (s): the whole call's time.
+# Name the commit: LIFTJAX_COMMIT=<this checkout's HEAD> before the command (the device machine's .git
+# is a copy of an earlier state, so run.json would name a stale commit).
 set -u
 T0=$(date +%s)
 NAME=${NAME:?NAME=run name}

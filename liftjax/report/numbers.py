@@ -215,3 +215,20 @@ def person_spread(df: pd.DataFrame) -> pd.DataFrame | None:
             "people_lift_better": (person > 0).mean(),
         }
     return pd.DataFrame.from_dict(rows, orient="index").rename_axis("noise").astype({"people": int, "seeds": int})
+
+
+def paper_sessions(df: pd.DataFrame, fig8: pd.DataFrame) -> pd.DataFrame | None:
+    """Fig. 8 point by point: per method, b and session, this sweep's intent MAE (the mean over k
+    and alpha within each seed, then over seeds, with its interval) beside the paper's
+    (../shared/paper/fig8_sessions.csv: method, noise_b, session, mae; its session 5, after the
+    last training, is our validation rollout), and the difference ours - paper's."""
+    d = df.assign(session=df["session"].astype(str))
+    n_sessions = int(pd.to_numeric(d["session"], errors="coerce").max()) + 1
+    d["point"] = d["session"].map(lambda s: n_sessions if s == "val" else int(s))
+    per_seed = d.groupby(["method", "noise", "point", "seed"])["mae"].mean().reset_index()
+    ours = per_seed.groupby(["method", "noise", "point"])["mae"].agg(mean="mean", ci95=ci95, n="count").reset_index()
+    paper = fig8.rename(columns={"noise_b": "noise", "session": "point", "mae": "paper"})
+    both = ours.merge(paper, on=["method", "noise", "point"], how="inner")
+    if both.empty:
+        return None
+    return both.assign(d=both["mean"] - both["paper"]).rename(columns={"point": "session"})

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import fcntl
 import json
+import os
 import platform
 import subprocess
 from pathlib import Path
@@ -229,7 +230,10 @@ def earlier_seconds(out: Path) -> float:
 
 
 def _commit() -> str | None:
-    """The liftjax checkout's git commit (with "+changes" if its tree differs), or None outside one."""
+    """The liftjax checkout's git commit (with "+changes" if its tree differs), or None outside one;
+    $LIFTJAX_COMMIT where set (a copied tree whose .git is not its own, as a device machine's)."""
+    if os.environ.get("LIFTJAX_COMMIT"):
+        return os.environ["LIFTJAX_COMMIT"]
     root = Path(__file__).resolve().parents[2]
     try:
         head = subprocess.run(
