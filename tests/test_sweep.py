@@ -593,15 +593,62 @@ def test_comma_separated_overrides_replace_an_axis_with_several_values(capsys):
 
 def test_the_dry_run_states_the_cost(capsys):
     """--dry-run --json: cell-steps, critic FLOPs, memory per cell and chunk size per program, and
-    fine-tuning estimates scaled from the measured sweeps in benchmarks/results/, each naming its JSON."""
+    an end-to-end estimate per measured device (liftjax/sweep/rates.json, package data), each naming
+    the run its rates come from; the text names the device at hand's, or says there is none."""
     assert main(["sweep", str(ROOT / "sweeps" / "smoke.yaml"), "--dry-run", "--json"]) == 0
     plan = json.loads(capsys.readouterr().out)
     assert plan["cell_steps"] == 4 * 900 and plan["critic_flops"] > 0
     assert all(p["bytes_per_cell"] > 0 and p["chunk"] >= 1 for p in plan["programs"])
-    gpu = [e for e in plan["estimates"] if e["device"].startswith("gpu")]
-    assert gpu and all((ROOT / "benchmarks" / "results" / e["json"]).is_file() and e["fine_tuning_s"] > 0 for e in gpu)
+    assert plan["estimates"] and all(e["end_to_end_s"] > 0 and e["source"]["run"] for e in plan["estimates"])
     assert main(["sweep", str(ROOT / "sweeps" / "smoke.yaml"), "--dry-run"]) == 0
-    assert "estimate: ~" in capsys.readouterr().out
+    assert "estimate: no measured run on cpu (measured: NVIDIA H200" in capsys.readouterr().out
+    assert main(["sweep", str(ROOT / "sweeps" / "smoke.yaml"), "--dry-run", "--all-devices"]) == 0
+    assert "estimate on NVIDIA H200: ~" in capsys.readouterr().out
+
+
+SHARED_RESULTS = ROOT.parent / "shared" / "results"
+
+
+@pytest.mark.skipif(
+    not (REAL_DATA.is_dir() and SHARED_RESULTS.is_dir()), reason="needs ../shared/data and ../shared/results"
+)
+def test_the_estimates_are_within_a_quarter_of_the_measured_h200_runs(capsys):
+    """The dry run's H200 end-to-end estimate against every H200 run measured end to end: the
+    two of ../shared/results (its user_adaptation gave the rates) and this repository's two."""
+    ti = json.loads(
+        (
+            SHARED_RESULTS
+            / "teacher_importance_1e0e0d3_h200"
+            / "sweep_throughput_teacher_importance_mgpu_paper-gpu.json"
+        ).read_text()
+    )
+    runs = [
+        (
+            "user_adaptation",
+            [],
+            json.loads((SHARED_RESULTS / "user_adaptation_1e0e0d3_h200" / "run.json").read_text())["timings"][
+                "total_s"
+            ],
+        ),
+        ("teacher_importance", [], ti["vectorised"]["wall_s"]),
+        (
+            "every_person",
+            [],
+            json.loads((ROOT / "docs" / "results" / "every_person_run.json").read_text())["timings"]["total_s"],
+        ),
+        (
+            "user_adaptation_small",
+            ["teacher=original"],
+            json.loads((ROOT / "docs" / "results" / "user_adaptation_small_run.json").read_text())["timings"][
+                "total_s"
+            ],
+        ),
+    ]
+    for name, extra, measured in runs:
+        cmd = ["sweep", str(ROOT / "sweeps" / f"{name}.yaml"), f"data={REAL_DATA}", *extra, "--dry-run", "--json"]
+        assert main(cmd) == 0
+        (h200,) = [e for e in json.loads(capsys.readouterr().out)["estimates"] if e["device"] == "NVIDIA H200"]
+        assert abs(h200["end_to_end_s"] / measured - 1) <= 0.25, (name, h200["end_to_end_s"], measured)
 
 
 def test_a_program_counts_its_pretraining_rows_without_building_the_set():

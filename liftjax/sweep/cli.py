@@ -95,6 +95,9 @@ def configure(p) -> None:
     )
     p.add_argument("--dry-run", action="store_true", help="print cells and programs; run nothing")
     p.add_argument("--json", action="store_true", help="with --dry-run: JSON output")
+    p.add_argument(
+        "--all-devices", action="store_true", help="with --dry-run: the estimate on every measured device"
+    )
     p.set_defaults(func=_main)
 
 
@@ -143,14 +146,8 @@ def _run(args, sweep, out: Path) -> int:
                 print(
                     f"  program {p['program']}: ~{p['bytes_per_cell'] / 2**20:,.0f} MiB a cell, chunks of {p['chunk']}"
                 )
-            for e in sorted(plan["estimates"], key=lambda e: e["fine_tuning_s"]):
-                print(
-                    f"  estimate: ~{e['fine_tuning_s']:,.0f} s of fine-tuning on {e['device']} with critic "
-                    f"{e['critic_kernel']} (scaled by FLOPs from benchmarks/results/{e['json']}; compile, "
-                    "pre-training and host work not included)"
-                )
-            if not plan["estimates"]:
-                print("  estimate: none (no measured sweep in benchmarks/results/ of a liftjax checkout)")
+            for line in _estimate_lines(plan, args.all_devices):
+                print(f"  {line}")
             for n in sweep.notes:
                 print(f"  note: {n}")
         return 0
@@ -174,6 +171,29 @@ def _run(args, sweep, out: Path) -> int:
         for line in tracking.where(args.track, out, args.wandb_project):
             print(line)
     return 0
+
+
+def _estimate_lines(plan: dict, all_devices: bool) -> list[str]:
+    """The dry run's estimate lines: the device at hand's (every measured device's with
+    --all-devices), or why there is none."""
+    here = plan["device_kind"]
+    shown = [e for e in plan["estimates"] if all_devices or e["device"] == here]
+    lines = []
+    for e in shown:
+        src = e["source"]
+        if e["end_to_end_s"] is None:
+            lines.append(f"estimate on {e['device']}: none (its measured run has no program of one of these methods)")
+            continue
+        lines.append(
+            f"estimate on {e['device']}: ~{e['end_to_end_s']:,.0f} s end to end (fine-tuning "
+            f"{e['fine_tuning_s']:,.0f} s, pre-training {e['pretrain_s']:,.0f} s beside a {e['compile_s']:,.0f} s "
+            f"compile), from the rates of {src['run']} (commit {src['commit']}, {src['cells']} cells, "
+            f"{src['end_to_end_s']:,.0f} s)"
+        )
+    if not shown:
+        measured = ", ".join(e["device"] for e in plan["estimates"]) or "none"
+        lines.append(f"estimate: no measured run on {here} (measured: {measured}; --all-devices shows theirs)")
+    return lines
 
 
 def _search_or_pretrain(args, sweep, out: Path) -> int:

@@ -74,7 +74,8 @@ def dry_run(sweep) -> dict:
         "programs": [{**p.description, **c} for p, c in zip(sweep.programs, costs)],
         "cell_steps": sum(len(p.cells) * sum(p.steps) for p in sweep.programs),
         "critic_flops": flops,
-        "estimates": estimate.estimates(flops, estimate.measured_rates()),
+        "estimates": estimate.estimates(sweep.programs, estimate.measured()),
+        "device_kind": jax.devices()[0].device_kind,
         "notes": sweep.notes,
         "devices": [str(d) for d in jax.devices()],
     }
