@@ -193,6 +193,7 @@ def test_tracking_logs_each_cell_once_and_export_gives_one_row_per_cell(tmp_path
     blob = runs[0].read_bytes() + runs[1].read_bytes()
     for text in (b"noise=0,lift", b"noise=1,lift", b"encoder_mae", b"encoder_reward", b"teacher_mae", b"noise"):
         assert text in blob, text
+    assert b"synthetic (no EMG dataset configured)" in blob  # the config's data: what it ran on, not null
     df = pd.read_csv(out / "results.csv")
     val_mae = df[df["session"].astype(str) == "val"].set_index("cell")["mae"]
     summaries = sorted((_wandb_summary(r) for r in runs), key=lambda s: s["b_actual"])
@@ -218,7 +219,8 @@ def test_tracking_logs_each_cell_once_and_export_gives_one_row_per_cell(tmp_path
 
     assert main(["export", str(out)]) == 0
     table = pd.read_csv(out / "cells.csv")
-    assert list(table["name"]) == ["run-cell0", "run-cell1"] and list(table["config.noise"]) == [0.0, 1.0]
+    # one name per cell: the export's rows are named as the tracked runs are
+    assert list(table["name"]) == ["noise=0,lift", "noise=1,lift"] and list(table["config.noise"]) == [0.0, 1.0]
     val = df[df["session"].astype(str) == "val"].set_index("cell")
     assert list(table["summary.encoder_mae"]) == pytest.approx(list(val["mae"]))
     assert list(table["summary.steps"]) == [8, 8] and "mae.session_0" in table

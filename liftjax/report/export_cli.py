@@ -1,7 +1,8 @@
 """`liftjax export DIR [--out FILE]`: a sweep's results as one row per cell.
 
 The shape of W&B's runs table, as the original's notebooks read it from `api.sweep(...).runs`:
-`name` and `group`, the cell's swept keys and method as `config.KEY`, and the validation
+`name` (the cell's one name, as `--track` names its run: tracking.run_name) and `group` (the
+folder's name, as the tracked runs' group), the cell's swept keys and method as `config.KEY`, and the validation
 rollout's metrics as `summary.NAME`, under liftjax's names and the original's
 (`summary.encoder_mae`, `summary.encoder_reward`), the Adam steps in all (`summary.steps`),
 and each session's intent MAE (`mae.session_S`). CSV, JSON (records) or Parquet, by the file's suffix.
@@ -23,6 +24,24 @@ def configure(p) -> None:
     p.set_defaults(func=_main)
 
 
+def _names(results_dir: Path, df) -> dict:
+    """Each cell's name (tracking.run_name): from run.json's resolved cells and axes where the
+    folder has them (what the trackers named), else from the results' columns that vary."""
+    from liftjax.sweep.tracking import run_name, swept_keys
+
+    methods = df.groupby("cell")["method"].first()
+    try:
+        run = json.loads((results_dir / "run.json").read_text())
+        cells = run["resolved_cells"]
+        swept = swept_keys(run["axes"], cells)
+        return {c: run_name(c, cells[c], methods[c], swept) for c in methods.index}
+    except (OSError, ValueError, KeyError, IndexError, TypeError):  # no run.json (a search's folder): the columns
+        rows = df.groupby("cell").first()
+        keys = [k for k in rows.columns if k not in ("session", "method") and rows[k].nunique() > 1]
+        swept = [k for k in keys if not k.startswith(("mae", "reward", "loss"))]
+        return {c: run_name(c, rows.loc[c].to_dict(), methods[c], swept) for c in methods.index}
+
+
 def cell_table(results_dir: str | Path):
     """The one-row-per-cell DataFrame of a sweep directory."""
     import pandas as pd  # the heavy imports load here, not for --help
@@ -40,7 +59,8 @@ def cell_table(results_dir: str | Path):
     df = read_results(results_dir)
     name = results_dir.resolve().name
     if is_pretraining(df.columns):  # a pre-training sweep's row is its cell's already
-        table = pd.DataFrame({"cell": df["cell"], "name": [f"{name}-cell{c}" for c in df["cell"]], "group": name})
+        names = _names(results_dir, df.assign(method="pretrain"))
+        table = pd.DataFrame({"cell": df["cell"], "name": [names[c] for c in df["cell"]], "group": name})
         for c in df.columns.drop("cell"):
             table[f"summary.{c}" if c in PRETRAIN_METRICS else f"config.{c}"] = df[c].to_numpy()
         return table
@@ -50,7 +70,8 @@ def cell_table(results_dir: str | Path):
     val = df[df["session"].astype(str) == "val"].set_index("cell")
     sessions = df[df["session"].astype(str) != "val"]
     table = pd.DataFrame(index=val.index)
-    table["name"] = [f"{name}-cell{c}" for c in val.index]
+    names = _names(results_dir, df)
+    table["name"] = [names[c] for c in val.index]
     table["group"] = name
     table["config.method"] = val["method"]
     for c in labels:

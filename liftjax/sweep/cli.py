@@ -95,9 +95,7 @@ def configure(p) -> None:
     )
     p.add_argument("--dry-run", action="store_true", help="print cells and programs; run nothing")
     p.add_argument("--json", action="store_true", help="with --dry-run: JSON output")
-    p.add_argument(
-        "--all-devices", action="store_true", help="with --dry-run: the estimate on every measured device"
-    )
+    p.add_argument("--all-devices", action="store_true", help="with --dry-run: the estimate on every measured device")
     p.set_defaults(func=_main)
 
 

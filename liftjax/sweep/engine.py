@@ -10,7 +10,6 @@ programs run, then runs each chunk, writing results.csv after each and run.json 
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
@@ -116,7 +115,9 @@ def run(
     ]
     primary = distributed.primary()
     trackers = (
-        tracking.Trackers(list(track), out, out.resolve().name, project, _varying(sweep)) if track and primary else None
+        tracking.Trackers(list(track), out, out.resolve().name, project, tracking.swept_keys(sweep.axes, sweep.cells))
+        if track and primary
+        else None
     )
     if primary:
         outdir.claim(out, sweep)
@@ -180,7 +181,8 @@ def _execute(sweep, out: Path, runs: list[_ProgramRun], serial, echo, reuse, tra
             if distributed.primary():
                 outdir.write_results(out, [row for key in sorted(rows) for row in rows[key]])
             if trackers is not None:
-                _track(trackers, sweep, ids, rows[r.program.index, c], list(metrics), echo)
+                data = (r.timings.get("pretrained") or {}).get("data")
+                _track(trackers, sweep, ids, rows[r.program.index, c], list(metrics), data, echo)
     bar.close()
     timings["total_s"] = time.perf_counter() - t_start
     # every invocation's wall time, the earlier ones' from the run.json they left (a resume adds to it)
@@ -329,15 +331,11 @@ def _run_chunk(sweep, r: _ProgramRun, c: int, compiled, start, normalizer, shard
     return metrics
 
 
-def _track(trackers, sweep, ids: list[int], rows: list[dict], metric_names: list[str], echo) -> None:
-    """Each of the chunk's cells, its rows in session order, to the trackers."""
+def _track(trackers, sweep, ids: list[int], rows: list[dict], metric_names: list[str], data, echo) -> None:
+    """Each of the chunk's cells, its rows in session order, to the trackers; `data`: the EMG data
+    the program's pre-training read (its source, "synthetic ..." for the stand-in)."""
     names = [column(n) for n in metric_names]
     per_cell = len(rows) // len(ids)
     for j, ci in enumerate(ids):
         cell_rows = rows[j * per_cell : (j + 1) * per_cell]
-        trackers.log(ci, sweep.cells[ci], cell_rows[0]["method"], cell_rows, names, warn=echo)
-
-
-def _varying(sweep) -> tuple[str, ...]:
-    """The keys whose value differs between the sweep's cells, in the axes' order."""
-    return tuple(k for k in sweep.axes if len({json.dumps(c.get(k), default=str) for c in sweep.cells}) > 1)
+        trackers.log(ci, sweep.cells[ci], cell_rows[0]["method"], cell_rows, names, warn=echo, data=data)

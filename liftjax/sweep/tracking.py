@@ -70,6 +70,19 @@ def _short(value) -> str:
     return f"{value:g}" if isinstance(value, float) else json.dumps(value) if isinstance(value, list) else str(value)
 
 
+def swept_keys(axes: dict, cells: list[dict]) -> tuple[str, ...]:
+    """The keys of `axes` whose value differs between `cells`, in the axes' order: what a run's
+    name shows."""
+    return tuple(k for k in axes if len({json.dumps(c.get(k), default=str) for c in cells}) > 1)
+
+
+def run_name(cell_id: int, cell: dict, method: str, swept) -> str:
+    """A cell's one name, in W&B, TensorBoard and `liftjax export`: its swept values and its method
+    (`noise=0.5,seed=123,lift`); the cell number where nothing else is swept."""
+    parts = [f"{k}={_short(cell[k])}" for k in swept if k in cell and k != "copy_teacher"]
+    return ",".join(parts + [method]) if parts else f"cell{cell_id},{method}"
+
+
 class Trackers:
     """The chosen trackers of one sweep output folder; `log(cell_id, cell, rows)` logs one cell."""
 
@@ -78,7 +91,7 @@ class Trackers:
         if bad:
             raise UserError(f"--track {bad[0]!r}: expected one of {', '.join(KINDS)}")
         self.kinds, self.out, self.group, self.project = list(dict.fromkeys(kinds)), Path(out), group, project
-        self.swept = [k for k in swept if k != "copy_teacher"]  # the method ends every name
+        self.swept = list(swept)
         self._record = self.out / "tracking.json"
         self._record_warned = False
         self._logged = {k: set() for k in KINDS}
@@ -97,15 +110,20 @@ class Trackers:
                     f"--track {kind} needs the {package} package: pip install {package} (or liftjax[log])"
                 ) from e
 
-    def log(self, cell_id: int, cell: dict, method: str, rows: list[dict], metric_names: list[str], warn=print) -> None:
-        """The cell's session rows (in order, the validation last) as one run per tracker. A tracker
-        that fails is warned about and left out for the rest of the run (the results are unaffected;
-        a rerun with --track logs the cells it missed)."""
+    def log(
+        self, cell_id: int, cell: dict, method: str, rows: list[dict], metric_names: list[str], warn=print, data=None
+    ) -> None:
+        """The cell's session rows (in order, the validation last) as one run per tracker; `data`:
+        what EMG data it ran on (the pre-training's source), the config's `data` where given. A
+        tracker that fails is warned about and left out for the rest of the run (the results are
+        unaffected; a rerun with --track logs the cells it missed)."""
+        config = {**cell, "method": method, "cell": cell_id, **({"data": data} if data is not None else {})}
         for kind in list(self.kinds):
             if cell_id in self._logged[kind]:
                 continue
             try:
-                (self._wandb if kind == "wandb" else self._tensorboard)(cell_id, cell, method, rows, metric_names)
+                write = self._wandb if kind == "wandb" else self._tensorboard
+                write(cell_id, cell, method, rows, metric_names, config)
             except Exception as e:  # a tracker's own failure (network, disk) never stops the sweep
                 warn(
                     f"--track {kind} failed at cell {cell_id} ({type(e).__name__}: {e}); results.csv is unaffected, "
@@ -125,10 +143,8 @@ class Trackers:
                 self._record_warned = True
 
     def name(self, cell_id: int, cell: dict, method: str) -> str:
-        """The run's name: the cell's swept values and its method (`noise=0.5,seed=123,lift`); the cell
-        number where nothing else is swept."""
-        parts = [f"{k}={_short(cell[k])}" for k in self.swept if k in cell]
-        return ",".join(parts + [method]) if parts else f"cell{cell_id},{method}"
+        """The run's name (run_name)."""
+        return run_name(cell_id, cell, method, self.swept)
 
     def run_id(self, cell_id: int) -> str:
         """The cell's W&B run id: the same in every invocation into this folder, so a run cut off by a
@@ -137,7 +153,7 @@ class Trackers:
         stamp = ident.stat().st_mtime_ns if ident.is_file() else 0
         return hashlib.sha256(f"{self.out.resolve()}:{stamp}:{cell_id}".encode()).hexdigest()[:16]
 
-    def _wandb(self, cell_id, cell, method, rows, metric_names) -> None:
+    def _wandb(self, cell_id, cell, method, rows, metric_names, config) -> None:
         wandb = self._modules["wandb"]
         run_id, mode = self.run_id(cell_id), wandb_mode()
         if mode == "offline":  # an attempt cut off before it finished (the cell is not in tracking.json)
@@ -150,7 +166,7 @@ class Trackers:
             id=run_id,
             resume="allow",
             job_type=method,
-            config={**cell, "method": method, "cell": cell_id},
+            config=config,
             dir=str(self.out),
             mode=mode,
             reinit="create_new",
@@ -161,16 +177,16 @@ class Trackers:
         run.summary.update(_metrics(rows[-1], [m for m in metric_names if m in ROLLOUT_METRICS]))
         run.finish()
 
-    def _tensorboard(self, cell_id, cell, method, rows, metric_names) -> None:
+    def _tensorboard(self, cell_id, cell, method, rows, metric_names, config) -> None:
         writer = self._modules["tensorboard"].SummaryWriter(
             str(self.out / "tensorboard" / self.name(cell_id, cell, method))
         )
         try:
-            writer.add_text("config", json.dumps({**cell, "method": method, "cell": cell_id}, default=str))
-            hparams = {k: v if isinstance(v, (int, float, str, bool)) else json.dumps(v) for k, v in cell.items()}
+            writer.add_text("config", json.dumps(config, default=str))
+            hparams = {k: v if isinstance(v, (int, float, str, bool)) else json.dumps(v) for k, v in config.items()}
             val = _metrics(rows[-1], [m for m in metric_names if m in ROLLOUT_METRICS])
             writer.add_hparams(
-                {**hparams, "method": method, "cell": cell_id},
+                hparams,
                 {f"hparam/{k}": float(v) for k, v in val.items()},
                 name="hparams",
             )
