@@ -191,7 +191,7 @@ def test_tracking_logs_each_cell_once_and_export_gives_one_row_per_cell(tmp_path
     runs = sorted((out / "wandb").glob("offline-run-*/run-*.wandb"))
     assert len(runs) == 2
     blob = runs[0].read_bytes() + runs[1].read_bytes()
-    for text in (b"noise=0,lift", b"noise=1,lift", b"encoder_mae", b"encoder_reward", b"teacher_mae", b"noise"):
+    for text in (b"noise=0,lift", b"noise=1,lift", b"encoder_mae", b"encoder_reward", b"teacher_mae", b"train/loss"):
         assert text in blob, text
     assert b"synthetic (no EMG dataset configured)" in blob  # the config's data: what it ran on, not null
     df = pd.read_csv(out / "results.csv")
@@ -201,7 +201,12 @@ def test_tracking_logs_each_cell_once_and_export_gives_one_row_per_cell(tmp_path
     for cell in (0, 1):
         scalars = _tensorboard_scalars(out / "tensorboard" / f"noise={float(cell):g},lift")
         rows = df[df["cell"] == cell].set_index(df[df["cell"] == cell]["session"].astype(str))
-        assert [s for s, _ in scalars["mae"]] == [0, 1] and scalars["encoder_mae"] == scalars["mae"]
+        # the step axis is the gradient steps so far: session 1's rollout after session 0's 4 steps
+        assert [s for s, _ in scalars["mae"]] == [0, 4] and scalars["encoder_mae"] == scalars["mae"]
+        assert [s for s, _ in scalars["session"]] == [0, 4] and [v for _, v in scalars["session"]] == [0, 1]
+        # the training curves within each session (one point each here: 4 steps, curve_every 100)
+        assert [s for s, _ in scalars["train/loss"]] == [4, 8] and [s for s, _ in scalars["train/mae"]] == [4, 8]
+        assert all(0 <= v < 2 for _, v in scalars["train/mae"])
         assert scalars["mae"][1][1] == pytest.approx(rows.loc["1", "mae"], rel=1e-6)
         assert scalars["val/encoder_mae"][0][1] == pytest.approx(rows.loc["val", "mae"], rel=1e-6)
         hparams = _tensorboard_scalars(out / "tensorboard" / f"noise={float(cell):g},lift" / "hparams")
@@ -210,7 +215,7 @@ def test_tracking_logs_each_cell_once_and_export_gives_one_row_per_cell(tmp_path
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     board = EventAccumulator(str(out / "tensorboard" / "noise=0,lift")).Reload()
-    assert [e.step for e in board.Scalars("mae")] == [0, 1]
+    assert [e.step for e in board.Scalars("mae")] == [0, 4]
     # the same command again: the sweep resumes, nothing is logged twice
     r = subprocess.run([sys.executable, "-m", "liftjax.cli", *args], capture_output=True, text=True, cwd=ROOT, env=env)
     assert r.returncode == 0, r.stderr
@@ -241,3 +246,24 @@ def test_help_loads_no_jax(command):
     code = f"import sys; from liftjax.cli import command_parser; command_parser({command!r}); print({heavy})"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0 and r.stdout.strip() == "[]", (r.stdout, r.stderr)
+
+
+def test_a_runs_timeline_puts_each_sessions_curve_between_its_rollouts():
+    """tracking.timeline: the rows at the gradient steps before each session's training, the
+    curve's points (one per curve_every steps, the last at the session's end) between them, NaN
+    points (past a session's steps) left out, a point and the next rollout at one step merged."""
+    import numpy as np
+
+    from liftjax.sweep import tracking
+
+    rows = [
+        {"session": 0, "mae": 0.3, "steps": 5},
+        {"session": 1, "mae": 0.2, "steps": 3},
+        {"session": "val", "mae": 0.1},
+    ]
+    curves = {"curve_loss": np.array([[1.0, 0.9, 0.8], [0.7, 0.6, np.nan]])}
+    events = tracking.timeline(rows, ["mae"], curves, curve_every=2)
+    assert [step for step, _ in events] == [0, 2, 4, 5, 7, 8]
+    assert events[0][1] == {"mae": 0.3, "encoder_mae": 0.3, "session": 0}
+    assert events[3][1] == {"train/loss": 0.8, "mae": 0.2, "encoder_mae": 0.2, "session": 1}  # merged at step 5
+    assert [v.get("train/loss") for _, v in events[4:]] == [0.7, 0.6]

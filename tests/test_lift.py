@@ -274,7 +274,8 @@ def test_diverged_cell_is_flagged_and_isolated(setup):
     flag = np.asarray(mixed["diverged"])
     for name, v in mixed.items():
         v = np.asarray(v, np.float32)
-        assert np.all(np.isfinite(v) | flag), name  # never a silent NaN
+        if not name.startswith("curve_"):  # a curve is NaN past a session's steps by design
+            assert np.all(np.isfinite(v) | flag), name  # never a silent NaN
         np.testing.assert_allclose(v[0], good[name][0], rtol=1e-5, atol=1e-6, err_msg=name)
 
 

@@ -70,6 +70,12 @@ class FinetuneConfig:
     alpha_apply_range: tuple = key(
         (0.0, 0.15), "distances to the goal (m, per dimension) over which the user's std scale rises from 1 to alpha"
     )
+    curve_every: int = key(
+        100,
+        "gradient steps a point of each session's training curve averages (the tracked loss curves, "
+        "and the intent MAE of the batch at each point's last step)",
+        low=1,
+    )
     finetune_infonce: bool = True  # False: copy-the-teacher only, the fine-tuning InfoNCE left out
     loss: LossConfig = LossConfig()
 
@@ -90,6 +96,10 @@ class FinetuneConfig:
         if self.schedule == "upsampled":
             return [max(pt_rows, n) for n in self.session_sizes()]
         return [self.train_ratio * n for n in self.session_sizes()]
+
+    def curve_points(self) -> int:
+        """Points of a session's training curve: one per curve_every steps up to max_steps."""
+        return math.ceil(self.max_steps / self.curve_every)
 
     def session_steps(self, pt_rows: int) -> list[int]:
         """Adam steps after each session's rollout."""
@@ -243,25 +253,34 @@ def validation_key(key, cfg: FinetuneConfig):
 
 def make_session_update(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], capacity: int, progress=None):
     """`train_session(key, params, buf_x (capacity, 8), buf_obs (capacity, 16), n_valid, n_train,
-    n_steps, hp, pt_x, pt_y, round_index) -> (params, losses, diverged)`: one session's guarded
-    Adam steps (LIFT's, or copy-the-teacher's by hp) on the first n_valid rows of a sample buffer
-    beside the labelled pre-training set; what finetune runs after each rollout, and what a live
-    session update runs on a recorded block. `progress` as make_finetune's."""
+    n_steps, hp, pt_x, pt_y, round_index, buf_a=None) -> (params, losses, diverged)`: one session's
+    guarded Adam steps (LIFT's, or copy-the-teacher's by hp) on the first n_valid rows of a sample
+    buffer beside the labelled pre-training set; what finetune runs after each rollout, and what a
+    live session update runs on a recorded block. losses: each LOSS_KEYS mean over the finite
+    steps, "steps", and the training curve: `curve_K` (cfg.curve_points(),) for each loss K, the
+    mean over each curve_every steps (NaN past n_steps), and `curve_mae`, the decoder's intent
+    MAE on the batch of each point's last step against buf_a (capacity, 3), the intended actions
+    (NaN without them: a live session has none). `progress` as make_finetune's."""
     policy, teacher_params = teacher
     policy = _user_policy(cfg, policy)
     decoder, _ = build(cfg.loss)
     tx = optim.make(cfg.grad_clip)
     teacher_log_prob = lambda obs, a: policy.teacher_log_prob(teacher_params, obs, a)  # noqa: E731
 
-    def train_session(key, params, buf_x, buf_obs, n_valid, n_train, n_steps, hp, pt_x, pt_y, round_index):
+    points, every = cfg.curve_points(), cfg.curve_every
+
+    def train_session(key, params, buf_x, buf_obs, n_valid, n_train, n_steps, hp, pt_x, pt_y, round_index, buf_a=None):
         """n_steps guarded Adam steps on a random n_train share of the first n_valid buffer rows
         (all three traced int32 scalars, so every session runs the same compiled loop)."""
         k_perm, k_steps = jax.random.split(key)
         # a random order of the valid rows (the others sort last); its first n_train are the share
         order = jnp.argsort(jnp.where(jnp.arange(capacity) < n_valid, jax.random.uniform(k_perm, (capacity,)), 2.0))
 
+        def batch_mae(params, rows):
+            return jnp.mean(jnp.abs(decode(decoder, params, buf_x[rows]) - buf_a[rows]))
+
         def step(i, carry):
-            params, opt_state, diverged, sums, counts = carry
+            params, opt_state, diverged, sums, counts, curve = carry
             k_ft, k_pt, k_loss = jax.random.split(jax.random.fold_in(k_steps, i), 3)
             rows = order[jax.random.randint(k_ft, (cfg.batch_size,), 0, n_train)]
             pt_rows = jax.random.randint(k_pt, (cfg.batch_size,), 0, pt_x.shape[0])
@@ -269,24 +288,42 @@ def make_session_update(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams
             (loss, parts), grads = jax.value_and_grad(finetune_loss, has_aux=True)(
                 params, decoder, cfg.loss, teacher_log_prob, ft, pt, hp, k_loss, cfg.finetune_infonce
             )
+            point = jnp.minimum(i // every, points - 1)
+            last = ((i + 1) % every == 0) | (i + 1 == n_steps)  # the point's last step: unbatched (i, n_steps)
+            if buf_a is not None:  # before the update, as the loss: the batch the point ends on
+                mae = jax.lax.cond(last, batch_mae, lambda p, r: jnp.full((), jnp.nan), params, rows)
+                curve = {**curve, "mae": curve["mae"].at[point].set(jnp.where(last, mae, curve["mae"][point]))}
             params, opt_state, finite = optim.apply(tx, params, opt_state, grads, loss, hp.lr)
             ok = {k: jnp.isfinite(v) for k, v in parts.items()}
             sums = {k: sums[k] + jnp.where(ok[k], parts[k], 0.0) for k in sums}
             counts = {k: counts[k] + ok[k] for k in counts}
+            curve = {
+                **curve,
+                **{f"sum_{k}": curve[f"sum_{k}"].at[point].add(jnp.where(ok[k], parts[k], 0.0)) for k in LOSS_KEYS},
+                **{f"n_{k}": curve[f"n_{k}"].at[point].add(ok[k]) for k in LOSS_KEYS},
+            }
             if progress is not None:
                 report = lambda: jax.debug.callback(progress, round_index, i + 1)  # noqa: E731
                 jax.lax.cond((i + 1) % PROGRESS_EVERY == 0, report, lambda: None)
-            return params, opt_state, diverged | ~finite, sums, counts
+            return params, opt_state, diverged | ~finite, sums, counts, curve
 
         zeros = {k: jnp.zeros(()) for k in LOSS_KEYS}
-        params, opt_state, diverged, sums, counts = jax.lax.fori_loop(
-            0, n_steps, step, (params, tx.init(params), jnp.zeros((), bool), zeros, dict(zeros))
+        curve0 = {
+            "mae": jnp.full((points,), jnp.nan),
+            **{f"{part}_{k}": jnp.zeros((points,)) for part in ("sum", "n") for k in LOSS_KEYS},
+        }
+        params, opt_state, diverged, sums, counts, curve = jax.lax.fori_loop(
+            0, n_steps, step, (params, tx.init(params), jnp.zeros((), bool), zeros, dict(zeros), curve0)
         )
         losses = {
             k: jnp.where(counts[k] > 0, sums[k] / jnp.maximum(counts[k], 1), jnp.nan) for k in LOSS_KEYS
         }  # mean over the finite steps
+        curves = {
+            f"curve_{k}": jnp.where(curve[f"n_{k}"] > 0, curve[f"sum_{k}"] / jnp.maximum(curve[f"n_{k}"], 1), jnp.nan)
+            for k in LOSS_KEYS
+        }
         applied = optax.tree_utils.tree_get(opt_state, "count")  # Adam's count: the steps not skipped
-        return params, {**losses, "steps": applied}, diverged
+        return params, {**losses, **curves, "curve_mae": curve["mae"], "steps": applied}, diverged
 
     return train_session
 
@@ -329,14 +366,15 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pro
         round_keys = jax.vmap(lambda k: jax.random.split(k, 4))(keys).at[-1, 0].set(validation_key(key, cfg))
 
         def session(carry, xs):
-            params, buf_x, buf_obs, diverged, b, alpha = carry
+            params, buf_x, buf_obs, buf_a, diverged, b, alpha = carry
             k_roll, k_train, k_drift_b, k_drift_a = xs["keys"]
             here = user.replace(b=b, alpha=alpha)
-            (obs, x, _), stats = rollout(k_roll, params, here)
+            (obs, x, intended), stats = rollout(k_roll, params, here)
             diverged = diverged | rollout_diverged(stats, xs["round"])
             # the validation round writes past the last session's samples (capacity clamps it); nothing reads them
             buf_x = jax.lax.dynamic_update_slice(buf_x, x, (xs["start"], 0))
             buf_obs = jax.lax.dynamic_update_slice(buf_obs, obs, (xs["start"], 0))
+            buf_a = jax.lax.dynamic_update_slice(buf_a, intended, (xs["start"], 0))
             params, losses, div = train_session(
                 k_train,
                 params,
@@ -349,20 +387,25 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pro
                 pt_x,
                 pt_y,
                 xs["round"],
+                buf_a,
             )
             diverged = diverged | div | (losses["loss"] > MAX_LOSS)
-            losses = {k: jnp.where(xs["validation"] > 0, 0, v) for k, v in losses.items()}
+            losses = {  # the validation trains nothing: zero losses, no curve
+                k: jnp.where(xs["validation"] > 0, jnp.nan if k.startswith("curve_") else 0, v)
+                for k, v in losses.items()
+            }
             out = {**stats, **losses, "diverged": diverged, "b": b, "alpha": alpha}
             if keep == "sessions":
                 out["params"] = params
             b = _drift(k_drift_b, b, cfg.noise_drift, cfg.noise_range)
             alpha = _drift(k_drift_a, alpha, cfg.alpha_drift, cfg.alpha_range)
-            return (params, buf_x, buf_obs, diverged, b, alpha), out
+            return (params, buf_x, buf_obs, buf_a, diverged, b, alpha), out
 
         init = (
             start.params,
             jnp.zeros((capacity, 8)),
             jnp.zeros((capacity, envs.fetch_reach.OBS_SIZE)),
+            jnp.zeros((capacity, 3)),
             jnp.zeros((), bool),
             jnp.asarray(user.b, jnp.float32),
             jnp.asarray(user.alpha, jnp.float32),

@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from liftjax.errors import UserError, first_line
 from liftjax.sweep import compiling, decoders, distributed, estimate, outdir, programs, progress, starts, tracking
-from liftjax.sweep.columns import column
+from liftjax.sweep.columns import column, is_curve
 
 COMPILE_NOTE_EVERY = 10.0  # seconds between the lines that say a program is still compiling
 
@@ -182,7 +182,7 @@ def _execute(sweep, out: Path, runs: list[_ProgramRun], serial, echo, reuse, tra
                 outdir.write_results(out, [row for key in sorted(rows) for row in rows[key]])
             if trackers is not None:
                 data = (r.timings.get("pretrained") or {}).get("data")
-                _track(trackers, sweep, ids, rows[r.program.index, c], list(metrics), data, echo)
+                _track(trackers, sweep, ids, rows[r.program.index, c], metrics, data, echo)
     bar.close()
     timings["total_s"] = time.perf_counter() - t_start
     # every invocation's wall time, the earlier ones' from the run.json they left (a resume adds to it)
@@ -331,11 +331,24 @@ def _run_chunk(sweep, r: _ProgramRun, c: int, compiled, start, normalizer, shard
     return metrics
 
 
-def _track(trackers, sweep, ids: list[int], rows: list[dict], metric_names: list[str], data, echo) -> None:
-    """Each of the chunk's cells, its rows in session order, to the trackers; `data`: the EMG data
-    the program's pre-training read (its source, "synthetic ..." for the stand-in)."""
-    names = [column(n) for n in metric_names]
+def _track(trackers, sweep, ids: list[int], rows: list[dict], metrics: dict, data, echo) -> None:
+    """Each of the chunk's cells, its rows in session order and its training curves, to the
+    trackers; `data`: the EMG data the program's pre-training read (its source, "synthetic ..."
+    for the stand-in)."""
+    names = [column(n) for n in metrics if not is_curve(n)]
+    curve_every = sweep.cells[ids[0]]["curve_every"]
     per_cell = len(rows) // len(ids)
     for j, ci in enumerate(ids):
         cell_rows = rows[j * per_cell : (j + 1) * per_cell]
-        trackers.log(ci, sweep.cells[ci], cell_rows[0]["method"], cell_rows, names, warn=echo, data=data)
+        curves = {n: metrics[n][j] for n in metrics if is_curve(n)}
+        trackers.log(
+            ci,
+            sweep.cells[ci],
+            cell_rows[0]["method"],
+            cell_rows,
+            names,
+            warn=echo,
+            data=data,
+            curves=curves,
+            curve_every=curve_every,
+        )

@@ -26,7 +26,7 @@ from liftjax.checkpoints import atomic_write
 from liftjax.errors import UserError, first_line
 from liftjax.lift.finetune import LOSS_KEYS
 from liftjax.sweep import schema
-from liftjax.sweep.columns import column
+from liftjax.sweep.columns import column, is_curve
 
 CELL_IDS = "cell_ids"  # the chunk's cell indices, stored beside its metrics: the arrays name their own cells
 
@@ -165,7 +165,8 @@ def rows(sweep, cell_ids: list[int], metrics: dict) -> list[dict]:
             val = s == n_sess - 1
             row = dict(base, session="val" if val else s)
             for name, v in metrics.items():
-                row[column(name)] = _value(name, v[j, s], val)
+                if not is_curve(name):  # the curves go to the trackers (tracking.py), not to the rows
+                    row[column(name)] = _value(name, v[j, s], val)
             out.append(row)
     return out
 

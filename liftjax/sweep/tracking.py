@@ -1,10 +1,13 @@
 """Experiment tracking: each cell of a sweep as one run in Weights & Biases or TensorBoard.
 
 `liftjax sweep FILE --track wandb` (or `tensorboard`, or both) logs every cell as a run of its own,
-grouped by the sweep (the output folder's name): config = the resolved cell (and its method),
-one step per session with the session's metrics under liftjax's names and the original's
-(`encoder_mae`, `encoder_reward`), and the validation rollout as the run's summary, as the
-original's sweeps read it (their `metric:` is `encoder_mae` or `encoder_reward`).
+grouped by the sweep (the output folder's name): config = the resolved cell (its method, and
+the EMG data it ran on), the step axis the cell's gradient steps so far: each session's rollout
+metrics under liftjax's names and the original's (`encoder_mae`, `encoder_reward`) at the steps
+before its training, the training curves within each session (`train/loss`, `train/mi`, ...,
+`train/mae`: a point per `curve_every` steps, copied to the host once per chunk), and the
+validation rollout as the run's summary, as the original's sweeps read it (their `metric:` is
+`encoder_mae` or `encoder_reward`).
 
 W&B: offline unless a login is configured (WANDB_API_KEY or `wandb login`); W&B's own
 WANDB_MODE wins over both; runs go to OUT/wandb (`wandb sync OUT/wandb/offline-run-*` uploads
@@ -25,7 +28,7 @@ import shutil
 from pathlib import Path
 
 from liftjax.errors import UserError
-from liftjax.sweep.columns import ROLLOUT_METRICS
+from liftjax.sweep.columns import CURVE, ROLLOUT_METRICS
 
 KINDS = ("wandb", "tensorboard")
 # the original's names for liftjax's metrics (its sweeps' `metric:` names)
@@ -64,6 +67,27 @@ def _metrics(row: dict, metric_names: list[str]) -> dict:
     out = {k: row[k] for k in metric_names if k in row and row[k] == row[k]}  # NaN (a metric not computed) left out
     out.update({ORIGINAL_NAMES[k]: out[k] for k in ORIGINAL_NAMES if k in out})
     return out
+
+
+def timeline(rows: list[dict], metric_names: list[str], curves: dict, curve_every: int) -> list[tuple[int, dict]]:
+    """What a run logs, as (step, metrics) in step order; the step is the cell's gradient steps
+    so far. Session s's row (its rollout's metrics, and `session`) at the steps before its
+    training; each point p of its training curves (`train/K`) at p's last step, min((p + 1) x
+    curve_every, the session's steps) further on; metrics of one step in one entry. Rows without
+    `steps` (nothing trained) step by session."""
+    events: dict[int, dict] = {}
+    done = 0
+    for s, row in enumerate(rows[:-1]):
+        trained = int(row["steps"]) if "steps" in row and row["steps"] == row["steps"] else None
+        at = done if trained is not None else s
+        events.setdefault(at, {}).update({**_metrics(row, metric_names), "session": s})
+        for name, values in curves.items():
+            for p, v in enumerate(values[s] if trained else ()):
+                if v == v:  # NaN: past the session's steps
+                    point = done + min((p + 1) * curve_every, trained)
+                    events.setdefault(point, {})[f"train/{name.removeprefix(CURVE)}"] = float(v)
+        done += trained or 0
+    return sorted(events.items())
 
 
 def _short(value) -> str:
@@ -111,19 +135,30 @@ class Trackers:
                 ) from e
 
     def log(
-        self, cell_id: int, cell: dict, method: str, rows: list[dict], metric_names: list[str], warn=print, data=None
+        self,
+        cell_id: int,
+        cell: dict,
+        method: str,
+        rows: list[dict],
+        metric_names: list[str],
+        warn=print,
+        data=None,
+        curves: dict | None = None,
+        curve_every: int = 1,
     ) -> None:
         """The cell's session rows (in order, the validation last) as one run per tracker; `data`:
-        what EMG data it ran on (the pre-training's source), the config's `data` where given. A
-        tracker that fails is warned about and left out for the rest of the run (the results are
-        unaffected; a rerun with --track logs the cells it missed)."""
+        what EMG data it ran on (the pre-training's source), the config's `data` where given;
+        `curves`: its training curves (finetune's curve_K, (rounds, points) each, a point per
+        `curve_every` steps). A tracker that fails is warned about and left out for the rest of the
+        run (the results are unaffected; a rerun with --track logs the cells it missed)."""
         config = {**cell, "method": method, "cell": cell_id, **({"data": data} if data is not None else {})}
+        events = timeline(rows, metric_names, curves or {}, curve_every)
         for kind in list(self.kinds):
             if cell_id in self._logged[kind]:
                 continue
             try:
                 write = self._wandb if kind == "wandb" else self._tensorboard
-                write(cell_id, cell, method, rows, metric_names, config)
+                write(cell_id, cell, method, rows, metric_names, config, events)
             except Exception as e:  # a tracker's own failure (network, disk) never stops the sweep
                 warn(
                     f"--track {kind} failed at cell {cell_id} ({type(e).__name__}: {e}); results.csv is unaffected, "
@@ -153,7 +188,7 @@ class Trackers:
         stamp = ident.stat().st_mtime_ns if ident.is_file() else 0
         return hashlib.sha256(f"{self.out.resolve()}:{stamp}:{cell_id}".encode()).hexdigest()[:16]
 
-    def _wandb(self, cell_id, cell, method, rows, metric_names, config) -> None:
+    def _wandb(self, cell_id, cell, method, rows, metric_names, config, events) -> None:
         wandb = self._modules["wandb"]
         run_id, mode = self.run_id(cell_id), wandb_mode()
         if mode == "offline":  # an attempt cut off before it finished (the cell is not in tracking.json)
@@ -172,12 +207,12 @@ class Trackers:
             reinit="create_new",
             settings=wandb.Settings(silent=os.environ.get("WANDB_SILENT", "true").lower() != "false"),
         )
-        for row in rows[:-1]:  # committed one by one: a pending last row would overwrite the summary below
-            run.log(_metrics(row, metric_names), step=int(row["session"]), commit=True)
+        for step, values in events:  # committed one by one: a pending last row would overwrite the summary below
+            run.log(values, step=step, commit=True)
         run.summary.update(_metrics(rows[-1], [m for m in metric_names if m in ROLLOUT_METRICS]))
         run.finish()
 
-    def _tensorboard(self, cell_id, cell, method, rows, metric_names, config) -> None:
+    def _tensorboard(self, cell_id, cell, method, rows, metric_names, config, events) -> None:
         writer = self._modules["tensorboard"].SummaryWriter(
             str(self.out / "tensorboard" / self.name(cell_id, cell, method))
         )
@@ -190,10 +225,11 @@ class Trackers:
                 {f"hparam/{k}": float(v) for k, v in val.items()},
                 name="hparams",
             )
-            for row in rows[:-1]:
-                for name, value in _metrics(row, metric_names).items():
-                    writer.add_scalar(name, value, int(row["session"]))
+            for step, values in events:
+                for name, value in values.items():
+                    writer.add_scalar(name, value, step)
+            last = events[-1][0] if events else 0
             for name, value in _metrics(rows[-1], [m for m in metric_names if m in ROLLOUT_METRICS]).items():
-                writer.add_scalar(f"val/{name}", value, len(rows) - 1)
+                writer.add_scalar(f"val/{name}", value, last)
         finally:
             writer.close()
