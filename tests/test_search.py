@@ -215,3 +215,23 @@ def test_a_fine_tuning_search_reads_its_metric_from_the_validation_row_and_share
     from liftjax import api
 
     assert len(api.results(out)) == len(table)
+
+
+@pytest.mark.slow
+def test_a_random_search_runs_reports_and_exports(tmp_path):
+    """method: random (W&B's): run_cap cells drawn from the distributions run as one sweep, then
+    report and export as a grid's (one named row per cell, the drawn values as config)."""
+    (tmp_path / "r.yaml").write_text(
+        "method: random\nrun_cap: 2\nmetric: {name: encoder_mae, goal: minimize}\nparameters:\n"
+        "  hidden: {value: [16]}\n  pretrain_epochs: {value: 1}\n  n_augment: {value: 20}\n"
+        "  episode_length: {value: 50}\n  n_sessions: {value: 1}\n  samples_per_session: {value: 100}\n"
+        "  max_steps: {value: 4}\n  batch_size: {value: 16}\n  n_negatives: {value: 4}\n"
+        "  beta: {min: 0.0, max: 1.0}\n"
+    )
+    out = tmp_path / "out"
+    assert main(["sweep", str(tmp_path / "r.yaml"), "--out", str(out)]) == 0
+    assert main(["report", str(out)]) == 0 and (out / "report" / "report.html").is_file()
+    assert main(["export", str(out), "--out", str(tmp_path / "runs.csv")]) == 0
+    runs = pd.read_csv(tmp_path / "runs.csv")
+    assert len(runs) == 2 and runs["name"].is_unique and runs["config.beta"].nunique() == 2
+    assert all(n.startswith("beta=") for n in runs["name"])
