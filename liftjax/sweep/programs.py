@@ -155,10 +155,10 @@ def target_people(cells: list[dict]) -> list[str]:
 
 
 def pretrain_hash(cell: dict) -> str:
-    """A hash of what the pre-training depends on: the pre-training keys (schema.PRETRAIN_KEYS;
-    those declared off_default only where they are off their defaults, so a cell that leaves them
-    there hashes as before they existed), where split: shared drops the target and adds the split
-    (a split: target cell hashes as before the split key existed)."""
+    """A hash of what the pre-training depends on: the pre-training keys (schema.PRETRAIN_KEYS),
+    those declared off_default only where they are off their defaults (a cell at a key's default
+    shares the cache of a cell without it); under split: shared without the target (one
+    pre-training serves every target) and with the split, which split: target leaves out."""
     cell = schema.pretrain_cell(cell)
     keys = {
         k: cell[k]
