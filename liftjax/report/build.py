@@ -263,41 +263,9 @@ def _shown(table: pd.DataFrame) -> pd.DataFrame:
     return shown
 
 
-def build(
-    results_dir: str | Path,
-    out: str | Path | None = None,
-    user_model: str | Path | None = None,
-    paper: str | Path | None = None,
-) -> Path:
-    """Writes figures, report.md and report.html of a sweep directory into `out` (default
-    RESULTS/report); `paper`: a CSV of the paper's cells (numbers.PAPER_COLUMNS) to compare with."""
-    rdir = Path(results_dir)
-    csv = rdir / "results.csv"
-    if not csv.is_file():
-        raise UserError(f"no results.csv in {rdir}: not a liftjax sweep directory (or nothing finished yet)")
-    if pretraining.is_pretraining(_header(csv)):  # a pre-training sweep or search
-        df = pd.read_csv(csv)
-        out = Path(out) if out else rdir / "report"
-        if out.exists() and not out.is_dir():
-            raise UserError(f"--out {out} is a file, not a folder (nothing was written)")
-        out.mkdir(parents=True, exist_ok=True)
-        run = _run_json(rdir)
-        return pretraining.build(rdir, df, out, _provenance(run, df), _footer(run, df))
-    df, dropped = _read_results(csv)
-    _warn(csv, dropped)  # said on the terminal too, not only inside report.md
-    user_rows = _read_user_model(user_model) if user_model is not None else None
-    diverged = sorted(df.loc[df["diverged"].astype(bool), "cell"].unique()) if "diverged" in df else []
-    done_all = df
-    df = df[~df["cell"].isin(diverged)]
-    paper_tables = _paper_tables(df, paper) if paper is not None else []  # read before anything is written
-    out = Path(out) if out else rdir / "report"
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out} is a file, not a folder (nothing was written)")
-    out.mkdir(parents=True, exist_ok=True)
-    done, total = _missing(rdir, done_all)
-    run = _run_json(rdir)
-    footer = _footer(run, df)
-    sections: list[tuple[str, str, list[str]]] = []  # (title, text, figure files)
+def _figures(df: pd.DataFrame, rdir: Path, out: Path, footer: str, user_rows) -> list[tuple[str, str, list[str]]]:
+    """The figures that apply to the sweep, drawn into `out`: (title, text, figure files) each."""
+    sections: list[tuple[str, str, list[str]]] = []
 
     def varies(col):
         return col in df.columns and df[col].nunique() > 1
@@ -346,8 +314,6 @@ def build(
     searched = search.section(rdir, out, footer)
     if searched is not None:
         sections.append(searched)
-    tables = _tables(df, varies("noise"), varies("beta"))
-    tables += paper_tables
     if user_rows is not None:
         figures.user_model_plots(user_rows, out / "user_model.png", footer)
         sections.append(
@@ -358,8 +324,11 @@ def build(
                 ["user_model.png"],
             )
         )
-    val = figures.validation(df)
-    summary = val.groupby("method")[["mae", "reward", "teacher_mae"]].mean().round(4)
+    return sections
+
+
+def _status(done: int, total: int, dropped: list[str], diverged: list) -> str:
+    """The report's first line: cells finished, rows dropped, cells diverged."""
     status = f"{done} of {total} cells finished" + (
         ""
         if done == total
@@ -373,9 +342,12 @@ def build(
             f"above 1e6; cells {', '.join(map(str, diverged[:10]))}{' ...' if len(diverged) > 10 else ''}): "
             "left out of every table and figure"
         )
-    md = [f"# liftjax report: {rdir}", "", status, ""]
-    provenance = _provenance(run, df)
-    md += [provenance, ""]
+    return status
+
+
+def _write_pages(rdir: Path, out: Path, status: str, provenance: str, summary, sections, tables) -> None:
+    """report.md, report.html (self-contained) and tables/*.csv and .json."""
+    md = [f"# liftjax report: {rdir}", "", status, "", provenance, ""]
     if not sections:
         md += ["No figure applies: the sweep varies neither noise (with both methods) nor β × λ.", ""]
     md += ["## Validation means by method", "", summary.to_markdown(), ""]
@@ -401,4 +373,47 @@ def build(
     for title, text, table in tables:
         body += [f"<h2>{html.escape(title)}</h2>", f"<p>{html.escape(text)}</p>", _shown(table).to_html()]
     page.write(out / "report.html", body)
+
+
+def _out_folder(rdir: Path, out) -> Path:
+    out = Path(out) if out else rdir / "report"
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} is a file, not a folder (nothing was written)")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def build(
+    results_dir: str | Path,
+    out: str | Path | None = None,
+    user_model: str | Path | None = None,
+    paper: str | Path | None = None,
+) -> Path:
+    """Writes figures, report.md and report.html of a sweep directory into `out` (default
+    RESULTS/report); `paper`: a CSV of the paper's cells (numbers.PAPER_COLUMNS) to compare with."""
+    rdir = Path(results_dir)
+    csv = rdir / "results.csv"
+    if not csv.is_file():
+        raise UserError(f"no results.csv in {rdir}: not a liftjax sweep directory (or nothing finished yet)")
+    if pretraining.is_pretraining(_header(csv)):  # a pre-training sweep or search
+        df = pd.read_csv(csv)
+        out = _out_folder(rdir, out)
+        run = _run_json(rdir)
+        return pretraining.build(rdir, df, out, _provenance(run, df), _footer(run, df))
+    df, dropped = _read_results(csv)
+    _warn(csv, dropped)  # said on the terminal too, not only inside report.md
+    user_rows = _read_user_model(user_model) if user_model is not None else None
+    diverged = sorted(df.loc[df["diverged"].astype(bool), "cell"].unique()) if "diverged" in df else []
+    done_all = df
+    df = df[~df["cell"].isin(diverged)]
+    paper_tables = _paper_tables(df, paper) if paper is not None else []  # read before anything is written
+    out = _out_folder(rdir, out)
+    done, total = _missing(rdir, done_all)
+    run = _run_json(rdir)
+    footer = _footer(run, df)
+    sections = _figures(df, rdir, out, footer, user_rows)
+    varies = lambda col: col in df.columns and df[col].nunique() > 1  # noqa: E731
+    tables = _tables(df, varies("noise"), varies("beta")) + paper_tables
+    summary = figures.validation(df).groupby("method")[["mae", "reward", "teacher_mae"]].mean().round(4)
+    _write_pages(rdir, out, _status(done, total, dropped, diverged), _provenance(run, df), summary, sections, tables)
     return out
