@@ -222,12 +222,9 @@ def too_many(n: int, max_cells: int, source: str) -> UserError:
     )
 
 
-def parse(
-    text: str, source: str = "sweep file", max_cells: int = MAX_CELLS, run_cap: int | None = None
-) -> tuple[dict, list[str]]:
-    """(axes: canonical key -> list of values, notes); UserError listing every problem. A file of
-    more than MAX_VALUES values with its aliases expanded, nested past Python's recursion limit, or
-    drawing more than `max_cells` random cells is refused before it is expanded."""
+def _load_yaml(text: str, source: str) -> dict:
+    """The file's top-level mapping; UserError for invalid YAML, a nesting past Python's recursion
+    limit, more than MAX_VALUES values with its aliases expanded, or another top level."""
     try:
         doc = yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as e:
@@ -240,7 +237,12 @@ def parse(
         )
     if not isinstance(doc, dict):
         raise UserError(f"{source}: expected a mapping at the top level")
-    problems = _Problems()
+    return doc
+
+
+def _control(doc: dict, run_cap: int | None, problems) -> tuple[str, int | None, list[str]]:
+    """The file's control entries, apart from its parameters: (method, run_cap: the file's or the
+    one given beside it, notes on the entries read and ignored); problems with them appended."""
     used = ("program", "metric") if doc.get("method") == "bayes" else ("program",)
     notes = [f"{k}: read and ignored ({doc[k]!r})" for k in IGNORED if k in doc and k not in used]
     for k in doc:
@@ -249,19 +251,22 @@ def parse(
     method = doc.get("method", "grid")
     if method not in ("grid", "random", "bayes"):
         problems.append(f"method {method!r} is not supported (grid, random or bayes)")
-    if run_cap is not None:  # given beside the file (W&B's agent --count)
-        doc = {**doc, "run_cap": run_cap}
-    run_cap = doc.get("run_cap")
+    given = "run_cap" in doc or run_cap is not None
+    run_cap = run_cap if run_cap is not None else doc.get("run_cap")  # beside the file: W&B's agent --count
     if run_cap is not None and (isinstance(run_cap, bool) or not isinstance(run_cap, int) or run_cap < 1):
         problems.append(f"run_cap: expected a positive integer, got {run_cap!r}")
         run_cap = None
-    if method in ("random", "bayes") and run_cap is None and "run_cap" not in doc:
+    if method in ("random", "bayes") and run_cap is None and not given:
         problems.append(
             f"method {method!r} needs run_cap (how many cells to run; the file's, or --run-cap N): "
             "W&B's agent runs forever"
         )
-    specs: dict = {}
-    _flatten(doc.get("parameters") or {}, "", specs, problems)
+    return method, run_cap, notes
+
+
+def _parameter_keys(specs: dict, notes: list[str], problems) -> dict:
+    """{the file's parameter name: its canonical key}; parameters liftjax has no field for (or
+    that hold liftjax's own value) are noted and dropped from `specs`."""
     keys = {}
     for full in list(specs):
         if full in NO_FIELD:
@@ -278,20 +283,42 @@ def parse(
         if key in keys.values():
             problems.append(f"{full}: the parameter {key!r} is given twice (under two of its names)")
         keys[full] = key
+    return keys
+
+
+def _mode(doc: dict, mode: str, problems) -> str:
+    """The sweep's mode: the file's `mode` where it names one (checked against its program), else
+    what its program implies."""
+    if "mode" not in doc:
+        return mode
+    if doc["mode"] not in MODES:
+        problems.append(f"mode {doc['mode']!r}: expected one of {', '.join(MODES)}")
+    elif program_mode(doc.get("program")) not in (None, doc["mode"]):
+        problems.append(f"mode {doc['mode']!r} contradicts program {doc['program']!r}")
+    return doc["mode"]
+
+
+def parse(
+    text: str, source: str = "sweep file", max_cells: int = MAX_CELLS, run_cap: int | None = None
+) -> tuple[dict, list[str]]:
+    """(axes: canonical key -> list of values, notes); UserError listing every problem. A file of
+    more than MAX_VALUES values with its aliases expanded, nested past Python's recursion limit, or
+    drawing more than `max_cells` random cells is refused before it is expanded."""
+    doc = _load_yaml(text, source)
+    problems = _Problems()
+    method, run_cap, notes = _control(doc, run_cap, problems)
+    specs: dict = {}
+    _flatten(doc.get("parameters") or {}, "", specs, problems)
+    keys = _parameter_keys(specs, notes, problems)
     fixed, mode = _script(doc.get("program"), keys, specs, notes, problems)
-    if "mode" in doc:
-        if doc["mode"] not in MODES:
-            problems.append(f"mode {doc['mode']!r}: expected one of {', '.join(MODES)}")
-        elif program_mode(doc.get("program")) not in (None, doc["mode"]):
-            problems.append(f"mode {doc['mode']!r} contradicts program {doc['program']!r}")
-        mode = doc["mode"]
+    mode = _mode(doc, mode, problems)
     axes: dict = {MODE: mode} if mode != "finetune" else {}
     if method == "random" and run_cap is not None:
         if run_cap > max_cells:
             raise too_many(run_cap, max_cells, source)
         axes[DRAWN] = _draw(specs, keys, run_cap, text, problems)
     elif method == "bayes" and run_cap is not None:
-        axes[SEARCH] = search_space.space_of(doc, specs, keys, text, run_cap, problems)
+        axes[SEARCH] = search_space.space_of({**doc, "run_cap": run_cap}, specs, keys, text, run_cap, problems)
         for full, key in keys.items():
             if set(specs[full]) == {"value"}:  # fixed: a one-valued axis
                 _checked(key, [specs[full]["value"]], full, problems)
