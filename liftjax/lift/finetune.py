@@ -328,6 +328,23 @@ def make_session_update(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams
     return train_session
 
 
+def rounds(cfg: FinetuneConfig, pt_rows: int) -> dict:
+    """What each round of finetune scans over (one per session and a last one, the validation,
+    whose rollout is not trained on): the buffer rows valid and trained on, the Adam steps, where
+    its samples go, whether it is the validation, its index."""
+    sizes = cfg.session_sizes()
+    valid = sizes + sizes[-1:]
+    share = (lambda n: n) if cfg.schedule == "upsampled" else (lambda n: max(1, int(cfg.train_ratio * n)))  # noqa: E731
+    return {
+        "n_valid": valid,
+        "n_train": [share(n) for n in valid],
+        "n_steps": cfg.session_steps(pt_rows) + [0],
+        "start": [s * cfg.samples_per_session if cfg.aggregate else 0 for s in range(cfg.n_sessions + 1)],
+        "validation": [0] * cfg.n_sessions + [1],
+        "round": list(range(cfg.n_sessions + 1)),
+    }
+
+
 def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], progress=None, keep: str | None = None):
     """`finetune` for `cfg` and the teacher (policy, its params). progress: None, or a host function
     progress(round, step) that the compiled program calls every PROGRESS_EVERY gradient steps (once
@@ -342,21 +359,6 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pro
     rollout = make_rollout(cfg, teacher)
 
     train_session = make_session_update(cfg, teacher, capacity, progress)
-
-    sizes = cfg.session_sizes()
-    # one round per session and a last one, the validation: its rollout is not trained on
-    rounds = sizes + sizes[-1:]
-    share = (lambda n: n) if cfg.schedule == "upsampled" else (lambda n: max(1, int(cfg.train_ratio * n)))  # noqa: E731
-
-    def schedule(pt_rows: int) -> dict:
-        return {
-            "n_valid": rounds,
-            "n_train": [share(n) for n in rounds],
-            "n_steps": cfg.session_steps(pt_rows) + [0],
-            "start": [s * cfg.samples_per_session if cfg.aggregate else 0 for s in range(cfg.n_sessions + 1)],
-            "validation": [0] * cfg.n_sessions + [1],
-            "round": list(range(cfg.n_sessions + 1)),
-        }
 
     def finetune(key, user: SimUser, hp: HParams, start: Start) -> dict:
         user = user.replace(bank=user.own_bank())
@@ -410,7 +412,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pro
             jnp.asarray(user.b, jnp.float32),
             jnp.asarray(user.alpha, jnp.float32),
         )
-        xs = {"keys": round_keys, **{k: jnp.asarray(v, jnp.int32) for k, v in schedule(pt_x.shape[0]).items()}}
+        xs = {"keys": round_keys, **{k: jnp.asarray(v, jnp.int32) for k, v in rounds(cfg, pt_x.shape[0]).items()}}
         (params, *_), metrics = jax.lax.scan(session, init, xs)
         if keep == "sessions":  # the validation round trains nothing: its parameters are the last session's
             metrics["params"] = jax.tree_util.tree_map(lambda p: p[: cfg.n_sessions], metrics["params"])
