@@ -49,6 +49,48 @@ def configure(p) -> None:
         help="also keep each cell's fine-tuned decoder (with the critic and the normaliser) after every session, "
         "or after the last only, in OUT/decoders (`liftjax decode`, liftjax.api.load_decoder); resumable",
     )
+    p.add_argument(
+        "--max-cells",
+        type=int,
+        default=MAX_CELLS,
+        metavar="N",
+        help=f"refuse a sweep of more cells, before building them (default {MAX_CELLS:,})",
+    )
+    p.add_argument("--dry-run", action="store_true", help="print cells and programs; run nothing")
+    p.add_argument("--json", action="store_true", help="with --dry-run: JSON output")
+    p.add_argument("--all-devices", action="store_true", help="with --dry-run: the estimate on every measured device")
+    _search_flags(p)
+    _multi_process_flags(p)
+    p.set_defaults(func=_main)
+
+
+def _search_flags(p) -> None:
+    """The flags of a random or Bayesian search."""
+    g = p.add_argument_group("searches (method: random or bayes)")
+    g.add_argument(
+        "--run-cap",
+        type=int,
+        default=None,
+        metavar="N",
+        help="cells a random or bayes search runs, in place of the file's run_cap (W&B's agent --count)",
+    )
+    g.add_argument(
+        "--round",
+        type=int,
+        default=None,
+        metavar="N",
+        help="method: bayes: cells per round, run as one sweep (default: what fits one device)",
+    )
+    g.add_argument(
+        "--storage",
+        default=None,
+        metavar="URL",
+        help="method: bayes: the optuna storage its trials are written to (default: sqlite in OUT/study.db)",
+    )
+
+
+def _multi_process_flags(p) -> None:
+    """The flags of one sweep over several processes (docs/scale-out.md)."""
     multi = p.add_argument_group(
         "multi-process (docs/scale-out.md)",
         "one sweep over many processes or hosts: start the same command in each, with the coordinator "
@@ -66,37 +108,6 @@ def configure(p) -> None:
         metavar="S",
         help=f"seconds to wait for the coordinator and the other processes (default {INIT_TIMEOUT_S})",
     )
-    p.add_argument(
-        "--max-cells",
-        type=int,
-        default=MAX_CELLS,
-        metavar="N",
-        help=f"refuse a sweep of more cells, before building them (default {MAX_CELLS:,})",
-    )
-    p.add_argument(
-        "--run-cap",
-        type=int,
-        default=None,
-        metavar="N",
-        help="cells a random or bayes search runs, in place of the file's run_cap (W&B's agent --count)",
-    )
-    p.add_argument(
-        "--round",
-        type=int,
-        default=None,
-        metavar="N",
-        help="method: bayes: cells per round, run as one sweep (default: what fits one device)",
-    )
-    p.add_argument(
-        "--storage",
-        default=None,
-        metavar="URL",
-        help="method: bayes: the optuna storage its trials are written to (default: sqlite in OUT/study.db)",
-    )
-    p.add_argument("--dry-run", action="store_true", help="print cells and programs; run nothing")
-    p.add_argument("--json", action="store_true", help="with --dry-run: JSON output")
-    p.add_argument("--all-devices", action="store_true", help="with --dry-run: the estimate on every measured device")
-    p.set_defaults(func=_main)
 
 
 def _main(args) -> int:
