@@ -84,100 +84,14 @@ def make_train(cfg: SACConfig, progress=None):
     env = make_env(cfg)
     obs_size = env.observation_size
     nets = make_networks(obs_size, cfg.hidden, cfg.min_std, cfg.std_mapping)
-    dist = nets.parametric_action_distribution
-    _, critic_loss, actor_loss = sac_losses.make_losses(
-        nets, reward_scaling=cfg.reward_scaling, discounting=cfg.discount, action_size=3
-    )
-
-    def alpha_loss(log_alpha, policy_params, normalizer, transitions, key):
-        logits = nets.policy_network.apply(normalizer, policy_params, transitions.observation)
-        log_prob = dist.log_prob(logits, dist.sample_no_postprocessing(logits, key))
-        return -jnp.mean(log_alpha * jax.lax.stop_gradient(log_prob + cfg.target_entropy))
-
     opt = optax.adam(cfg.learning_rate)
     clipped = optax.chain(optax.clip_by_global_norm(cfg.grad_clip), opt) if cfg.grad_clip else opt
-    dummy = Transition(
-        observation=jnp.zeros(obs_size),
-        action=jnp.zeros(3),
-        reward=jnp.zeros(()),
-        discount=jnp.zeros(()),
-        next_observation=jnp.zeros(obs_size),
-        extras={"state_extras": {"truncation": jnp.zeros(())}, "policy_extras": {}},
-    )
-    buffer = replay_buffers.UniformSamplingQueue(cfg.replay_size, dummy, cfg.batch_size)
+    buffer = _replay_buffer(cfg, obs_size)
     v_reset, v_step = jax.vmap(env.reset), jax.vmap(env.step)
 
-    def init(key) -> TrainState:
-        kp, kq = jax.random.split(key)
-        policy_params = nets.policy_network.init(kp)
-        q_params = nets.q_network.init(kq)
-        log_alpha = jnp.zeros(())  # temperature 1.0
-        normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.float32))
-        return TrainState(
-            policy_params,
-            q_params,
-            q_params,
-            log_alpha,
-            clipped.init(policy_params),
-            clipped.init(q_params),
-            opt.init(log_alpha),
-            normalizer,
-        )
-
-    def sgd_step(ts: TrainState, batch: Transition, key):
-        ka, kc, kp = jax.random.split(key, 3)
-        a_loss, g = jax.value_and_grad(alpha_loss)(ts.log_alpha, ts.policy_params, ts.normalizer, batch, ka)
-        upd, alpha_opt = opt.update(g, ts.alpha_opt)
-        log_alpha = optax.apply_updates(ts.log_alpha, upd)
-        alpha = jnp.exp(log_alpha)
-        c_loss, g = jax.value_and_grad(critic_loss)(
-            ts.q_params, ts.policy_params, ts.normalizer, ts.target_q_params, alpha, batch, kc
-        )
-        upd, q_opt = clipped.update(g, ts.q_opt)
-        q_params = optax.apply_updates(ts.q_params, upd)
-        p_loss, g = jax.value_and_grad(actor_loss)(ts.policy_params, ts.normalizer, q_params, alpha, batch, kp)
-        upd, policy_opt = clipped.update(g, ts.policy_opt)
-        policy_params = optax.apply_updates(ts.policy_params, upd)
-        target = jax.tree_util.tree_map(lambda t, q: (1 - cfg.tau) * t + cfg.tau * q, ts.target_q_params, q_params)
-        ts = ts.replace(
-            policy_params=policy_params,
-            q_params=q_params,
-            target_q_params=target,
-            log_alpha=log_alpha,
-            policy_opt=policy_opt,
-            q_opt=q_opt,
-            alpha_opt=alpha_opt,
-        )
-        return ts, {"alpha_loss": a_loss, "critic_loss": c_loss, "actor_loss": p_loss, "alpha": alpha}
-
-    def env_step(ts: TrainState, env_state, key, variant: Variant, random: bool):
-        ka, kr = jax.random.split(key)
-        if random:
-            action = jax.random.uniform(ka, (cfg.n_envs, 3), minval=-1.0, maxval=1.0)
-        else:
-            logits = nets.policy_network.apply(ts.normalizer, ts.policy_params, env_state.obs)
-            action = dist.sample(logits, ka)
-        nxt = v_step(env_state, action)
-        tr = Transition(
-            observation=env_state.obs,
-            action=action,
-            reward=nxt.reward,
-            discount=jnp.ones(cfg.n_envs),
-            next_observation=nxt.obs,
-            extras={
-                "state_extras": {"truncation": nxt.info["truncation"] * (1.0 - variant.bootstrap_truncation)},
-                "policy_extras": {},
-            },
-        )
-        fresh = v_reset(jax.random.split(kr, cfg.n_envs))
-        done = nxt.done.astype(bool)
-        reset = jax.tree_util.tree_map(
-            lambda f, n: jnp.where(done.reshape(done.shape + (1,) * (n.ndim - 1)), f, n), fresh, nxt
-        )
-        updated = running_statistics.update(ts.normalizer, env_state.obs)
-        keep = variant.normalize_observations > 0
-        ts = ts.replace(normalizer=jax.tree_util.tree_map(lambda u, o: jnp.where(keep, u, o), updated, ts.normalizer))
-        return ts, reset, tr, nxt
+    init = _make_init(nets, obs_size, opt, clipped)
+    sgd_step = _make_sgd_step(cfg, nets, opt, clipped)
+    env_step = _make_env_step(cfg, nets, v_step, v_reset)
 
     def train(key, variant: Variant | None = None):
         variant = Variant.of(cfg) if variant is None else variant
@@ -232,3 +146,120 @@ def make_train(cfg: SACConfig, progress=None):
         return ts, metrics
 
     return train, init
+
+
+def _make_init(nets, obs_size: int, opt, clipped):
+    """`init(key) -> TrainState`: fresh networks, temperature 1.0, the optimisers' states and an
+    empty observation normaliser."""
+
+    def init(key) -> TrainState:
+        kp, kq = jax.random.split(key)
+        policy_params = nets.policy_network.init(kp)
+        q_params = nets.q_network.init(kq)
+        log_alpha = jnp.zeros(())  # temperature 1.0
+        normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.float32))
+        return TrainState(
+            policy_params,
+            q_params,
+            q_params,
+            log_alpha,
+            clipped.init(policy_params),
+            clipped.init(q_params),
+            opt.init(log_alpha),
+            normalizer,
+        )
+
+        return init
+
+
+def _replay_buffer(cfg: SACConfig, obs_size: int):
+    """brax's uniform replay queue of cfg.replay_size transitions, sampled cfg.batch_size at a time."""
+    dummy = Transition(
+        observation=jnp.zeros(obs_size),
+        action=jnp.zeros(3),
+        reward=jnp.zeros(()),
+        discount=jnp.zeros(()),
+        next_observation=jnp.zeros(obs_size),
+        extras={"state_extras": {"truncation": jnp.zeros(())}, "policy_extras": {}},
+    )
+    return replay_buffers.UniformSamplingQueue(cfg.replay_size, dummy, cfg.batch_size)
+
+
+def _make_sgd_step(cfg: SACConfig, nets, opt, clipped):
+    """`sgd_step(ts, batch, key) -> (ts, metrics)`: one SAC update (temperature, critic, actor, the
+    target critic's Polyak average), brax's critic and actor losses and the temperature's."""
+    dist = nets.parametric_action_distribution
+    _, critic_loss, actor_loss = sac_losses.make_losses(
+        nets, reward_scaling=cfg.reward_scaling, discounting=cfg.discount, action_size=3
+    )
+
+    def alpha_loss(log_alpha, policy_params, normalizer, transitions, key):
+        logits = nets.policy_network.apply(normalizer, policy_params, transitions.observation)
+        log_prob = dist.log_prob(logits, dist.sample_no_postprocessing(logits, key))
+        return -jnp.mean(log_alpha * jax.lax.stop_gradient(log_prob + cfg.target_entropy))
+
+    def sgd_step(ts: TrainState, batch: Transition, key):
+        ka, kc, kp = jax.random.split(key, 3)
+        a_loss, g = jax.value_and_grad(alpha_loss)(ts.log_alpha, ts.policy_params, ts.normalizer, batch, ka)
+        upd, alpha_opt = opt.update(g, ts.alpha_opt)
+        log_alpha = optax.apply_updates(ts.log_alpha, upd)
+        alpha = jnp.exp(log_alpha)
+        c_loss, g = jax.value_and_grad(critic_loss)(
+            ts.q_params, ts.policy_params, ts.normalizer, ts.target_q_params, alpha, batch, kc
+        )
+        upd, q_opt = clipped.update(g, ts.q_opt)
+        q_params = optax.apply_updates(ts.q_params, upd)
+        p_loss, g = jax.value_and_grad(actor_loss)(ts.policy_params, ts.normalizer, q_params, alpha, batch, kp)
+        upd, policy_opt = clipped.update(g, ts.policy_opt)
+        policy_params = optax.apply_updates(ts.policy_params, upd)
+        target = jax.tree_util.tree_map(lambda t, q: (1 - cfg.tau) * t + cfg.tau * q, ts.target_q_params, q_params)
+        ts = ts.replace(
+            policy_params=policy_params,
+            q_params=q_params,
+            target_q_params=target,
+            log_alpha=log_alpha,
+            policy_opt=policy_opt,
+            q_opt=q_opt,
+            alpha_opt=alpha_opt,
+        )
+        return ts, {"alpha_loss": a_loss, "critic_loss": c_loss, "actor_loss": p_loss, "alpha": alpha}
+
+        return sgd_step
+
+
+def _make_env_step(cfg: SACConfig, nets, v_step, v_reset):
+    """`env_step(ts, env_state, key, variant, random) -> (ts, next state (reset where done),
+    transition, the step's state)`: one step of the cfg.n_envs envs, the policy's sampled action
+    (uniform where `random`), the observation normaliser updated where the variant keeps one."""
+    dist = nets.parametric_action_distribution
+
+    def env_step(ts: TrainState, env_state, key, variant: Variant, random: bool):
+        ka, kr = jax.random.split(key)
+        if random:
+            action = jax.random.uniform(ka, (cfg.n_envs, 3), minval=-1.0, maxval=1.0)
+        else:
+            logits = nets.policy_network.apply(ts.normalizer, ts.policy_params, env_state.obs)
+            action = dist.sample(logits, ka)
+        nxt = v_step(env_state, action)
+        tr = Transition(
+            observation=env_state.obs,
+            action=action,
+            reward=nxt.reward,
+            discount=jnp.ones(cfg.n_envs),
+            next_observation=nxt.obs,
+            extras={
+                "state_extras": {"truncation": nxt.info["truncation"] * (1.0 - variant.bootstrap_truncation)},
+                "policy_extras": {},
+            },
+        )
+        fresh = v_reset(jax.random.split(kr, cfg.n_envs))
+        done = nxt.done.astype(bool)
+        reset = jax.tree_util.tree_map(
+            lambda f, n: jnp.where(done.reshape(done.shape + (1,) * (n.ndim - 1)), f, n), fresh, nxt
+        )
+        updated = running_statistics.update(ts.normalizer, env_state.obs)
+        keep = variant.normalize_observations > 0
+        ts = ts.replace(normalizer=jax.tree_util.tree_map(lambda u, o: jnp.where(keep, u, o), updated, ts.normalizer))
+        return ts, reset, tr, nxt
+
+        return env_step
