@@ -139,6 +139,9 @@ def test_a_pretraining_search_exports_and_reads_as_any_sweep(search, tmp_path):
     assert {"config.pretrain_lr", "config.round"} <= set(runs.columns)
     assert len(api.results(out)) == 8
     assert main(["export", str(out / "rounds" / "r0"), "--out", str(tmp_path / "r0.csv")]) == 0  # one round
+    # a round's folder is a plain pre-training sweep: it reports too
+    assert main(["report", str(out / "rounds" / "r0"), "--out", str(tmp_path / "r0_report")]) == 0
+    assert (tmp_path / "r0_report" / "report.html").is_file()
 
 
 @pytest.mark.slow

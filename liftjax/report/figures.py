@@ -163,7 +163,8 @@ def method_heatmaps(df: pd.DataFrame, metric: str, alpha: float, path, footer: s
 
 
 def sessions_plot(df: pd.DataFrame, path, footer: str = "") -> None:
-    """MAE and reward against session for each noise b, LIFT vs copy-the-teacher (Fig. 8)."""
+    """MAE and reward against session for each noise b, LIFT vs copy-the-teacher (Fig. 8): the mean
+    over k and alpha within each seed, then over seeds, with the interval over the seeds."""
     d = df.copy()
     n_sess = int(pd.to_numeric(d["session"], errors="coerce").max()) + 1
     d["session_n"] = d["session"].map(lambda s: n_sess if str(s) == "val" else int(s))
@@ -172,7 +173,8 @@ def sessions_plot(df: pd.DataFrame, path, footer: str = "") -> None:
     for ax, metric in zip(axes, ("mae", "reward")):
         for color, (b, sub) in zip(colors, d.groupby("noise")):
             for method, style in (("lift", "-"), ("copy_teacher", "--")):
-                t = summarise(sub[sub["method"] == method], ["session_n"], metric)
+                mine = sub[sub["method"] == method]  # seed means first: the seeds are the independent unit
+                t = summarise(mine.groupby(["session_n", "seed"])[metric].mean().reset_index(), ["session_n"], metric)
                 if len(t):
                     ax.errorbar(
                         t["session_n"],
@@ -188,7 +190,11 @@ def sessions_plot(df: pd.DataFrame, path, footer: str = "") -> None:
         ax.set_xticks(range(n_sess + 1), [str(i) for i in range(n_sess)] + ["val"])
         ax.set_xlabel("session (rollout before that session's training; val = after the last)")
         ax.set_ylabel(METRICS[metric][1])
-        ax.set_title(f"{METRICS[metric][0]} over sessions (solid LIFT, dashed copy-the-teacher)", fontsize=10)
+        ax.set_title(
+            f"{METRICS[metric][0]} over sessions (solid LIFT, dashed copy-the-teacher; "
+            f"± 95% t-interval, n = {d['seed'].nunique()} seeds)",
+            fontsize=10,
+        )
     axes[1].legend(fontsize=9, ncol=2)
     fig.tight_layout()
     save(fig, path, footer)
@@ -255,7 +261,9 @@ def person_gains(df: pd.DataFrame, path, footer: str = "") -> None:
     ax.axhline(0, color="0.4", lw=0.8)
     ax.set_xticks(np.arange(len(people)), [p.split("/")[-1] for p in people], rotation=60, ha="right")
     ax.set_ylabel("MAE gain (copy-the-teacher − LIFT)", fontsize=11)
-    ax.set_title("LIFT's gain per person (seed means ± 95% t-interval)", fontsize=12)
+    ax.set_title(
+        f"LIFT's gain per person (seed means ± 95% t-interval, n = {per_seed['seed'].nunique()} seeds)", fontsize=12
+    )
     ax.legend(fontsize=9)
     fig.tight_layout()
     save(fig, path, footer)

@@ -169,7 +169,7 @@ def _make_init(nets, obs_size: int, opt, clipped):
             normalizer,
         )
 
-        return init
+    return init
 
 
 def _replay_buffer(cfg: SACConfig, obs_size: int):
@@ -224,7 +224,7 @@ def _make_sgd_step(cfg: SACConfig, nets, opt, clipped):
         )
         return ts, {"alpha_loss": a_loss, "critic_loss": c_loss, "actor_loss": p_loss, "alpha": alpha}
 
-        return sgd_step
+    return sgd_step
 
 
 def _make_env_step(cfg: SACConfig, nets, v_step, v_reset):
@@ -262,4 +262,4 @@ def _make_env_step(cfg: SACConfig, nets, v_step, v_reset):
         ts = ts.replace(normalizer=jax.tree_util.tree_map(lambda u, o: jnp.where(keep, u, o), updated, ts.normalizer))
         return ts, reset, tr, nxt
 
-        return env_step
+    return env_step
