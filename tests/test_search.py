@@ -215,6 +215,7 @@ def test_a_fine_tuning_search_reads_its_metric_from_the_validation_row_and_share
     assert main(["export", str(out), "--out", str(tmp_path / "runs.csv")]) == 0
     runs = pd.read_csv(tmp_path / "runs.csv")
     assert len(runs) == 2 and sorted(runs["config.round"]) == [0, 1]
+    assert all(n.startswith("beta=") and "mae=" not in n for n in runs["name"])  # named by its keys, no metric
     from liftjax import api
 
     assert len(api.results(out)) == len(table)

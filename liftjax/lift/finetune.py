@@ -36,6 +36,13 @@ MAX_LOSS = 1e6
 MAX_SESSIONS = 100_000  # far past any experiment (the paper: 5); a cell plans a list per session
 PROGRESS_EVERY = 100  # gradient steps between calls of make_finetune's `progress`
 LOSS_KEYS = ("loss", "mi", "kl", "teacher_nll", "pt_loss", "pt_mi", "pt_kl", "sl")
+# a metric of this prefix is a session's training curve (a further axis of curve_points()): the
+# sweep keeps it out of results.csv and hands it to the trackers
+CURVE = "curve_"
+
+
+def is_curve(metric: str) -> bool:
+    return metric.startswith(CURVE)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -319,11 +326,11 @@ def make_session_update(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams
             k: jnp.where(counts[k] > 0, sums[k] / jnp.maximum(counts[k], 1), jnp.nan) for k in LOSS_KEYS
         }  # mean over the finite steps
         curves = {
-            f"curve_{k}": jnp.where(curve[f"n_{k}"] > 0, curve[f"sum_{k}"] / jnp.maximum(curve[f"n_{k}"], 1), jnp.nan)
+            f"{CURVE}{k}": jnp.where(curve[f"n_{k}"] > 0, curve[f"sum_{k}"] / jnp.maximum(curve[f"n_{k}"], 1), jnp.nan)
             for k in LOSS_KEYS
         }
         applied = optax.tree_utils.tree_get(opt_state, "count")  # Adam's count: the steps not skipped
-        return params, {**losses, **curves, "curve_mae": curve["mae"], "steps": applied}, diverged
+        return params, {**losses, **curves, f"{CURVE}mae": curve["mae"], "steps": applied}, diverged
 
     return train_session
 
@@ -393,8 +400,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pro
             )
             diverged = diverged | div | (losses["loss"] > MAX_LOSS)
             losses = {  # the validation trains nothing: zero losses, no curve
-                k: jnp.where(xs["validation"] > 0, jnp.nan if k.startswith("curve_") else 0, v)
-                for k, v in losses.items()
+                k: jnp.where(xs["validation"] > 0, jnp.nan if is_curve(k) else 0, v) for k, v in losses.items()
             }
             out = {**stats, **losses, "diverged": diverged, "b": b, "alpha": alpha}
             if keep == "sessions":

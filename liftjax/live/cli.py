@@ -132,7 +132,7 @@ def _err(msg: str) -> None:
 
 
 def _shown(v):
-    """A summary value as the terminal shows it: floats to 3 significant decimals (the JSON keeps them whole)."""
+    """A summary value as the terminal shows it: floats to 3 decimals (the JSON keeps them whole)."""
     if isinstance(v, float):
         return f"{v:.3f}"
     if isinstance(v, list):

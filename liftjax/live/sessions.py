@@ -27,7 +27,7 @@ from liftjax import envs
 from liftjax.errors import UserError
 from liftjax.lift import checkpoint, pretraining
 from liftjax.lift.decoder import Decoder
-from liftjax.lift.finetune import hparams, make_session_update
+from liftjax.lift.finetune import hparams, is_curve, make_session_update
 
 
 class Environment:
@@ -102,7 +102,7 @@ class SessionUpdate:
         t0 = time.perf_counter()
         params, losses, diverged = self._update(*self._args(k, decoder.params, x, obs))
         params = jax.block_until_ready(params)
-        info = {k: float(v) for k, v in losses.items() if not k.startswith("curve_")}  # a block's means
+        info = {k: float(v) for k, v in losses.items() if not is_curve(k)}  # a block's means
         info.update(diverged=bool(diverged), seconds=time.perf_counter() - t0)
         if info["diverged"]:  # a skipped step or a non-finite loss: the decoder in use is kept
             return decoder, info

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime
+import functools
 import html
 import io
 import json
@@ -263,13 +264,14 @@ def _shown(table: pd.DataFrame) -> pd.DataFrame:
     return shown
 
 
+def _varies(df: pd.DataFrame, col: str) -> bool:
+    return col in df.columns and df[col].nunique() > 1
+
+
 def _figures(df: pd.DataFrame, rdir: Path, out: Path, footer: str, user_rows) -> list[tuple[str, str, list[str]]]:
     """The figures that apply to the sweep, drawn into `out`: (title, text, figure files) each."""
     sections: list[tuple[str, str, list[str]]] = []
-
-    def varies(col):
-        return col in df.columns and df[col].nunique() > 1
-
+    varies = functools.partial(_varies, df)
     methods = set(df["method"])
     if varies("noise") and {"lift", "copy_teacher"} <= methods:
         for alpha in sorted(df["alpha"].unique()):
@@ -412,8 +414,7 @@ def build(
     run = _run_json(rdir)
     footer = _footer(run, df)
     sections = _figures(df, rdir, out, footer, user_rows)
-    varies = lambda col: col in df.columns and df[col].nunique() > 1  # noqa: E731
-    tables = _tables(df, varies("noise"), varies("beta")) + paper_tables
+    tables = _tables(df, _varies(df, "noise"), _varies(df, "beta")) + paper_tables
     summary = figures.validation(df).groupby("method")[["mae", "reward", "teacher_mae"]].mean().round(4)
     _write_pages(rdir, out, _status(done, total, dropped, diverged), _provenance(run, df), summary, sections, tables)
     return out

@@ -24,9 +24,10 @@ def configure(p) -> None:
     p.set_defaults(func=_main)
 
 
-def _names(results_dir: Path, df) -> dict:
+def _names(results_dir: Path, df, labels: list[str]) -> dict:
     """Each cell's name (tracking.run_name): from run.json's resolved cells and axes where the
-    folder has them (what the trackers named), else from the results' columns that vary."""
+    folder has them (what the trackers named), else from the `labels` columns (the cells' keys,
+    no metric) that vary between the cells (a search's folder, which has no run.json of its own)."""
     from liftjax.sweep.tracking import run_name, swept_keys
 
     methods = df.groupby("cell")["method"].first()
@@ -35,10 +36,9 @@ def _names(results_dir: Path, df) -> dict:
         cells = run["resolved_cells"]
         swept = swept_keys(run["axes"], cells)
         return {c: run_name(c, cells[c], methods[c], swept) for c in methods.index}
-    except (OSError, ValueError, KeyError, IndexError, TypeError):  # no run.json (a search's folder): the columns
-        rows = df.groupby("cell").first()
-        keys = [k for k in rows.columns if k not in ("session", "method") and rows[k].nunique() > 1]
-        swept = [k for k in keys if not k.startswith(("mae", "reward", "loss"))]
+    except (OSError, ValueError, KeyError, IndexError, TypeError):
+        rows = df.groupby("cell")[labels].first()
+        swept = [k for k in labels if k != "round_cell" and rows[k].nunique() > 1]
         return {c: run_name(c, rows.loc[c].to_dict(), methods[c], swept) for c in methods.index}
 
 
@@ -59,7 +59,8 @@ def cell_table(results_dir: str | Path):
     df = read_results(results_dir)
     name = results_dir.resolve().name
     if is_pretraining(df.columns):  # a pre-training sweep's row is its cell's already
-        names = _names(results_dir, df.assign(method="pretrain"))
+        labels = [c for c in df.columns if c not in ("cell", "method", "session", *PRETRAIN_METRICS)]
+        names = _names(results_dir, df.assign(method="pretrain"), labels)
         table = pd.DataFrame({"cell": df["cell"], "name": [names[c] for c in df["cell"]], "group": name})
         for c in df.columns.drop("cell"):
             table[f"summary.{c}" if c in PRETRAIN_METRICS else f"config.{c}"] = df[c].to_numpy()
@@ -70,7 +71,7 @@ def cell_table(results_dir: str | Path):
     val = df[df["session"].astype(str) == "val"].set_index("cell")
     sessions = df[df["session"].astype(str) != "val"]
     table = pd.DataFrame(index=val.index)
-    names = _names(results_dir, df)
+    names = _names(results_dir, df, labels)
     table["name"] = [names[c] for c in val.index]
     table["group"] = name
     table["config.method"] = val["method"]

@@ -162,12 +162,18 @@ def method_heatmaps(df: pd.DataFrame, metric: str, alpha: float, path, footer: s
     save(fig, path, footer)
 
 
+def session_index(df: pd.DataFrame) -> pd.Series:
+    """Each row's session as a number: 0 ... n-1 for the sessions' rollouts, n for the validation
+    (the rollout after the last training, as the paper's Fig. 8 numbers its last point)."""
+    n_sess = int(pd.to_numeric(df["session"], errors="coerce").max()) + 1
+    return df["session"].map(lambda s: n_sess if str(s) == "val" else int(s))
+
+
 def sessions_plot(df: pd.DataFrame, path, footer: str = "") -> None:
     """MAE and reward against session for each noise b, LIFT vs copy-the-teacher (Fig. 8): the mean
     over k and alpha within each seed, then over seeds, with the interval over the seeds."""
-    d = df.copy()
+    d = df.assign(session_n=session_index(df))
     n_sess = int(pd.to_numeric(d["session"], errors="coerce").max()) + 1
-    d["session_n"] = d["session"].map(lambda s: n_sess if str(s) == "val" else int(s))
     fig, axes = plt.subplots(1, 2, figsize=(14, 5.2))
     colors = plt.cm.plasma(np.linspace(0, 0.85, d["noise"].nunique()))
     for ax, metric in zip(axes, ("mae", "reward")):

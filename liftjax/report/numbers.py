@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from liftjax.report.figures import ci95, validation
+from liftjax.report.figures import ci95, session_index, validation
 
 USER = ["noise", "noise_slope", "alpha", "seed"]
 
@@ -222,9 +222,7 @@ def paper_sessions(df: pd.DataFrame, fig8: pd.DataFrame) -> pd.DataFrame | None:
     and alpha within each seed, then over seeds, with its interval) beside the paper's
     (../shared/paper/fig8_sessions.csv: method, noise_b, session, mae; its session 5, after the
     last training, is our validation rollout), and the difference ours - paper's."""
-    d = df.assign(session=df["session"].astype(str))
-    n_sessions = int(pd.to_numeric(d["session"], errors="coerce").max()) + 1
-    d["point"] = d["session"].map(lambda s: n_sessions if s == "val" else int(s))
+    d = df.assign(point=session_index(df))
     per_seed = d.groupby(["method", "noise", "point", "seed"])["mae"].mean().reset_index()
     ours = per_seed.groupby(["method", "noise", "point"])["mae"].agg(mean="mean", ci95=ci95, n="count").reset_index()
     paper = fig8.rename(columns={"noise_b": "noise", "session": "point", "mae": "paper"})

@@ -30,13 +30,17 @@ STUDY_DB = "study.db"
 _SCALARS = (type(None), bool, int, float, str)  # what optuna stores as a categorical choice
 
 
-def _distributions(search: dict) -> dict:
+def _distributions(search: dict, by_value: bool = False) -> dict:
+    """Each searched key's optuna distribution; a categorical one's choices are the values' indices
+    (what the sampler proposes: a value may be a list), or with `by_value` the values as the storage
+    keeps them (_stored)."""
     import optuna
 
     out = {}
     for key, p in search["params"].items():
-        if p["kind"] == "categorical":  # by index: optuna's choices are scalars, a value may be a list
-            out[key] = optuna.distributions.CategoricalDistribution(list(range(len(p["values"]))))
+        if p["kind"] == "categorical":
+            choices = [_stored(v) for v in p["values"]] if by_value else list(range(len(p["values"])))
+            out[key] = optuna.distributions.CategoricalDistribution(choices)
         elif p["kind"] == "int":
             out[key] = optuna.distributions.IntDistribution(int(p["low"]), int(p["high"]))
         else:
@@ -77,12 +81,7 @@ def write_storage(search: dict, record: dict, storage: str, name: str) -> None:
         pass
     except Exception as e:  # a URL optuna cannot open: name it
         raise UserError(f"optuna storage {storage!r}: {e}") from None
-    dists = {}
-    for key, p in search["params"].items():
-        if p["kind"] == "categorical":
-            dists[key] = optuna.distributions.CategoricalDistribution([_stored(v) for v in p["values"]])
-        else:
-            dists[key] = _distributions({"params": {key: p}})[key]
+    dists = _distributions(search, by_value=True)
     st = optuna.create_study(storage=storage, study_name=name, direction=search["goal"])
     trials = []
     for r, done in enumerate(record["rounds"]):
@@ -246,7 +245,8 @@ def search(sweep, out: Path, run_round, round_size: int | None = None, echo=prin
                 record["rounds"].append({"proposals": proposals, "values": values})
                 atomic_write(out / RECORD, lambda p: p.write_text(json.dumps(record, indent=1) + "\n"))
             _tell(st, trials, record["rounds"][r]["values"])
-            write_storage(s, {"rounds": record["rounds"][: r + 1]}, storage, record["storage"]["study"])
+            if r == len(record["rounds"]) - 1:  # each round run now; a replay writes once, at its last round
+                write_storage(s, {"rounds": record["rounds"][: r + 1]}, storage, record["storage"]["study"])
             frames.append(_round_rows(pd.read_csv(folder / "results.csv"), r, record["rounds"]))
             _write_results(out, frames)
         values = [(v, r, c) for r, done in enumerate(record["rounds"]) for c, v in enumerate(done["values"])]

@@ -15,10 +15,3 @@ def column(metric: str) -> str:
 PRETRAIN_METRICS = ("val_mae", "encoder_mae", "encoder_reward")
 # what the validation rollout measures (its training losses and steps are zero: nothing trains after it)
 ROLLOUT_METRICS = tuple(map(column, ("mae", "reward", "teacher_mae", "diverged", "b", "alpha")))
-# a finetune metric of this prefix is a session's training curve (cells, rounds, points): kept
-# out of results.csv, logged by the trackers within each session
-CURVE = "curve_"
-
-
-def is_curve(metric: str) -> bool:
-    return metric.startswith(CURVE)

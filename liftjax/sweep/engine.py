@@ -20,8 +20,9 @@ import numpy as np
 from tqdm import tqdm
 
 from liftjax.errors import UserError, first_line
+from liftjax.lift.finetune import is_curve
 from liftjax.sweep import compiling, decoders, distributed, estimate, outdir, programs, progress, starts, tracking
-from liftjax.sweep.columns import column, is_curve
+from liftjax.sweep.columns import column
 
 COMPILE_NOTE_EVERY = 10.0  # seconds between the lines that say a program is still compiling
 

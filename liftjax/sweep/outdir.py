@@ -24,9 +24,9 @@ import pandas as pd
 from liftjax import checkpoints, compile_cache, determinism
 from liftjax.checkpoints import atomic_write
 from liftjax.errors import UserError, first_line
-from liftjax.lift.finetune import LOSS_KEYS
+from liftjax.lift.finetune import LOSS_KEYS, is_curve
 from liftjax.sweep import schema
-from liftjax.sweep.columns import column, is_curve
+from liftjax.sweep.columns import column
 
 CELL_IDS = "cell_ids"  # the chunk's cell indices, stored beside its metrics: the arrays name their own cells
 

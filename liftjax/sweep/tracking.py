@@ -28,7 +28,8 @@ import shutil
 from pathlib import Path
 
 from liftjax.errors import UserError
-from liftjax.sweep.columns import CURVE, ROLLOUT_METRICS
+from liftjax.lift.finetune import CURVE
+from liftjax.sweep.columns import ROLLOUT_METRICS
 
 KINDS = ("wandb", "tensorboard")
 # the original's names for liftjax's metrics (its sweeps' `metric:` names)
@@ -153,12 +154,13 @@ class Trackers:
         run (the results are unaffected; a rerun with --track logs the cells it missed)."""
         config = {**cell, "method": method, "cell": cell_id, **({"data": data} if data is not None else {})}
         events = timeline(rows, metric_names, curves or {}, curve_every)
+        summary = _metrics(rows[-1], [m for m in metric_names if m in ROLLOUT_METRICS])  # the validation
         for kind in list(self.kinds):
             if cell_id in self._logged[kind]:
                 continue
             try:
                 write = self._wandb if kind == "wandb" else self._tensorboard
-                write(cell_id, cell, method, rows, metric_names, config, events)
+                write(cell_id, cell, method, config, events, summary)
             except Exception as e:  # a tracker's own failure (network, disk) never stops the sweep
                 warn(
                     f"--track {kind} failed at cell {cell_id} ({type(e).__name__}: {e}); results.csv is unaffected, "
@@ -188,7 +190,7 @@ class Trackers:
         stamp = ident.stat().st_mtime_ns if ident.is_file() else 0
         return hashlib.sha256(f"{self.out.resolve()}:{stamp}:{cell_id}".encode()).hexdigest()[:16]
 
-    def _wandb(self, cell_id, cell, method, rows, metric_names, config, events) -> None:
+    def _wandb(self, cell_id, cell, method, config, events, summary) -> None:
         wandb = self._modules["wandb"]
         run_id, mode = self.run_id(cell_id), wandb_mode()
         if mode == "offline":  # an attempt cut off before it finished (the cell is not in tracking.json)
@@ -209,27 +211,26 @@ class Trackers:
         )
         for step, values in events:  # committed one by one: a pending last row would overwrite the summary below
             run.log(values, step=step, commit=True)
-        run.summary.update(_metrics(rows[-1], [m for m in metric_names if m in ROLLOUT_METRICS]))
+        run.summary.update(summary)
         run.finish()
 
-    def _tensorboard(self, cell_id, cell, method, rows, metric_names, config, events) -> None:
+    def _tensorboard(self, cell_id, cell, method, config, events, summary) -> None:
         writer = self._modules["tensorboard"].SummaryWriter(
             str(self.out / "tensorboard" / self.name(cell_id, cell, method))
         )
         try:
             writer.add_text("config", json.dumps(config, default=str))
             hparams = {k: v if isinstance(v, (int, float, str, bool)) else json.dumps(v) for k, v in config.items()}
-            val = _metrics(rows[-1], [m for m in metric_names if m in ROLLOUT_METRICS])
             writer.add_hparams(
                 hparams,
-                {f"hparam/{k}": float(v) for k, v in val.items()},
+                {f"hparam/{k}": float(v) for k, v in summary.items()},
                 name="hparams",
             )
             for step, values in events:
                 for name, value in values.items():
                     writer.add_scalar(name, value, step)
             last = events[-1][0] if events else 0
-            for name, value in _metrics(rows[-1], [m for m in metric_names if m in ROLLOUT_METRICS]).items():
+            for name, value in summary.items():
                 writer.add_scalar(f"val/{name}", value, last)
         finally:
             writer.close()
