@@ -154,7 +154,8 @@ class Trackers:
         run (the results are unaffected; a rerun with --track logs the cells it missed)."""
         config = {**cell, "method": method, "cell": cell_id, **({"data": data} if data is not None else {})}
         events = timeline(rows, metric_names, curves or {}, curve_every)
-        summary = _metrics(rows[-1], [m for m in metric_names if m in ROLLOUT_METRICS])  # the validation
+        rollout = [m for m in metric_names if m in ROLLOUT_METRICS]
+        summary = _metrics(rows[-1], rollout) if rows else {}  # the validation
         for kind in list(self.kinds):
             if cell_id in self._logged[kind]:
                 continue
