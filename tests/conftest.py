@@ -10,15 +10,20 @@ import tempfile
 from pathlib import Path
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
-# the CLI's persistent compilation cache (liftjax/compile_cache.py): one per test session, shared
-# by the subprocesses the tests start, never the user's ~/.cache
-os.environ["LIFTJAX_COMPILE_CACHE"] = tempfile.mkdtemp(prefix="liftjax-test-xla-")
-atexit.register(shutil.rmtree, os.environ["LIFTJAX_COMPILE_CACHE"], True)
+# The persistent compilation cache (liftjax/compile_cache.py): one per test run, made by the
+# pytest process that starts it and shared by its xdist workers (they inherit the environment), the
+# subprocesses the tests start and the tests themselves, never the user's ~/.cache. A program that
+# several tests build (the same shapes, other traced values) compiles once per run.
+if "PYTEST_XDIST_WORKER" not in os.environ:
+    os.environ["LIFTJAX_COMPILE_CACHE"] = tempfile.mkdtemp(prefix="liftjax-test-xla-")
+    atexit.register(shutil.rmtree, os.environ["LIFTJAX_COMPILE_CACHE"], True)
 
 import jax  # noqa: E402  (after the environment above)
 import pytest  # noqa: E402
 
-from liftjax import envs  # noqa: E402
+from liftjax import compile_cache, envs  # noqa: E402
+
+compile_cache.enable()
 
 # A sweep small enough for the CPU: 4 cells, 2 sessions of 100 samples, 8 steps each (the original's
 # W&B format, with its `mi` names).
