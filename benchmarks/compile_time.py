@@ -31,7 +31,7 @@ def main() -> None:
         prepared = programs.prepare(prog, sweep.cells)
         t0 = time.perf_counter()  # the program as the engine compiles it
         traced = compiling.sharded(prepared.batched, compiling.shardings(False)).trace(
-            *compiling.input_shapes(prepared.inputs, prepared.start_shape, args.chunk)
+            *compiling.input_shapes(prepared, args.chunk)
         )
         t1 = time.perf_counter()
         lowered = traced.lower()

@@ -54,7 +54,7 @@ def _run(overrides: list[str], out: Path, reuse: Path | None) -> dict:
     sweep = sweepfile.load(SWEEP, [*CELLS, *grid, *overrides])
     lines: list[str] = []
     t0 = time.perf_counter()
-    info = engine.run(sweep, out, reuse_pretrained=reuse, echo=lines.append)
+    info = engine.run(sweep, out, engine.Options(reuse_pretrained=reuse), echo=lines.append)
     wall = time.perf_counter() - t0
     df = pd.read_csv(out / "results.csv")
     val = df[df.session == "val"].sort_values("cell")

@@ -88,7 +88,8 @@ def main() -> None:
     quick = sweepfile.load(args.file, [*args.overrides, "max_steps=1"])
     with tempfile.TemporaryDirectory() as tmp:
         full = engine.run(sweep, Path(tmp) / "full")["timings"]
-        knocked = engine.run(quick, Path(tmp) / "rollouts", reuse_pretrained=Path(tmp) / "full")["timings"]
+        reuse = engine.Options(reuse_pretrained=Path(tmp) / "full")
+        knocked = engine.run(quick, Path(tmp) / "rollouts", reuse)["timings"]
     prog = sweep.programs[0]
     cfg = prog.finetune
     rounds = cfg.n_sessions + 1

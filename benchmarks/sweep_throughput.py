@@ -35,7 +35,7 @@ def _serial(sub: sweepfile.Sweep, n_cells: int, vec_out: Path, pretrain_s: float
     """The first cells one at a time, extrapolated to the grid's n_cells. Everything but the cells
     (host preparation, waiting for compiles) is paid once; the serial grid pays the vectorised
     run's pre-training (pretrain_s) in place of loading it."""
-    t = engine.run(sub, out, serial=True, reuse_pretrained=vec_out)["timings"]
+    t = engine.run(sub, out, engine.Options(serial=True, reuse_pretrained=vec_out))["timings"]
     k = len(sub.cells)
     per_cell = _chunk_seconds(t) / k
     overhead = t["total_s"] - _chunk_seconds(t) - common.program_sum(t, "pretrain_s")
@@ -87,7 +87,7 @@ def main() -> None:
                 raise SystemExit(f"{vec_out} holds another sweep or ran on another device")
         else:
             vec_out = Path(args.out) if args.out else Path(tmp) / "vec"
-            info = engine.run(sweep, vec_out, chunk=args.chunk, reuse_pretrained=args.reuse_pretrained)
+            info = engine.run(sweep, vec_out, engine.Options(chunk=args.chunk, reuse_pretrained=args.reuse_pretrained))
         t = info["timings"]
         payload["vectorised"] = {
             "wall_s": t["total_s"],

@@ -343,7 +343,7 @@ def test_engine_program_with_the_mgpu_kernel_lowers_for_cuda(monkeypatch):
     overrides = ["hidden=[256,256,256]", "matmul_dtype=bfloat16", "critic_kernel=mgpu", "n_negatives=50"]
     sweep = sweepfile.load(Path(__file__).resolve().parents[1] / "sweeps" / "smoke.yaml", overrides)
     prepared = programs.prepare(sweep.programs[0], sweep.cells)
-    shapes = compiling.input_shapes(prepared.inputs, prepared.start_shape, 4)
+    shapes = compiling.input_shapes(prepared, 4)
     lowered = compiling.sharded(prepared.batched, compiling.shardings(False)).trace(*shapes)
     text = lowered.lower(lowering_platforms=("cuda",)).as_text()
     assert "mosaic_gpu" in text.lower() and "nvshmem" not in text  # no device id read inside the kernel
@@ -425,7 +425,7 @@ def test_a_kernel_that_auto_picked_and_that_fails_to_compile_runs_on_xla(tmp_pat
     lines = []
     info = engine.run(_tiny_sweep(tmp_path, False), tmp_path / "out", echo=lines.append)
     fell = [m for m in lines if "failed to compile" in m]
-    assert len(fell) == 1 and "NVSHMEM" in fell[0] and "running it on XLA" in fell[0]
+    assert len(fell) == 1 and "NVSHMEM" in fell[0] and "running it on xla" in fell[0]
     (prog,) = json.loads((tmp_path / "out" / "run.json").read_text())["timings"]["programs"]
     assert prog["critic_fallback"]["from"] == "mgpu" and prog["critic_fallback"]["to"] == "xla"
     assert info["programs"][0]["critic_kernel"] == "xla"

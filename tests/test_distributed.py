@@ -97,6 +97,43 @@ def test_two_processes_equal_one_and_resume_after_a_kill(tmp_path):
     assert any(c.get("resumed") for c in chunks) and not all(c.get("resumed") for c in chunks)
 
 
+PRETRAIN = """
+program: scripts/pretrain_mi.py
+parameters:
+  pretrain:
+    parameters:
+      lr: {values: [0.001, 0.003]}
+      epochs: {value: 1}
+      num_augmentation: {value: 20}
+      batch_size: {value: 64}
+  encoder: {parameters: {hidden_size: {value: 16}, n_layers: {value: 1}}}
+  pretrain_eval_samples: {value: 50}
+  episode_length: {value: 50}
+  seed: {values: [0, 1]}
+"""  # 4 pre-training cells: 2 chunks of 2, one cell per device
+
+
+@pytest.mark.slow
+def test_a_pretraining_sweep_over_two_processes_equals_one(tmp_path):
+    """A pre-training sweep runs over processes as a fine-tuning one does (the one engine): the same
+    rows as one process of 2 devices, its decoders saved and its cells tracked by the primary."""
+    grid = tmp_path / "pre.yaml"
+    grid.write_text(PRETRAIN)
+    one, two = tmp_path / "one", tmp_path / "two"
+    port = _port()
+    flags = lambda i: ("--coordinator", f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", str(i))  # noqa: E731
+    kept = ("--save", "last-decoders", "--track", "tensorboard")
+    procs = [_sweep(grid, one, "--chunk", "2", devices=2)]
+    procs += [_sweep(grid, two, "--chunk", "2", *kept, *flags(i), devices=1) for i in (0, 1)]
+    _wait(procs)
+    x, y = pd.read_csv(one / "results.csv"), pd.read_csv(two / "results.csv")
+    assert len(x) == len(y) == 4 and set(y["method"]) == {"pretrain"}
+    for col in ("val_mae", "encoder_mae", "encoder_reward"):
+        assert (x[col] - y[col]).abs().max() <= 1e-6, col
+    assert sorted(p.name for p in (two / "decoders").iterdir()) == ["p0_c0", "p0_c1"]
+    assert json.loads((two / "tracking.json").read_text())["tensorboard"] == [0, 1, 2, 3]
+
+
 @pytest.mark.parametrize(
     "args, env, message",
     [

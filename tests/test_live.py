@@ -145,7 +145,7 @@ def test_bad_streams_and_a_decoder_of_another_size_are_refused(decoder, tmp_path
     del four, slow
     path = decoders.chunk_path(tmp_path, 0, 0)
     params = jax.tree_util.tree_map(lambda a: np.asarray(a)[None, None], decoder.params)
-    decoders.save_chunk(path, [0], [{"noise": 0.0}], params, decoder.normalizer, [0], LossConfig(hidden=(32,)))
+    decoders.save_chunk(path, [0], [{"noise": 0.0}], params, [decoder.normalizer], [0], LossConfig(hidden=(32,)))
     with pytest.raises(UserError, match="cannot restore"):
         decoders.load(tmp_path, 0)
     assert (path / "meta.json").is_file()  # nothing lost

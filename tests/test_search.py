@@ -1,4 +1,5 @@
-"""Pre-training sweeps and Bayesian search in rounds (liftjax/sweep/pretrain_sweep.py, bayes.py)."""
+"""Pre-training sweeps (liftjax/sweep/pretraining_program.py, through the engine) and Bayesian
+search in rounds (bayes.py)."""
 
 from __future__ import annotations
 
@@ -50,7 +51,7 @@ def test_the_originals_pretraining_searches_are_accepted(capsys, name, rounds, m
 def search(tmp_path_factory):
     """The search run once, killed in its second round (after that round's first chunk of 2 cells),
     and resumed: (folder, sweep, the round sweeps' proposals of each attempt, the record)."""
-    from liftjax.sweep import bayes, outdir, pretrain_sweep, sweepfile
+    from liftjax.sweep import bayes, engine, outdir, sweepfile
 
     d = tmp_path_factory.mktemp("search")
     (d / "s.yaml").write_text(SEARCH)
@@ -69,8 +70,8 @@ def search(tmp_path_factory):
 
                 with pytest.MonkeyPatch.context() as patch:
                     patch.setattr(outdir, "save_chunk", save_then_kill)
-                    return pretrain_sweep.run(rsweep, folder, chunk=2, echo=lambda m: None)
-            return pretrain_sweep.run(rsweep, folder, chunk=2, echo=lambda m: None)
+                    return engine.run(rsweep, folder, engine.Options(chunk=2), echo=lambda m: None)
+            return engine.run(rsweep, folder, engine.Options(chunk=2), echo=lambda m: None)
 
         return run
 
@@ -97,6 +98,53 @@ def test_a_bayes_search_runs_in_rounds_and_resumes_with_the_same_proposals(searc
     assert record["best"]["value"] == table["encoder_mae"].min()
     best = table.loc[table["encoder_mae"].idxmin()]
     assert record["best"]["params"] == {"pretrain_lr": best["pretrain_lr"], "dropout": best["dropout"]}
+
+
+# a pre-training grid at SEARCH's sizes: 4 cells over two pre-training seeds (each its own labelled
+# set and normaliser) in one vmapped program
+GRID = (
+    SEARCH.replace("method: bayes\nrun_cap: 8\n", "method: grid\n")
+    .replace("lr: {distribution: log_uniform_values, min: 0.0001, max: 0.01}", "lr: {values: [0.001, 0.003]}")
+    .replace("dropout: {min: 0.0, max: 0.5}", "dropout: {value: 0.1}")
+    + "  pretrain_seed: {values: [0, 1]}\n"
+)
+
+
+@pytest.mark.slow
+def test_a_pretraining_sweep_runs_through_the_engine_tracked_saved_and_resumed(tmp_path, capsys):
+    """A pre-training grid is a sweep as any other: one program, chunks resumed, --save keeps each
+    cell's pre-trained decoder with its own normaliser (its pre-training seed's), --track logs each
+    cell once, and a rerun computes nothing."""
+    from liftjax.lift import pretraining
+    from liftjax.sweep import decoders, programs, sweepfile
+
+    (tmp_path / "g.yaml").write_text(GRID)
+    out = tmp_path / "out"
+    args = ["sweep", str(tmp_path / "g.yaml"), "--out", str(out), "--chunk", "2"]
+    assert main(args + ["--dry-run"]) == 0
+    said = capsys.readouterr().out
+    assert "4 pre-training cells in 1 program(s)" in said and "contrastive loss" in said
+    assert main(args + ["--save", "decoders", "--track", "tensorboard"]) == 0
+    table = pd.read_csv(out / "results.csv")
+    assert len(table) == 4 and set(table["method"]) == {"pretrain"} and set(table["session"]) == {"val"}
+    assert table[["val_mae", "encoder_mae", "encoder_reward"]].notna().all().all()
+    assert sorted(table["pretrain_seed"]) == [0, 0, 1, 1]
+    assert json.loads((out / "tracking.json").read_text())["tensorboard"] == [0, 1, 2, 3]
+    sweep = sweepfile.load(tmp_path / "g.yaml")
+    static = sweep.cells[0]
+    data, split = programs.split_of(static)
+    for cell in range(4):
+        seed = sweep.cells[cell]["pretrain_seed"]
+        own = pretraining.training_set(data, split, seed, static["n_augment"], static["augment_distribution"])
+        decoder = decoders.load(out, cell)
+        assert decoder.meta["session"] == 0
+        assert decoder.normalizer.mean == pytest.approx(own.normalizer.mean)
+    seeds = [pretraining.training_set(data, split, s, static["n_augment"]).normalizer.mean for s in (0, 1)]
+    assert not (seeds[0] == pytest.approx(seeds[1]))  # the check above tells the two apart
+    assert main(args + ["--save", "decoders"]) == 0
+    chunks = json.loads((out / "run.json").read_text())["timings"]["programs"][0]["chunks"]
+    assert chunks == [{"chunk": 0, "resumed": True}, {"chunk": 1, "resumed": True}]
+    pd.testing.assert_frame_equal(pd.read_csv(out / "results.csv"), table)
 
 
 @pytest.mark.slow

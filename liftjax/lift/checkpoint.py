@@ -30,11 +30,13 @@ def tree(params, normalizer) -> dict:
     return {"params": params, "normalizer": {"mean": np.asarray(normalizer.mean), "std": np.asarray(normalizer.std)}}
 
 
-def template(loss: LossConfig, lead: tuple = ()) -> dict:
-    """`tree`'s structure and shapes for networks of `loss`, the params with `lead` leading axes."""
+def template(loss: LossConfig, lead: tuple = (), normalizer_lead: tuple = ()) -> dict:
+    """`tree`'s structure and shapes for networks of `loss`, the params with `lead` leading axes,
+    the normaliser with `normalizer_lead`."""
     shapes = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), loss))
     params = jax.tree_util.tree_map(lambda s: np.zeros(lead + s.shape, np.float32), shapes)
-    return tree(params, emg.Normalizer(np.zeros(8, np.float32), np.zeros(8, np.float32)))
+    zeros = np.zeros(normalizer_lead + (8,), np.float32)
+    return tree(params, emg.Normalizer(zeros, zeros))
 
 
 def normalizer_of(restored: dict) -> emg.Normalizer:

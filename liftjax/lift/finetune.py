@@ -173,14 +173,6 @@ def batch_axes(cell, shared) -> tuple:
     return cell, user, cell, shared
 
 
-def select_cells(keys, user: SimUser, hparams: HParams, idx) -> tuple:
-    """(keys, user, hparams) of the cells at `idx` (an int array) of a batch: each per-cell leaf
-    indexed, the feature bank kept."""
-    per_cell = batch_axes(True, False)[:3]
-    take = lambda cell, tree: jax.tree_util.tree_map(lambda a: a[idx], tree) if cell else tree  # noqa: E731
-    return jax.tree_util.tree_map(take, per_cell, (keys, user, hparams))
-
-
 def _stats_finite(stats: dict) -> jax.Array:
     return jnp.all(jnp.asarray([jnp.isfinite(v) for v in stats.values()]))
 

@@ -134,21 +134,18 @@ def _main(args) -> int:
 def _run(args, sweep, out: Path) -> int:
     from liftjax.sweep import engine
 
-    if sweep.search is not None or sweep.mode == "pretrain":
-        return _search_or_pretrain(args, sweep, out)
+    if sweep.search is not None:
+        return _search(args, sweep, out)
     if args.dry_run:
         plan = engine.dry_run(sweep)
         if args.json:
             print(json.dumps(plan))
         else:
-            print(f"{plan['cells']} cells in {len(plan['programs'])} program(s) on {', '.join(plan['devices'])}")
+            what = "pre-training cells" if plan["mode"] == "pretrain" else "cells"
+            print(f"{plan['cells']} {what} in {len(plan['programs'])} program(s) on {', '.join(plan['devices'])}")
             for p in plan["programs"]:
-                print(
-                    f"  program {p['program']}: {p['cells']} cells, vmapped over {p['vmapped_axes']}, "
-                    f"{p['sessions']} sessions x {p['samples_per_session']} samples, "
-                    f"steps {p['steps_per_session']}, critic {p['critic_kernel']} ({p['matmul_dtype']})"
-                )
-                if p["note"]:
+                print(f"  program {p['program']}: {p['summary']}")
+                if p.get("note"):
                     print(f"    note: {p['note']}")
             print(f"  {plan['cell_steps']:,} cell-steps, {plan['critic_flops'] / 1e12:,.0f} TFLOP of critic work")
             for p in plan["programs"]:
@@ -162,17 +159,16 @@ def _run(args, sweep, out: Path) -> int:
         return 0
     for n in sweep.notes:
         print(f"note: {n}")
-    info = engine.run(
-        sweep,
-        out,
+    options = engine.Options(
         chunk=args.chunk,
         serial=args.serial,
         reuse_pretrained=args.reuse_pretrained,
         track=tuple(args.track),
         project=args.wandb_project,
-        progress_mode=args.progress,
+        progress=args.progress,
         save=args.save,
     )
+    info = engine.run(sweep, out, options)
     print(f"{info['cells']} cells done in {info['timings']['total_s']:.1f} s -> {out}/results.csv")
     if args.track:
         from liftjax.sweep import tracking
@@ -205,27 +201,17 @@ def _estimate_lines(plan: dict, all_devices: bool) -> list[str]:
     return lines
 
 
-def _search_or_pretrain(args, sweep, out: Path) -> int:
-    """A Bayesian search (rounds of one sweep each) or a pre-training sweep."""
-    from liftjax.sweep import bayes, engine, pretrain_sweep
+def _search(args, sweep, out: Path) -> int:
+    """A Bayesian search: rounds of one sweep each."""
+    from liftjax.sweep import bayes, engine
 
     def run_round(rsweep, folder):
-        if rsweep.mode == "pretrain":
-            return pretrain_sweep.run(rsweep, folder, args.chunk)
-        # a search's rounds share the first round's pre-training where theirs is the same (unsearched)
-        reuse = args.reuse_pretrained or (folder.parent / "r0" if folder.name != "r0" else None)
-        return engine.run(rsweep, folder, chunk=args.chunk, reuse_pretrained=reuse, save=args.save)
+        # a search's rounds share the first round's pre-training where it has one and theirs is the same (unsearched)
+        first = folder.parent / "r0"
+        reuse = args.reuse_pretrained or (first if folder.name != "r0" and (first / "pretrained").is_dir() else None)
+        options = engine.Options(chunk=args.chunk, reuse_pretrained=reuse, save=args.save)
+        return engine.run(rsweep, folder, options)
 
-    if sweep.search is None:
-        if args.dry_run:
-            plan = pretrain_sweep.dry_run(sweep)
-            print(json.dumps(plan) if args.json else _pretrain_text(plan))
-            return 0
-        for n in sweep.notes:
-            print(f"note: {n}")
-        info = run_round(sweep, out)
-        print(f"{info['cells']} cells done in {info['timings']['total_s']:.1f} s -> {out}/results.csv")
-        return 0
     if args.dry_run:
         plan = bayes.plan(sweep, args.round)
         print(json.dumps(plan) if args.json else _search_text(plan))
@@ -244,18 +230,6 @@ def _search_or_pretrain(args, sweep, out: Path) -> int:
         print("  best parameters: " + ", ".join(f"{k}={v}" for k, v in best["params"].items()))
     print(f'  its record: {out}/{bayes.RECORD} ("best"); the study: optuna-dashboard {record["storage"]["url"]}')
     return 0
-
-
-def _pretrain_text(plan: dict) -> str:
-    lines = [
-        f"{plan['cells']} pre-training cells in {len(plan['programs'])} program(s) on {', '.join(plan['devices'])}"
-    ]
-    for p in plan["programs"]:
-        lines.append(
-            f"  program {p['program']}: {p['cells']} cells, vmapped over {p['vmapped_axes']}, {p['objective']} loss, "
-            f"{p['epochs']} epochs x {p['pretraining_rows']:,} rows, batch {p['batch_size']}, hidden {p['hidden']}"
-        )
-    return "\n".join(lines + [f"  note: {n}" for n in plan["notes"]])
 
 
 def _search_text(plan: dict) -> str:

@@ -11,7 +11,7 @@ def column(metric: str) -> str:
     return ACTUAL.get(metric, metric)
 
 
-# what a pre-training sweep's cell reports (liftjax/sweep/pretrain_sweep.py)
+# what a pre-training sweep's cell reports (liftjax/sweep/pretraining_program.py)
 PRETRAIN_METRICS = ("val_mae", "encoder_mae", "encoder_reward")
 # what the validation rollout measures (its training losses and steps are zero: nothing trains after it)
 ROLLOUT_METRICS = tuple(map(column, ("mae", "reward", "teacher_mae", "diverged", "b", "alpha")))

@@ -1,4 +1,5 @@
-"""Sizing and compiling a program's batched finetune: bytes per cell, chunk size, shardings.
+"""Sizing and compiling a program's batched function: bytes per cell, chunk size, shardings, and
+the kernel a program falls back to where its own fails to compile.
 
 The cells of a chunk are split over the devices of one mesh axis, "cells" (shard_map: each
 device runs its own cells with no communication); the feature bank and the start are replicated.
@@ -16,8 +17,9 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from liftjax.errors import UserError
-from liftjax.lift.finetune import batch_axes, select_cells
+from liftjax.errors import UserError, first_line
+from liftjax.lift import critic
+from liftjax.lift.finetune import batch_axes
 
 BYTES_PER_FLOAT = 4
 
@@ -58,12 +60,12 @@ def chunk_size(static: dict, n_cells: int, n_devices: int, forced: int | None) -
     return max(n_devices, math.ceil(size / n_devices) * n_devices)
 
 
-def shardings(serial: bool) -> tuple:
-    """The batched finetune's argument shardings: cells split over the devices (one local device
-    when serial), the feature bank and the start replicated."""
+def shardings(serial: bool, axes=batch_axes) -> tuple:
+    """A program's argument shardings (`axes`: its Prepared.axes, batch_axes's contract): cells
+    split over the devices (one local device when serial), the rest (feature bank, start) replicated."""
     devices = np.array(jax.local_devices()[:1] if serial else jax.devices())
     mesh = Mesh(devices, ("cells",))
-    return batch_axes(NamedSharding(mesh, PartitionSpec("cells")), NamedSharding(mesh, PartitionSpec()))
+    return axes(NamedSharding(mesh, PartitionSpec("cells")), NamedSharding(mesh, PartitionSpec()))
 
 
 def sharded(batched, shardings):
@@ -80,15 +82,19 @@ def sharded(batched, shardings):
     return jax.jit(per_device, in_shardings=shardings)
 
 
-def chunk_inputs(inputs: tuple, positions: list[int]) -> tuple:
-    """(keys, users, hparams) of the cells at `positions` of a program's inputs."""
-    return select_cells(*inputs, np.asarray(positions))
+def chunk_inputs(prepared, positions: list[int]) -> tuple:
+    """The inputs (all but the start) of the cells at `positions` of a prepared program's: each
+    per-cell leaf indexed, the shared ones (the feature bank) kept."""
+    idx = np.asarray(positions)
+    per_cell = prepared.axes(True, False)[:3]
+    take = lambda cell, tree: jax.tree_util.tree_map(lambda a: a[idx], tree) if cell else tree  # noqa: E731
+    return jax.tree_util.tree_map(take, per_cell, prepared.inputs)
 
 
-def input_shapes(inputs: tuple, start_shape, size: int) -> tuple:
-    """(keys, users, hparams, start) of a chunk of `size` cells, as shapes."""
-    chunk = chunk_inputs(inputs, [0] * size)
-    return (*jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), chunk), start_shape)
+def input_shapes(prepared, size: int) -> tuple:
+    """A prepared program's arguments (inputs, start) for a chunk of `size` cells, as shapes."""
+    chunk = chunk_inputs(prepared, [0] * size)
+    return (*jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), chunk), prepared.start_shape)
 
 
 _hits: dict[int, int] = {}  # persistent-cache hits by compiling thread (jax.monitoring's event)
@@ -107,14 +113,13 @@ def _listen() -> None:
 
 
 def compile_program(prepared, size: int, shardings):
-    """(the prepared program's batched finetune compiled for chunks of `size` cells, its compile
+    """(the prepared program's batched function compiled for chunks of `size` cells, its compile
     seconds, whether it was loaded from the persistent compilation cache)."""
     _listen()
     me = threading.get_ident()
     before = _hits.get(me, 0)
     t0 = time.perf_counter()
-    shapes = input_shapes(prepared.inputs, prepared.start_shape, size)
-    compiled = sharded(prepared.batched, shardings).lower(*shapes).compile()
+    compiled = sharded(prepared.batched, shardings).lower(*input_shapes(prepared, size)).compile()
     return compiled, time.perf_counter() - t0, _hits.get(me, 0) > before
 
 
@@ -130,3 +135,28 @@ def background(fn, *args) -> Future:
 
     threading.Thread(target=work, daemon=True).start()
     return fut
+
+
+def fall_back(prepared, cells: list[dict], named: set[str], error: Exception, echo):
+    """(the program prepared again on its kernel's fallback (liftjax.lift.critic.FALLBACK), the
+    sweep's cells with its cells' kernel changed, run.json's `critic_fallback`) for a program that
+    failed to compile with `error`; `error` again for a kernel without a fallback, a UserError for
+    one the sweep names itself (`named`) rather than `critic_kernel: auto` picked."""
+    from liftjax.sweep import programs
+
+    prog = prepared.program
+    kernel = prog.static["critic_kernel"]
+    to = critic.FALLBACK.get(kernel)
+    if to is None:
+        raise error
+    reason = first_line(error)[:300]
+    if kernel in named:
+        raise UserError(
+            f"program {prog.index}: the critic kernel {kernel} (critic_kernel: {kernel}) failed to compile on "
+            f"{jax.devices()[0].device_kind}: {reason}; run with critic_kernel={to} (or auto, which falls back)"
+        ) from error
+    echo(f"program {prog.index}: the critic kernel {kernel} failed to compile ({reason}); running it on {to}")
+    cells = [{**c, "critic_kernel": to} if i in prog.cells else c for i, c in enumerate(cells)]
+    again = programs.prepare(prog, cells, prepared.progress, prepared.keep, critic_kernel=to)
+    echo(f"program {prog.index}: compiling on {to}")
+    return again, cells, {"from": kernel, "to": to, "reason": reason}

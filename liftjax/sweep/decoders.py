@@ -1,8 +1,8 @@
 """A sweep's fine-tuned decoders, saved beside its chunks (`liftjax sweep FILE --save decoders`).
 
 Layout: OUT/decoders/pP_cC/, one liftjax.checkpoints directory per chunk of program P: params/
-holds "params" (decoder and critic, leading axes (cells, sessions)) and "normalizer" (the
-program's pre-training normaliser); meta.json the chunk's cells, the sessions kept (0-based:
+holds "params" (decoder and critic, leading axes (cells, sessions)) and "normalizer" (each
+cell's: its program's pre-training's, leading axis cells); meta.json the chunk's cells, the sessions kept (0-based:
 every session's, or the last one's), each cell's resolved config and the network sizes. A chunk
 is written before its metrics chunk, so a resumed sweep that finds the metrics finds the decoders
 (a chunk whose decoders are missing is computed again). `load` gives one cell's decoder after one
@@ -16,7 +16,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from liftjax import checkpoints
+from liftjax import checkpoints, emg
 from liftjax.errors import UserError
 from liftjax.lift import checkpoint, pretraining
 from liftjax.lift.decoder import Decoder
@@ -24,6 +24,7 @@ from liftjax.lift.decoder import Decoder
 # `--save` values -> make_finetune's `keep`
 SAVE = {"decoders": "sessions", "last-decoders": "last"}
 WHAT = "saved decoders"
+PER_CELL = "per_cell"  # meta.json's `normalizers`: one a cell (chunks written without it hold the program's one)
 
 
 def sessions_kept(keep: str, n_sessions: int) -> list[int]:
@@ -36,11 +37,19 @@ def chunk_path(out: Path, prog: int, chunk: int) -> Path:
 
 
 def save_chunk(
-    path: Path, ids: list[int], cells: list[dict], params: dict, normalizer, sessions: list[int], loss
+    path: Path, ids: list[int], cells: list[dict], params: dict, normalizers: list, sessions: list[int], loss
 ) -> None:
-    """One chunk's decoders: params with leading axes (len(ids), len(sessions))."""
-    arrays = checkpoint.tree(jax.tree_util.tree_map(lambda a: np.asarray(a, np.float32), params), normalizer)
-    meta = {"cells": ids, "sessions": sessions, "configs": cells, "loss": pretraining.loss_meta(loss)}
+    """One chunk's decoders: params with leading axes (len(ids), len(sessions)), each cell's
+    normaliser (the start's, or its own pre-training's), stacked on the cells axis."""
+    stacked = emg.Normalizer(np.stack([n.mean for n in normalizers]), np.stack([n.std for n in normalizers]))
+    arrays = checkpoint.tree(jax.tree_util.tree_map(lambda a: np.asarray(a, np.float32), params), stacked)
+    meta = {
+        "cells": ids,
+        "sessions": sessions,
+        "configs": cells,
+        "loss": pretraining.loss_meta(loss),
+        "normalizers": PER_CELL,
+    }
     checkpoints.write(path, arrays, meta)
 
 
@@ -80,12 +89,17 @@ def _from_chunk(path: Path, meta: dict, cell: int, session: int) -> Decoder:
     if pick is None or not -len(sessions) <= pick < len(sessions):
         raise UserError(f"cell {cell}: session {session} is not saved in {path} (saved sessions: {sessions})")
     loss = checkpoint.loss_of(meta)
-    lead = (len(meta["cells"]), len(sessions))
-    restored, _ = checkpoints.read(path, WHAT, ("cells",), lambda m: checkpoint.template(loss, lead))
+    cells = len(meta["cells"])
+    per_cell = meta.get("normalizers") == PER_CELL
+    template = lambda m: checkpoint.template(loss, (cells, len(sessions)), (cells,) if per_cell else ())  # noqa: E731
+    restored, _ = checkpoints.read(path, WHAT, ("cells",), template)
     j = meta["cells"].index(cell)
     params = jax.tree_util.tree_map(lambda a: np.asarray(a)[j, pick], restored["params"])
+    normalizer = checkpoint.normalizer_of(restored)
+    if per_cell:
+        normalizer = emg.Normalizer(normalizer.mean[j], normalizer.std[j])
     info = {"checkpoint": str(path), "cell": cell, "session": sessions[pick], "config": meta["configs"][j]}
-    return Decoder(params, checkpoint.normalizer_of(restored), loss, info)
+    return Decoder(params, normalizer, loss, info)
 
 
 def open_decoder(path, cell: int | None = None, session: int = -1) -> Decoder:

@@ -19,7 +19,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from liftjax.errors import UserError, first_line
+from liftjax.errors import UserError
 from liftjax.lift.finetune import is_curve
 from liftjax.sweep import compiling, decoders, distributed, estimate, outdir, programs, progress, starts, tracking
 from liftjax.sweep.columns import column
@@ -39,6 +39,7 @@ class _ProgramRun:
     prepared: programs.Prepared | None = None
     compiled: Future | None = None  # (compiled function, compile seconds, loaded from the cache)
     compile_t0: float = 0.0  # when its compile began (perf_counter)
+    shardings: tuple = ()  # of its arguments (compiling.shardings for its Prepared.axes), once prepared
     timings: dict = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
@@ -70,6 +71,7 @@ def dry_run(sweep) -> dict:
     flops = sum(programs.critic_work(p) for p in sweep.programs)
     return {
         "cells": len(sweep.cells),
+        "mode": sweep.mode,
         "axes": dict(sweep.axes),
         "programs": [{**p.description, **c} for p, c in zip(sweep.programs, costs)],
         "cell_steps": sum(len(p.cells) * sum(p.steps) for p in sweep.programs),
@@ -81,45 +83,69 @@ def dry_run(sweep) -> dict:
     }
 
 
-def run(
-    sweep,
-    out: Path,
-    chunk: int | None = None,
-    serial: bool = False,
-    echo=None,
-    reuse_pretrained: Path | None = None,
-    track: tuple[str, ...] = (),
-    project: str = "liftjax",
-    progress_mode: str = "chunks",
-    save: str | None = None,
-) -> dict:
-    """Runs (or resumes) a sweepfile.Sweep into `out`; returns run.json's content. echo: prints a
-    line (default: above the progress bar). track: "wandb" and/or "tensorboard", each cell logged
-    as a run (liftjax/sweep/tracking.py; W&B `project`). progress_mode: "chunks" or "steps"
-    (liftjax/sweep/progress.py). save: None, "decoders" (every cell's decoder after every session)
+@dataclasses.dataclass(frozen=True)
+class Options:
+    """How a run goes (the command line's flags). chunk: cells per chunk (None: as many as fit);
+    serial: one cell at a time on one device; reuse_pretrained: another sweep folder whose
+    pre-training cache is tried first; track: "wandb" and/or "tensorboard", each cell logged as a
+    run (liftjax/sweep/tracking.py; W&B `project`); progress: "chunks" or "steps"
+    (liftjax/sweep/progress.py); save: None, "decoders" (every cell's decoder after every session)
     or "last-decoders" (after the last), into out/decoders (liftjax/sweep/decoders.py)."""
+
+    chunk: int | None = None
+    serial: bool = False
+    reuse_pretrained: Path | None = None
+    track: tuple[str, ...] = ()
+    project: str = "liftjax"
+    progress: str = "chunks"
+    save: str | None = None
+
+
+@dataclasses.dataclass
+class _Run:
+    """One run's context, made by `run` and passed down: the plan and its cells as they run, the
+    output folder, the device layout, what it keeps and tracks, how it speaks, its timings."""
+
+    sweep: object  # the sweepfile.Sweep
+    cells: list[dict]  # its cells as they run (a kernel's fallback changes them): run.json's resolved_cells
+    out: Path
+    serial: bool
+    reuse: Path | None
+    keep: str | None  # what the programs' metrics keep of the parameters (decoders.SAVE's value), or None
+    echo: callable
+    trackers: tracking.Trackers | None
+    programs: list[_ProgramRun]
+    replicated: object  # the sharding of what every device holds whole (the start)
+    timings: dict = dataclasses.field(default_factory=dict)
+    # pre-training hash -> (Start on the devices, meta, normaliser)
+    starts: dict = dataclasses.field(default_factory=dict)
+
+
+def run(sweep, out: Path, options: Options = Options(), echo=None) -> dict:
+    """Runs (or resumes) a sweepfile.Sweep into `out` as `options` say; returns run.json's
+    content. echo: prints a line (default: above the progress bar)."""
     out = Path(out).expanduser().resolve()  # once, here: a relative, ~ or symlinked --out resumes as an absolute one
-    if reuse_pretrained is not None:
-        reuse_pretrained = Path(reuse_pretrained).expanduser().resolve()
-        if not (reuse_pretrained / "pretrained").is_dir():
-            what = "is not a folder" if not reuse_pretrained.is_dir() else "holds no pretrained/ folder"
-            what = "does not exist" if not reuse_pretrained.exists() else what
-            raise UserError(f"--reuse-pretrained {reuse_pretrained} {what}: name a sweep folder that pre-trained")
-    if save is not None and save not in decoders.SAVE:
-        raise UserError(f"--save {save!r}: expected one of {', '.join(decoders.SAVE)}")
-    if serial and distributed.multi():
+    reuse = options.reuse_pretrained
+    if reuse is not None:
+        reuse = Path(reuse).expanduser().resolve()
+        if not (reuse / "pretrained").is_dir():
+            what = "is not a folder" if not reuse.is_dir() else "holds no pretrained/ folder"
+            what = "does not exist" if not reuse.exists() else what
+            raise UserError(f"--reuse-pretrained {reuse} {what}: name a sweep folder that pre-trained")
+    if options.save is not None and options.save not in decoders.SAVE:
+        raise UserError(f"--save {options.save!r}: expected one of {', '.join(decoders.SAVE)}")
+    if options.serial and distributed.multi():
         raise UserError("--serial runs the cells one at a time in one process; start one process for it")
     n_dev = jax.device_count()  # every process's devices: one global mesh
     runs = [
-        _ProgramRun(p, 1 if serial else compiling.chunk_size(p.static, len(p.cells), n_dev, chunk))
+        _ProgramRun(p, 1 if options.serial else compiling.chunk_size(p.static, len(p.cells), n_dev, options.chunk))
         for p in sweep.programs
     ]
     primary = distributed.primary()
-    trackers = (
-        tracking.Trackers(list(track), out, out.resolve().name, project, tracking.swept_keys(sweep.axes, sweep.cells))
-        if track and primary
-        else None
-    )
+    trackers = None
+    if options.track and primary:
+        swept = tracking.swept_keys(sweep.axes, sweep.cells)
+        trackers = tracking.Trackers(list(options.track), out, out.name, options.project, swept)
     if primary:
         outdir.claim(out, sweep)
         lock = outdir.lock(out)
@@ -127,152 +153,149 @@ def run(
     if not primary:
         outdir.check_claim(out, sweep)
         lock = None
-    echo = echo or (lambda msg: tqdm.write(msg))
     if not primary:
         echo = lambda msg: None  # noqa: E731  (the primary speaks for all)
+    replicated = compiling.shardings(options.serial)[-1]
+    ctx = _Run(
+        sweep,
+        list(sweep.cells),
+        out,
+        options.serial,
+        reuse,
+        decoders.SAVE.get(options.save),
+        echo or (lambda msg: tqdm.write(msg)),
+        trackers,
+        runs,
+        replicated,
+    )
     try:
-        return _execute(
-            sweep, out, runs, serial, echo, reuse_pretrained, trackers, progress_mode, decoders.SAVE.get(save)
-        )
+        return _execute(ctx, options.progress)
     finally:
         if lock is not None:
             lock.close()
 
 
-def _execute(sweep, out: Path, runs: list[_ProgramRun], serial, echo, reuse, trackers, progress_mode, keep) -> dict:
+def _execute(ctx: _Run, progress_mode: str) -> dict:
     """run's work once the folder is claimed and locked: find the saved chunks (with their
-    decoders where `keep` asks for them), prepare and compile in the background, then each chunk
+    decoders where ctx.keep asks for them), prepare and compile in the background, then each chunk
     (pre-training first where its program needs it), results.csv after each, run.json at the end."""
-    shardings = compiling.shardings(serial)
-    for r in runs:
-        _find_saved(r, out, keep, echo)
-    timings = {"programs": [r.timings for r in runs], "started": time.time()}
+    for r in ctx.programs:
+        _find_saved(ctx, r)
+    ctx.timings = {"programs": [r.timings for r in ctx.programs], "started": time.time()}
     t_start = time.perf_counter()
     bar = progress.Progress(
-        sum(r.cell_steps(r.program.cells) for r in runs),
-        sum(r.cell_steps(ids) for r in runs for ids, m in zip(r.chunks, r.saved) if m is not None),
+        sum(r.cell_steps(r.program.cells) for r in ctx.programs),
+        sum(r.cell_steps(ids) for r in ctx.programs for ids, m in zip(r.chunks, r.saved) if m is not None),
         quiet=not distributed.primary(),
     )
     on_steps = bar.steps if progress_mode == "steps" else None
-    for r in runs:
+    for r in ctx.programs:
         if any(m is None for m in r.saved):
-            _prepare(r, sweep, shardings, on_steps, keep, echo)
-    first_starts: dict[str, tuple] = {}  # pre-training hash -> (Start on the devices, meta, normaliser)
+            _prepare(ctx, r, on_steps)
     # rows by chunk, the saved ones from the start: results.csv never holds fewer cells than before
     rows = {
-        (r.program.index, c): outdir.rows(sweep, ids, m)
-        for r in runs
+        (r.program.index, c): outdir.rows(ctx.sweep, r.program, ids, m)
+        for r in ctx.programs
         for c, (ids, m) in enumerate(zip(r.chunks, r.saved))
         if m is not None
     }
-    for r in runs:
+    for r in ctx.programs:
         for c, ids in enumerate(r.chunks):
             metrics = r.saved[c]
             if metrics is not None:
                 r.timings["chunks"].append({"chunk": c, "resumed": True})
             else:
-                start, normalizer = _start(r, out, echo, reuse, first_starts, shardings[-1])
-                compiled = _compiled(sweep, r, shardings, echo)
+                start, normalizer = _start(ctx, r)
+                compiled = _compiled(ctx, r)
                 if not r.timings["chunks"] or all(ch.get("resumed") for ch in r.timings["chunks"]):
                     distributed.rendezvous(f"liftjax-program-{r.program.index}")  # before its first collective
                 bar.chunk_started(len(ids), r.program.steps + [0])
-                metrics = _run_chunk(sweep, r, c, compiled, start, normalizer, shardings, out, echo)
+                metrics = _run_chunk(ctx, r, c, compiled, start, normalizer)
                 bar.chunk_done(len(ids), r.cell_steps(ids))
-            rows[r.program.index, c] = outdir.rows(sweep, ids, metrics)
+            rows[r.program.index, c] = outdir.rows(ctx.sweep, r.program, ids, metrics)
             if distributed.primary():
-                outdir.write_results(out, [row for key in sorted(rows) for row in rows[key]])
-            if trackers is not None:
-                data = (r.timings.get("pretrained") or {}).get("data")
-                _track(trackers, sweep, ids, rows[r.program.index, c], metrics, data, echo)
+                outdir.write_results(ctx.out, [row for key in sorted(rows) for row in rows[key]])
+            if ctx.trackers is not None:
+                _track(ctx, r, ids, rows[r.program.index, c], metrics)
     bar.close()
-    timings["total_s"] = time.perf_counter() - t_start
+    ctx.timings["total_s"] = time.perf_counter() - t_start
     # every invocation's wall time, the earlier ones' from the run.json they left (a resume adds to it)
-    timings["all_invocations_s"] = outdir.earlier_seconds(out) + timings["total_s"]
-    ran = [r.prepared.program if r.prepared is not None else r.program for r in runs]
-    info = outdir.run_info(sweep, ran, serial, timings)
+    ctx.timings["all_invocations_s"] = outdir.earlier_seconds(ctx.out) + ctx.timings["total_s"]
+    ran = [r.prepared.program if r.prepared is not None else r.program for r in ctx.programs]
+    info = outdir.run_info(ctx.sweep, ctx.cells, ran, ctx.serial, ctx.timings)
     if distributed.primary():
-        outdir.write_run_info(out, info)
+        outdir.write_run_info(ctx.out, info)
     distributed.barrier("liftjax-done")
     return info
 
 
-def _find_saved(r: _ProgramRun, out: Path, keep, echo) -> None:
+def _find_saved(ctx: _Run, r: _ProgramRun) -> None:
     """r.saved: each chunk's saved metrics, or None where it must be computed (again: its decoders
-    are missing where `keep` asks for them)."""
+    are missing where ctx.keep asks for them)."""
     p = r.program.index
-    r.saved = [outdir.saved_chunk(outdir.chunk_path(out, p, c), ids, echo) for c, ids in enumerate(r.chunks)]
-    if keep is None:
+    r.saved = [outdir.saved_chunk(outdir.chunk_path(ctx.out, p, c), ids, ctx.echo) for c, ids in enumerate(r.chunks)]
+    if ctx.keep is None:
         return
-    sessions = decoders.sessions_kept(keep, r.program.finetune.n_sessions)
+    sessions = decoders.sessions_kept(ctx.keep, len(r.program.steps))
     for c, ids in enumerate(r.chunks):
-        path = decoders.chunk_path(out, p, c)
+        path = decoders.chunk_path(ctx.out, p, c)
         if r.saved[c] is not None and not decoders.has_chunk(path, ids, sessions):
-            echo(f"program {p} chunk {c + 1}: no saved decoders in {path}: computing it again to save them")
+            ctx.echo(f"program {p} chunk {c + 1}: no saved decoders in {path}: computing it again to save them")
             r.saved[c] = None
 
 
-def _prepare(r: _ProgramRun, sweep, shardings, on_steps, keep, echo) -> None:
+def _prepare(ctx: _Run, r: _ProgramRun, on_steps) -> None:
     """The program's host-side preparation, then its compile in the background."""
     p = r.program
-    echo(
+    ctx.echo(
         f"program {p.index} ({p.method}, {len(p.cells)} cells): critic {p.static['critic_kernel']}, "
         f"{p.static['matmul_dtype']} matmuls"
     )
     t0 = time.perf_counter()
-    r.prepared = programs.prepare(p, sweep.cells, on_steps, keep)
+    r.prepared = programs.prepare(p, ctx.cells, on_steps, ctx.keep)
+    r.shardings = compiling.shardings(ctx.serial, r.prepared.axes)
     r.compile_t0 = time.perf_counter()
-    r.compiled = compiling.background(compiling.compile_program, r.prepared, r.size, shardings)
+    r.compiled = compiling.background(compiling.compile_program, r.prepared, r.size, r.shardings)
     r.timings["prepare_s"] = time.perf_counter() - t0
 
 
-def _start(r: _ProgramRun, out: Path, echo, reuse, first_starts: dict, replicated):
-    """(the program's Start on the devices, its normaliser): pre-trained (or loaded) once per
-    pre-training hash."""
+def _start(ctx: _Run, r: _ProgramRun):
+    """(the program's start on the devices, its normaliser): pre-trained (or loaded) once per
+    pre-training hash; a program without a shared pre-training (pretrain_hash None) starts from ()."""
     name = r.program.pretrain_hash
-    if name not in first_starts:
+    if name is None:
+        return (), None
+    if name not in ctx.starts:
         t0 = time.perf_counter()
         if distributed.primary():  # pre-trains (or loads) and caches; the others then load its cache
-            start, pre = starts.start(r.prepared, out, echo, reuse)
+            start, pre = starts.start(r.prepared, ctx.out, ctx.echo, ctx.reuse)
         distributed.barrier(f"liftjax-pretrained-{name}")
         if not distributed.primary():
-            start, pre = starts.start(r.prepared, out, echo, reuse)
-        first_starts[name] = (distributed.put(start, replicated), pre.meta, pre.normalizer)
+            start, pre = starts.start(r.prepared, ctx.out, ctx.echo, ctx.reuse)
+        ctx.starts[name] = (distributed.put(start, ctx.replicated), pre.meta, pre.normalizer)
         r.timings["pretrain_s"] = time.perf_counter() - t0
-    start, r.timings["pretrained"], normalizer = first_starts[name]
+    start, r.timings["pretrained"], normalizer = ctx.starts[name]
     return start, normalizer
 
 
-def _compiled(sweep, r: _ProgramRun, shardings, echo):
-    """The program's compiled function, waiting for its background compile the first time. A
-    Mosaic GPU program that fails to compile runs on XLA where `critic_kernel: auto` picked the
-    kernel (one line to the log, `critic_fallback` in run.json's timings), and is a UserError where
-    the sweep names the kernel itself."""
+def _compiled(ctx: _Run, r: _ProgramRun):
+    """The program's compiled function, waiting for its background compile the first time; where
+    it fails to compile with a kernel that has a fallback, the program as compiling.fall_back
+    prepares it again (its cells in ctx.cells changed to match, `critic_fallback` in its timings)."""
     if "compile_s" in r.timings:
         return r.compiled.result()[0]
     r.timings["teacher"] = {k: r.prepared.teacher_meta.get(k) for k in ("robot", "hidden", "training")}
     t0 = time.perf_counter()
     try:
-        compiled, r.timings["compile_s"], r.timings["compile_cached"] = _await_compile(r, len(sweep.programs), echo)
+        compiled, r.timings["compile_s"], r.timings["compile_cached"] = _await_compile(r, len(ctx.programs), ctx.echo)
     except Exception as e:  # XLA and Mosaic GPU raise several types
-        if r.prepared.program.static["critic_kernel"] != "mgpu":
-            raise
-        i, reason = r.program.index, first_line(e)[:300]
-        if "mgpu" in named_kernels(sweep):
-            raise UserError(
-                f"program {i}: the Mosaic GPU critic kernel (critic_kernel: mgpu) failed to compile on "
-                f"{jax.devices()[0].device_kind}: {reason}; run with critic_kernel=xla (or auto, which falls back)"
-            ) from e
-        echo(f"program {i}: the Mosaic GPU critic kernel failed to compile ({reason}); running it on XLA")
-        for c in r.program.cells:  # the cells as they run (run.json's resolved_cells)
-            sweep.cells[c] = {**sweep.cells[c], "critic_kernel": "xla"}
-        previous = r.prepared
-        r.prepared = programs.prepare(r.program, sweep.cells, previous.progress, previous.keep, critic_kernel="xla")
-        echo(f"program {i}: compiling on XLA")
-        result = compiling.compile_program(r.prepared, r.size, shardings)
+        r.prepared, ctx.cells, r.timings["critic_fallback"] = compiling.fall_back(
+            r.prepared, ctx.cells, named_kernels(ctx.sweep), e, ctx.echo
+        )
+        result = compiling.compile_program(r.prepared, r.size, r.shardings)
         compiled, r.timings["compile_s"], r.timings["compile_cached"] = result
         r.compiled = Future()
         r.compiled.set_result(result)
-        r.timings["critic_fallback"] = {"from": "mgpu", "to": "xla", "reason": reason}
     r.timings["compile_wait_s"] = time.perf_counter() - t0
     return compiled
 
@@ -298,57 +321,61 @@ def named_kernels(sweep) -> set[str]:
     return {str(v) for v in sweep.axes.get("critic_kernel", [])}
 
 
-def _run_chunk(sweep, r: _ProgramRun, c: int, compiled, start, normalizer, shardings, out: Path, echo) -> dict:
+def _run_chunk(ctx: _Run, r: _ProgramRun, c: int, compiled, start, normalizer) -> dict:
     """Chunk c's cells (padded to the compiled size with its last cell) on the devices; its
     metrics checkpointed before they are returned, after its decoders where the program keeps them."""
     ids = r.chunks[c]
     positions = list(range(c * r.size, c * r.size + len(ids)))
     positions += [positions[-1]] * (r.size - len(ids))
-    inputs = distributed.put(compiling.chunk_inputs(r.prepared.inputs, positions), shardings[:3])
+    inputs = distributed.put(compiling.chunk_inputs(r.prepared, positions), r.shardings[:3])
     t0 = time.perf_counter()
     res = jax.block_until_ready(compiled(*inputs, start))
     seconds = time.perf_counter() - t0
     res = jax.tree_util.tree_map(lambda v: np.asarray(v)[: len(ids)], distributed.gather(res))
     params = res.pop("params", None)
     metrics = res
-    prog = r.prepared.program
+    prepared = r.prepared
+    prog = prepared.program
     if distributed.primary():
         if params is not None:
+            own = prepared.normalizers or {}
             decoders.save_chunk(
-                decoders.chunk_path(out, prog.index, c),
+                decoders.chunk_path(ctx.out, prog.index, c),
                 ids,
-                [sweep.cells[i] for i in ids],
+                [ctx.cells[i] for i in ids],
                 params,
-                normalizer,
-                decoders.sessions_kept(r.prepared.keep, prog.finetune.n_sessions),
+                [own.get(i, normalizer) for i in ids],
+                decoders.sessions_kept(prepared.keep, len(prog.steps)),
                 prog.finetune.loss,
             )
-        outdir.save_chunk(outdir.chunk_path(out, prog.index, c), ids, metrics)
+        outdir.save_chunk(outdir.chunk_path(ctx.out, prog.index, c), ids, metrics)
     r.timings["chunks"].append({"chunk": c, "cells": len(ids), "seconds": seconds})
-    echo(
+    ctx.echo(
         f"program {prog.index} ({prog.method}) chunk {c + 1}/{len(r.chunks)}: {len(ids)} cells in {seconds:.1f} s "
-        f"({len(ids) / seconds * 3600:,.0f} cells/h); mean val MAE {metrics['mae'][:, -1].mean():.4f}"
+        f"({len(ids) / seconds * 3600:,.0f} cells/h); mean validation {prog.headline} "
+        f"{metrics[prog.headline][:, -1].mean():.4f}"
     )
     return metrics
 
 
-def _track(trackers, sweep, ids: list[int], rows: list[dict], metrics: dict, data, echo) -> None:
+def _track(ctx: _Run, r: _ProgramRun, ids: list[int], rows: list[dict], metrics: dict) -> None:
     """Each of the chunk's cells, its rows in session order and its training curves, to the
-    trackers; `data`: the EMG data the program's pre-training read (its source, "synthetic ..."
-    for the stand-in)."""
+    trackers, with the EMG data the program's pre-training read (its source, "synthetic ..." for
+    the stand-in), or its cells' data where it has no shared pre-training."""
+    data = (r.timings.get("pretrained") or {}).get("data")
     names = [column(n) for n in metrics if not is_curve(n)]
-    curve_every = sweep.cells[ids[0]]["curve_every"]
+    curve_every = ctx.cells[ids[0]]["curve_every"]
     per_cell = len(rows) // len(ids)
     for j, ci in enumerate(ids):
         cell_rows = rows[j * per_cell : (j + 1) * per_cell]
         curves = {n: metrics[n][j] for n in metrics if is_curve(n)}
-        trackers.log(
+        ctx.trackers.log(
             ci,
-            sweep.cells[ci],
+            ctx.cells[ci],
             cell_rows[0]["method"],
             cell_rows,
             names,
-            warn=echo,
+            warn=ctx.echo,
             data=data,
             curves=curves,
             curve_every=curve_every,

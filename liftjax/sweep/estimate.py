@@ -67,9 +67,10 @@ def measured(path: Path = RATES) -> list[dict]:
 def estimate(programs, rates: dict) -> dict:
     """The end-to-end seconds of `programs` (sweepfile.load's Programs) at a device's `rates`,
     with its parts; None parts where the rates lack a method (no estimate then)."""
-    steps = {m: 0 for m in ("lift", "copy_teacher")}
+    steps: dict[str, int] = {}  # cell-steps by method ("both" counts as LIFT; a pre-training sweep's "pretrain")
     for p in programs:
-        steps["lift" if p.method == "both" else p.method] += len(p.cells) * sum(p.steps)
+        m = "lift" if p.method == "both" else p.method
+        steps[m] = steps.get(m, 0) + len(p.cells) * sum(p.steps)
     if any(n and m not in rates["s_per_cell_step"] for m, n in steps.items()):
         return {"device": rates["device"], "end_to_end_s": None, "source": rates["source"]}
     fine_tuning = sum(n * rates["s_per_cell_step"][m] for m, n in steps.items() if n)

@@ -25,7 +25,6 @@ from liftjax import checkpoints, compile_cache, determinism
 from liftjax.checkpoints import atomic_write
 from liftjax.errors import UserError, first_line
 from liftjax.lift.finetune import LOSS_KEYS, is_curve
-from liftjax.sweep import schema
 from liftjax.sweep.columns import column
 
 CELL_IDS = "cell_ids"  # the chunk's cell indices, stored beside its metrics: the arrays name their own cells
@@ -144,20 +143,23 @@ def saved_chunk(path: Path, ids: list[int], log) -> dict | None:
     return {k: v if k != "diverged" else v > 0.5 for k, v in tree.items()}
 
 
-def rows(sweep, cell_ids: list[int], metrics: dict) -> list[dict]:
-    """results.csv's rows of a chunk: one per cell and session, then its validation (session "val")."""
+def rows(sweep, prog, cell_ids: list[int], metrics: dict) -> list[dict]:
+    """results.csv's rows of a chunk of program `prog`: one per cell and session, then its
+    validation (session "val"); a pre-training program's cells have the validation only."""
     out = []
+    metrics = {k: v if v.ndim > 1 else v[:, None] for k, v in metrics.items()}  # chunks saved with no round axis
     n_sess = next(iter(metrics.values())).shape[1]
     for j, ci in enumerate(cell_ids):
         cell = sweep.cells[ci]
+        method = prog.method if prog.method == "pretrain" else "copy_teacher" if cell["copy_teacher"] else "lift"
         base = {
             "cell": ci,
-            "method": "copy_teacher" if cell["copy_teacher"] else "lift",
-            **{k: cell[k] for k in schema.TRACED},
+            "method": method,
+            **{k: cell[k] for k in prog.row_keys},
             **{
                 k: json.dumps(cell[k]) if isinstance(cell[k], list) else cell[k]
                 for k in sweep.axes
-                if k not in schema.TRACED
+                if k not in prog.row_keys
             },
             "data": cell["data"] or "synthetic",  # every row says whether the EMG was the stand-in
         }
@@ -195,14 +197,14 @@ def write_results(out: Path, rows: list[dict]) -> None:
     atomic_write(out / "results.parquet", lambda p: df.astype({"session": str}).to_parquet(p, index=False))
 
 
-def run_info(sweep, programs: list, serial: bool, timings: dict) -> dict:
-    """run.json's content: the sweep, its programs as run, the machine and versions, the timings."""
+def run_info(sweep, cells: list[dict], programs: list, serial: bool, timings: dict) -> dict:
+    """run.json's content: the sweep, its cells and programs as run, the machine and versions, the timings."""
     return {
         "source": sweep.source,
         "cells": len(sweep.cells),
         "axes": sweep.axes,
         "notes": sweep.notes,
-        "resolved_cells": sweep.cells,
+        "resolved_cells": cells,
         "programs": [p.description for p in programs],
         "serial": serial,
         "versions": checkpoints.versions(),

@@ -38,7 +38,10 @@ SPLIT_FLOPS = 1e12
 
 @dataclasses.dataclass(frozen=True)
 class Program:
-    """One compiled group of cells and what its static keys determine."""
+    """One compiled group of cells and what its static keys determine: a fine-tuning program
+    (this module's) or a pre-training one (liftjax/sweep/pretraining_program.py: method
+    "pretrain", no shared pre-training, so pretrain_hash None, one step count, its evaluation
+    rollout's config as `finetune`)."""
 
     index: int
     cells: list[int]  # indices into the sweep's cell list
@@ -51,11 +54,18 @@ class Program:
     pretraining_rows: int  # rows of the labelled pre-training set (what `upsampled` upsamples to)
     steps: list[int]  # Adam steps after each session's rollout (the validation trains none)
     description: dict  # what --dry-run and run.json say of it
+    row_keys: tuple = schema.TRACED  # the traced keys every results.csv row of its cells names
+    headline: str = "mae"  # the metric whose validation mean a finished chunk's line gives
 
 
-def plan(cells: list[dict]) -> list[Program]:
-    """The programs of a sweep's cells; UserError, before anything is written, for a cell whose
-    config, data or teacher is bad or whose drifting b or alpha starts outside its range."""
+def plan(cells: list[dict], mode: str = "finetune") -> list[Program]:
+    """The programs of a sweep's cells (mode "pretrain": pretraining_program.plan's); UserError,
+    before anything is written, for a cell whose config, data or teacher is bad or whose drifting
+    b or alpha starts outside its range."""
+    if mode == "pretrain":
+        from liftjax.sweep import pretraining_program
+
+        return pretraining_program.plan(cells)
     _check_drift(cells)
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(cells):
@@ -111,6 +121,11 @@ def program(index: int, ids: list[int], cells: list[dict], method: str = "both")
         "data": static["data"] or "synthetic",
         "split": static["split"],
         "targets": people,
+        "summary": (
+            f"{len(ids)} cells, vmapped over {sorted(swept)}, {static['n_sessions']} sessions x "
+            f"{static['samples_per_session']} samples, steps {steps}, critic {static['critic_kernel']} "
+            f"({static['matmul_dtype']})"
+        ),
     }
     return Program(
         index,
@@ -141,6 +156,10 @@ def _saved_flops(static: dict, n_copy: int) -> float:
 
 def critic_work(prog: Program) -> float:
     """The program's critic FLOPs: its cells' InfoNCE over every step (twice where it fine-tunes with one)."""
+    if prog.method == "pretrain":
+        from liftjax.sweep import pretraining_program
+
+        return pretraining_program.critic_work(prog)
     per_step = critic_flops(prog.finetune.loss, prog.finetune.batch_size, 1 if prog.method == "copy_teacher" else 2)
     return per_step * sum(prog.steps) * len(prog.cells)
 
@@ -206,6 +225,8 @@ class Prepared:
     teacher: tuple  # (Policy, its params): what the program's users act with
     progress: callable = None  # the host callback it was built with (make_finetune's), or None
     keep: str | None = None  # the parameters its metrics hold (make_finetune's keep), or None
+    axes: callable = batch_axes  # (cell, shared) -> its argument tree with those leaves (batch_axes's contract)
+    normalizers: dict | None = None  # cell -> the normaliser its decoder reads with; None: the start's
 
 
 @functools.lru_cache(maxsize=4)
@@ -291,7 +312,12 @@ def prepare(
     """The host-side part of `prog` (no pre-training) for the sweep's `cells`: data, teacher, the
     batched function and its cells' inputs. `progress`, `keep`: make_finetune's (a host callback;
     the parameters to return), or None; `critic_kernel`: another critic than the program's (the
-    engine's fallback to XLA), its cells then planned again with it."""
+    engine's fallback to XLA), its cells then planned again with it. A pre-training program is
+    prepared by liftjax/sweep/pretraining_program.py."""
+    if prog.method == "pretrain":
+        from liftjax.sweep import pretraining_program
+
+        return pretraining_program.prepare(prog, cells, progress, keep, critic_kernel)
     if critic_kernel is not None:
         cells = [{**c, "critic_kernel": critic_kernel} if i in prog.cells else c for i, c in enumerate(cells)]
         prog = program(prog.index, prog.cells, cells, prog.method)

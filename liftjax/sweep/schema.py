@@ -25,6 +25,7 @@ import numpy as np
 from liftjax.emg.pretraining_set import ORIGINAL_VALIDATION
 from liftjax.errors import UserError
 from liftjax.keys import key, specs
+from liftjax.lift import critic
 from liftjax.lift.finetune import FinetuneConfig, HParams, SimUser
 from liftjax.lift.losses import LossConfig
 from liftjax.lift.pretraining import PretrainConfig
@@ -270,8 +271,7 @@ def _layers(cell: dict, given: dict) -> dict:
 
 def device_defaults(cell: dict, backend: str | None = None) -> dict:
     """The cell with its "auto" keys resolved for `backend` (default: JAX's): on a GPU bfloat16
-    matmuls and the Mosaic GPU critic kernel where its shapes allow (3 x 256, at most 63
-    negatives, bfloat16), else XLA; elsewhere float32 and XLA, what runs there."""
+    matmuls, elsewhere float32; the critic kernel as liftjax.lift.critic.auto picks it."""
     if "auto" not in (cell["matmul_dtype"], cell["critic_kernel"]):
         return cell
     if backend is None:
@@ -281,8 +281,7 @@ def device_defaults(cell: dict, backend: str | None = None) -> dict:
     if cell["matmul_dtype"] == "auto":
         cell["matmul_dtype"] = "bfloat16" if gpu else "float32"
     if cell["critic_kernel"] == "auto":
-        fits = tuple(cell["hidden"]) == (256, 256, 256) and cell["n_negatives"] <= 63
-        cell["critic_kernel"] = "mgpu" if gpu and fits and cell["matmul_dtype"] == "bfloat16" else "xla"
+        cell["critic_kernel"] = critic.auto(cell["hidden"], cell["n_negatives"], cell["matmul_dtype"], backend)
     return cell
 
 

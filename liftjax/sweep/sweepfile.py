@@ -19,7 +19,7 @@ import numpy as np
 import yaml
 
 from liftjax.errors import UserError
-from liftjax.sweep import pretrain_sweep, programs, schema, search_space
+from liftjax.sweep import programs, schema, search_space
 from liftjax.sweep.limits import MAX_CELLS
 
 # The original LIFT's names -> liftjax's (documented in docs/sweeps.md).
@@ -559,8 +559,8 @@ class Sweep:
     notes: list[str]  # what the file holds that was read and ignored, or fixed by its script
     text: str  # the file as given
     source: str  # its path
-    programs: list  # of programs.Program (pretrain_sweep.Program in mode pretrain), planned and checked
-    mode: str = "finetune"  # what its cells run: finetune or pretrain (liftjax.sweep.pretrain_sweep)
+    programs: list  # of programs.Program, planned and checked
+    mode: str = "finetune"  # what its cells run: finetune or pretrain (liftjax/sweep/pretraining_program.py)
     search: dict | None = None  # a Bayesian search's space (liftjax.sweep.bayes); its cells come by rounds
     overrides: tuple = ()  # the key=value overrides it was loaded with
     run_cap: int | None = None  # the run_cap given beside the file, if any
@@ -596,5 +596,5 @@ def load(
     if proposals is not None:
         axes = {**axes, DRAWN: list(proposals)}
     resolved = cells(axes, max_cells, backend)[:first]
-    planned = (pretrain_sweep.plan if mode == "pretrain" else programs.plan)(resolved)
+    planned = programs.plan(resolved, mode)
     return Sweep(resolved, labels(axes), notes, text, str(path), planned, mode, search, tuple(overrides), run_cap)

@@ -18,6 +18,9 @@ from liftjax.lift.critic import fused, mgpu
 from liftjax.lift.networks import critic_pair_logits
 
 KERNELS = ("xla", "fused", "mgpu")
+# a kernel that can fail to compile where check() passes (Mosaic GPU on an untried GPU or driver),
+# and the kernel a program that `critic_kernel: auto` gave it runs on instead
+FALLBACK = {"mgpu": "xla"}
 # the Mosaic GPU kernel's tuning: 8 rows a program on 2 warpgroups (the faster one measured, docs/performance.md)
 MGPU_TUNING = fused.Tuning(rows=8, backend="mgpu", warpgroups=2)
 
@@ -31,6 +34,13 @@ def check(kernel: str, hidden, n_negatives: int, matmul_dtype: str) -> None:
     if kernel == "mgpu":
         mgpu.check(hidden, n_negatives, matmul_dtype)
         mgpu.require_gpu()
+
+
+def auto(hidden, n_negatives: int, matmul_dtype: str, backend: str) -> str:
+    """`critic_kernel: auto` on `backend`: the Mosaic GPU kernel on a GPU where its shapes allow
+    (3 x 256, at most 63 negatives, bfloat16), else XLA."""
+    fits = tuple(hidden) == (256, 256, 256) and n_negatives <= 63
+    return "mgpu" if backend == "gpu" and fits and matmul_dtype == "bfloat16" else "xla"
 
 
 def infonce(params: dict, kernel: str, hidden, x, z, x_neg, matmul_dtype: str = "float32"):
