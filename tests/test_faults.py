@@ -102,8 +102,8 @@ def test_a_cells_step_count_past_int32_is_refused_at_once(capsys):
 def test_yaml_1_1_exponent_is_a_number():
     from liftjax.sweep import sweepfile
 
-    axes, _ = sweepfile.parse("parameters: {lr: {value: 5e-1}}")
-    assert sweepfile.cells(axes)[0]["lr"] == 0.5
+    grid, _ = sweepfile.parse("parameters: {lr: {value: 5e-1}}")
+    assert sweepfile.cells(grid)[0]["lr"] == 0.5
 
 
 def test_bad_target_and_colliding_validation_are_refused_before_writing(tmp_path, capsys):

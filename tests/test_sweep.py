@@ -16,7 +16,7 @@ from conftest import TINY
 from liftjax import compile_cache
 from liftjax.cli import main
 from liftjax.errors import UserError
-from liftjax.sweep import sweepfile
+from liftjax.sweep import original, sweepfile
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -40,10 +40,11 @@ def run_cli(*args, env=None, cwd=ROOT, **kw):
 
 
 def test_parse_wandb_format_and_aliases():
-    axes, notes = sweepfile.parse(TINY)
+    grid, notes = sweepfile.parse(TINY)
+    axes = grid.axes
     assert axes["seed"] == [1, 2] and axes["n_sessions"] == [2] and axes["n_negatives"] == [4]
     assert any(n.startswith("program:") for n in notes) and any(n.startswith("metric:") for n in notes)
-    cells = sweepfile.cells(axes)
+    cells = sweepfile.cells(grid)
     assert len(cells) == 4 and cells[1]["noise"] == 1.0 and cells[2]["seed"] == 2
 
 
@@ -174,8 +175,8 @@ def test_original_preset_sets_each_key_and_given_keys_win():
     assert schema.finetune_config(cell).alpha_apply_range == (0.0, 3.0)
     with pytest.raises(UserError, match="preset: 'paper' is not one of liftjax, original"):
         schema.resolve({"preset": "paper"})
-    axes, _ = sweepfile.parse("parameters: {pretrain: {parameters: {beta_2: {value: 0.1}}}}")
-    assert axes == {"pretrain_kl_weight": [0.1]}
+    grid, _ = sweepfile.parse("parameters: {pretrain: {parameters: {beta_2: {value: 0.1}}}}")
+    assert grid == sweepfile.Grid({"pretrain_kl_weight": [0.1]})
 
 
 @pytest.mark.skipif(not REAL_DATA.is_dir(), reason="needs ../shared/data/MyoArmbandDataset")
@@ -491,17 +492,17 @@ def test_the_originals_file_kinds_run_or_are_refused_with_every_reason():
     one session); its pre-training scripts make a pre-training sweep; a file's problems are named in
     one message, each hint naming a key that means the same or none."""
     iterative = "program: scripts/train_mi_iter.py\nparameters: {mi: {parameters: {num_sessions: {value: 3}}}}"
-    axes, notes = sweepfile.parse(iterative)
-    assert axes["n_sessions"] == [3] and "program: 'scripts/train_mi_iter.py'" in notes
+    grid, notes = sweepfile.parse(iterative)
+    assert grid.axes["n_sessions"] == [3] and "program: 'scripts/train_mi_iter.py'" in notes
     one = "program: LIFT/scripts/train_mi.py\nparameters: {mi: {parameters: {only_copy_teacher: {value: true}}}}"
-    axes, notes = sweepfile.parse(one)
-    assert sweepfile.cells(axes)[0]["n_sessions"] == 1 and any("n_sessions = 1" in n for n in notes)
+    grid, notes = sweepfile.parse(one)
+    assert sweepfile.cells(grid)[0]["n_sessions"] == 1 and any("n_sessions = 1" in n for n in notes)
     with pytest.raises(UserError, match="runs n_sessions = 1; the file asks mi.num_sessions: \\[5\\]"):
         sweepfile.parse("program: train_mi.py\nparameters: {mi: {parameters: {num_sessions: {value: 5}}}}")
-    axes, notes = sweepfile.parse(
+    grid, notes = sweepfile.parse(
         "program: scripts/pretrain.py\nparameters: {encoder: {parameters: {n_layers: {value: 2}}}}"
     )
-    assert axes[sweepfile.MODE] == "pretrain" and axes["pretrain_loss"] == ["bc"] and axes["n_layers"] == [2]
+    assert grid.mode == "pretrain" and grid.axes["pretrain_loss"] == ["bc"] and grid.axes["n_layers"] == [2]
     bad = """
 program: scripts/pretrain_mi.py
 method: bayes
@@ -534,12 +535,12 @@ parameters:
   seed: {distribution: int_uniform, min: 1, max: 9}
   lam: {value: 0.25}
 """
-    axes, _ = sweepfile.parse(text)
-    cells = sweepfile.cells(axes)
+    grid, _ = sweepfile.parse(text)
+    cells = sweepfile.cells(grid)
     assert len(cells) == 6 and cells == sweepfile.cells(sweepfile.parse(text)[0])  # same draws again
     assert all(0.01 <= c["beta"] <= 1.0 and c["noise"] in (0.0, 0.5, 1.0) and 1 <= c["seed"] <= 9 for c in cells)
     assert {c["lam"] for c in cells} == {0.25} and len({c["beta"] for c in cells}) == 6
-    fixed = sweepfile.cells(sweepfile.apply_overrides(axes, ["noise=0.75"]))
+    fixed = sweepfile.cells(sweepfile.apply_overrides(grid, ["noise=0.75"]))
     assert [c["noise"] for c in fixed] == [0.75] * 6 and [c["beta"] for c in fixed] == [c["beta"] for c in cells]
     with pytest.raises(UserError, match="beta \\(beta: -1.0 is out of range|beta: -1.0 is out of range"):
         sweepfile.parse("method: random\nrun_cap: 2\nparameters: {beta: {values: [-1.0]}}")
@@ -551,10 +552,10 @@ parameters:
 def test_hints_name_a_key_that_means_the_same_or_none():
     for name, hint in (("noize", "'noise'"), ("mi.beta2", "'mi.beta_2'"), ("alpha_aply_range", "'alpha_apply_range'")):
         with pytest.raises(UserError, match=f"did you mean {hint}"):
-            sweepfile.canonical(name)
+            original.canonical(name)
     for name in ("nope", "mi.beta_7", "pretrain.beta_4", "encoder.noise"):
         with pytest.raises(UserError) as e:
-            sweepfile.canonical(name)
+            original.canonical(name)
         assert "did you mean" not in str(e.value), name
 
 
@@ -580,15 +581,16 @@ def test_new_pretraining_keys_at_their_defaults_keep_the_pretraining_hash():
 def test_comma_separated_overrides_replace_an_axis_with_several_values(capsys):
     """key=v1,v2 (Hydra's multirun syntax) replaces or adds a grid axis with those values; commas
     inside brackets stay one value; `liftjax config` shows the result; an empty value is refused."""
-    axes = sweepfile.apply_overrides({"seed": [0]}, ["seed=1001,123", "noise=0,0.5,1", "hidden=[32,32]"])
-    assert axes == {"seed": [1001, 123], "noise": [0, 0.5, 1], "hidden": [[32, 32]]}
-    assert len(sweepfile.cells(axes)) == 6
+    given = ["seed=1001,123", "noise=0,0.5,1", "hidden=[32,32]"]
+    grid = sweepfile.apply_overrides(sweepfile.Grid({"seed": [0]}), given)
+    assert grid.axes == {"seed": [1001, 123], "noise": [0, 0.5, 1], "hidden": [[32, 32]]}
+    assert len(sweepfile.cells(grid)) == 6
     smoke = str(ROOT / "sweeps" / "smoke.yaml")
     assert main(["config", smoke, "seed=1001,123", "noise=0,0.5,1"]) == 0
     out = capsys.readouterr().out
     assert "12 cells" in out and "2 values: [1001, 123]" in out and "3 values: [0.0, 0.5, 1.0]" in out
     with pytest.raises(UserError, match="an empty value between commas"):
-        sweepfile.apply_overrides({}, ["seed=1,,2"])
+        sweepfile.apply_overrides(sweepfile.Grid(), ["seed=1,,2"])
 
 
 def test_the_dry_run_states_the_cost(capsys):

@@ -29,7 +29,7 @@ def resolved(items: list[str]) -> tuple[list[dict], str]:
 
     if items and "=" not in items[0]:
         return sweepfile.load(items[0], items[1:]).cells, items[0]
-    axes = sweepfile.apply_overrides({}, items)
+    axes = sweepfile.apply_overrides(sweepfile.Grid(), items)
     return sweepfile.cells(axes), "defaults" + (" and " + " ".join(items) if items else "")
 
 

@@ -1,10 +1,12 @@
 """W&B-format sweep files (as the original LIFT used them) -> a planned `Sweep`.
 
-`load(path, overrides)` is the one way a Sweep is made: the file parsed (`parse`; every problem
-reported at once), `key=value` overrides applied, the cells built (`cells`) and their programs
-planned (liftjax.sweep.programs). Parameter names are liftjax's own (schema.KEYS) or the
-original's (ALIASES); the original's names that mean nothing here are refused with what they
-meant (NO_EQUIVALENT). The format, methods, distributions and `variants:`: docs/sweeps.md.
+`load(path, overrides)` is the one way a Sweep is made: the file read (liftjax/sweep/sweep_yaml.py),
+parsed and checked into a `Grid` (`parse`; every problem reported at once: its axes, and apart
+from them its control entries: mode, variants, a random search's draws, a Bayesian search's
+space, a grid's run_cap), `key=value` overrides applied, the cells built (`cells`) and their
+programs planned (liftjax.sweep.programs). Parameter names are liftjax's own (schema.KEYS) or
+the original's, translated by liftjax/sweep/original.py. The format, methods, distributions and
+`variants:`: docs/sweeps.md.
 """
 
 from __future__ import annotations
@@ -19,87 +21,13 @@ import numpy as np
 import yaml
 
 from liftjax.errors import UserError
-from liftjax.sweep import programs, schema, search_space
+from liftjax.sweep import programs, schema, search_space, sweep_yaml
 from liftjax.sweep.limits import MAX_CELLS
+from liftjax.sweep.original import canonical, parameter_keys, program_mode, script
 
-# The original LIFT's names -> liftjax's (documented in docs/sweeps.md).
-ALIASES = {
-    "mi.beta_2": "beta",
-    "mi.pt_weight": "lam",
-    "mi.only_copy_teacher": "copy_teacher",
-    "mi.lr": "lr",
-    "mi.num_sessions": "n_sessions",
-    "mi.n_steps_rollout": "samples_per_session",
-    "mi.max_steps": "max_steps",
-    "mi.epochs": "epochs",
-    "mi.batch_size": "batch_size",
-    "mi.num_neg_samples": "n_negatives",
-    "mi.aggregate_data": "aggregate",
-    "mi.entropy_beta": "entropy_weight",
-    "mi.train_ratio": "train_ratio",
-    "mi.kl_approx_method": "kl_approx",
-    "pretrain.epochs": "pretrain_epochs",
-    "pretrain.lr": "pretrain_lr",
-    "pretrain.batch_size": "pretrain_batch_size",
-    "pretrain.num_augmentation": "n_augment",
-    "pretrain.beta_1": "pretrain_mi_weight",
-    "pretrain.beta_2": "pretrain_kl_weight",
-    "pretrain.beta_3": "pretrain_sl_weight",
-    "gradient_clip_val": "grad_clip",
-    "teacher.max_eps_steps": "episode_length",
-    "encoder.dropout": "dropout",
-    "encoder.hidden_size": "hidden_size",
-    "encoder.n_layers": "n_layers",
-    "pretrain.augmentation_distribution": "augment_distribution",
-}
-# The original's names its config lacks (pydantic dropped them, so its runs ignored them): read and ignored.
-NO_FIELD = {
-    "mi.beta_3": "the original's MIConfig has no such field, so its runs ignored it (pre-training's: pretrain.beta_3)",
-    "pretrain.window_increment": "the original's PretrainConfig has no such field, so its runs kept its windows "
-    "(200 samples, overlap 150: hop 50), as liftjax's are",
-}
-# The original's names with no liftjax key that means the same, and what to do instead.
-_LOGGING = "logging is a flag here: liftjax sweep FILE --track wandb (or tensorboard)"
-_FIXED_NETS = "liftjax's decoder and critic are SiLU MLPs; their sizes are `hidden` (or hidden_size, n_layers)"
-NO_EQUIVALENT = {
-    "mi.beta_1": "the original's fine-tuning InfoNCE weight: liftjax weighs it 1 (LIFT) or 0 (copy_teacher)",
-    "mi.ft_weight": "the original's fine-tuning loss weight: liftjax's is 1 (lam weighs the pre-training loss)",
-    "mi.sl_sd": "the label likelihood's std is fixed at 0.2 (liftjax.lift.losses.LABEL_SIGMA)",
-    "mi.random_pertube_prob": "liftjax's users do not perturb their actions at random",
-    "mi.action_noise": "liftjax's users add no action noise besides their (k, b) beliefs",
-    "mi.activation": _FIXED_NETS,
-    "encoder.activation": _FIXED_NETS,
-    "encoder.noise": "the original's encoder config has no such field, so its runs kept b at its default (the file's "
-    "own FIXME says so); the user's believed bias is `noise`",
-    "encoder.noise_slope": "the original's encoder config has no such field, so its runs kept k at its default; the "
-    "user's believed slope is `noise_slope`",
-    "encoder.alpha": "the original's encoder config has no such field, so its runs kept alpha at its default; the "
-    "user's expertise is `alpha`",
-    "pretrain.train_ratio": "the pre-training split is by person: validation people (`validation`)",
-    "pretrain.train_subset": "the pre-training set is the recordings and their augmentations (fixed)",
-    "pretrain.target_std": "only the original's behaviour-cloning trainer reads it; liftjax has none",
-    "use_wandb": _LOGGING,
-    "wandb_mode": _LOGGING + " (W&B's own WANDB_MODE is respected)",
-    "project_name": _LOGGING + " (--wandb-project NAME)",
-}
-# The original's names with no liftjax key, accepted at the one value liftjax has (a note says so).
-AT_LIFTJAX_VALUE = {"mi.beta_1": 1.0, "mi.ft_weight": 1.0}
 IGNORED = ("program", "metric", "name", "description", "project", "entity", "command", "early_terminate")
 TOP_LEVEL = ("method", "parameters", "run_cap", "variants", "mode") + IGNORED
-VARIANTS = "variants"  # the axes' entry holding the variants (name -> fixed keys), when the file has them
-DRAWN = "drawn"  # the axes' entry holding a random search's drawn cells (a list of key -> value)
-SEARCH = "search"  # the axes' entry holding a Bayesian search's space, metric and seed (search_space.py)
-MODE = "mode"  # the axes' entry naming what the cells run: finetune (default) or pretrain
-SPECIAL = (VARIANTS, DRAWN, SEARCH, MODE, "run_cap")  # the axes' entries that are no grid axis
 MODES = ("finetune", "pretrain")
-# the original's scripts (a file's `program:`): the keys each fixes, and the pre-training ones' mode
-SCRIPTS = {
-    "train_mi_iter.py": {},
-    "train_mi.py": {"n_sessions": 1},
-    "pretrain.py": {"pretrain_loss": "bc"},
-    "pretrain_mi.py": {},
-}
-PRETRAIN_SCRIPTS = ("pretrain.py", "pretrain_mi.py")
 DISTRIBUTIONS = (
     "constant",
     "categorical",
@@ -113,31 +41,6 @@ DISTRIBUTIONS = (
     "q_normal",
     "log_normal",
 )
-
-
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """YAML's safe loader, refusing a key given twice in one mapping (plain YAML keeps the last)."""
-
-    def construct_mapping(self, node, deep=False):
-        seen = set()
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=deep)
-            if key in seen:
-                raise yaml.constructor.ConstructorError(None, None, f"key {key!r} given twice", key_node.start_mark)
-            seen.add(key)
-        return super().construct_mapping(node, deep)
-
-
-def canonical(name: str) -> str:
-    """liftjax's key for a name of a sweep file (its own or the original's), or UserError with a
-    hint that names a key meaning the same, or none."""
-    if name in schema.KEYS:
-        return name
-    if name in ALIASES:
-        return ALIASES[name]
-    if name in NO_EQUIVALENT:
-        raise UserError(f"unknown parameter {name!r}: {NO_EQUIVALENT[name]}")
-    raise schema.unknown_key(name, list(schema.KEYS) + list(ALIASES))
 
 
 class _Problems(list):
@@ -197,47 +100,11 @@ def _checked(key: str, values: list, full: str, problems: _Problems) -> None:
             problems.append(f"{full} ({e})" if full != key else str(e))
 
 
-MAX_VALUES = 1_000_000  # values a sweep file may hold with its YAML aliases expanded (an alias bomb: billions)
-
-
-def _too_big(doc, limit: int) -> bool:
-    """Whether `doc` holds more than `limit` values once every alias is expanded (a walk that stops there)."""
-    stack, seen = [doc], 0
-    while stack:
-        node = stack.pop()
-        seen += 1
-        if seen > limit:
-            return True
-        if isinstance(node, dict):
-            stack += list(node.keys()) + list(node.values())
-        elif isinstance(node, list):
-            stack += node
-    return False
-
-
 def too_many(n: int, max_cells: int, source: str) -> UserError:
     return UserError(
         f"{source}: {n:,} cells, more than the {max_cells:,} a sweep may have: narrow its axes or run_cap, "
         "or raise the cap with --max-cells"
     )
-
-
-def _load_yaml(text: str, source: str) -> dict:
-    """The file's top-level mapping; UserError for invalid YAML, a nesting past Python's recursion
-    limit, more than MAX_VALUES values with its aliases expanded, or another top level."""
-    try:
-        doc = yaml.load(text, Loader=_UniqueKeyLoader)
-    except yaml.YAMLError as e:
-        raise UserError(f"{source}: not valid YAML ({e})") from e
-    except RecursionError:
-        raise UserError(f"{source}: nested too deeply to be a sweep file") from None
-    if _too_big(doc, MAX_VALUES):
-        raise UserError(
-            f"{source}: more than {MAX_VALUES:,} values once its YAML aliases (*name) are expanded: write them out"
-        )
-    if not isinstance(doc, dict):
-        raise UserError(f"{source}: expected a mapping at the top level")
-    return doc
 
 
 def _control(doc: dict, run_cap: int | None, problems) -> tuple[str, int | None, list[str]]:
@@ -264,28 +131,6 @@ def _control(doc: dict, run_cap: int | None, problems) -> tuple[str, int | None,
     return method, run_cap, notes
 
 
-def _parameter_keys(specs: dict, notes: list[str], problems) -> dict:
-    """{the file's parameter name: its canonical key}; parameters liftjax has no field for (or
-    that hold liftjax's own value) are noted and dropped from `specs`."""
-    keys = {}
-    for full in list(specs):
-        if full in NO_FIELD:
-            notes.append(f"{full}: read and ignored ({NO_FIELD[full]})")
-            del specs[full]
-            continue
-        if full in AT_LIFTJAX_VALUE and specs[full] == {"value": AT_LIFTJAX_VALUE[full]}:
-            notes.append(f"{full}: {AT_LIFTJAX_VALUE[full]}, liftjax's own ({NO_EQUIVALENT[full]})")
-            del specs[full]
-            continue
-        key = problems.check(canonical, full)
-        if key is None:
-            continue
-        if key in keys.values():
-            problems.append(f"{full}: the parameter {key!r} is given twice (under two of its names)")
-        keys[full] = key
-    return keys
-
-
 def _mode(doc: dict, mode: str, problems) -> str:
     """The sweep's mode: the file's `mode` where it names one (checked against its program), else
     what its program implies."""
@@ -298,27 +143,51 @@ def _mode(doc: dict, mode: str, problems) -> str:
     return doc["mode"]
 
 
+@dataclasses.dataclass(frozen=True)
+class Grid:
+    """A parsed sweep file: its grid axes, and apart from them its control entries."""
+
+    axes: dict = dataclasses.field(default_factory=dict)  # canonical key -> its values (a grid axis each)
+    mode: str = "finetune"  # what the cells run: finetune or pretrain
+    variants: dict | None = None  # name -> the keys it fixes: the grid once per variant
+    drawn: list | None = None  # a random search's (or a search round's) cells: key -> value each
+    search: dict | None = None  # a Bayesian search's space, metric and seed (search_space.py)
+    run_cap: int | None = None  # a grid's: its first run_cap cells only
+
+    def without(self, key: str) -> "Grid":
+        """The grid with `key` left out of its control entries (an override sets it as an axis)."""
+        return dataclasses.replace(
+            self,
+            drawn=None if self.drawn is None else [{k: x for k, x in row.items() if k != key} for row in self.drawn],
+            search=None if not self.search else search_space.without(self.search, key),
+            variants=None
+            if self.variants is None
+            else {v: {k: x for k, x in fixed.items() if k != key} for v, fixed in self.variants.items()},
+        )
+
+
 def parse(
     text: str, source: str = "sweep file", max_cells: int = MAX_CELLS, run_cap: int | None = None
-) -> tuple[dict, list[str]]:
-    """(axes: canonical key -> list of values, notes); UserError listing every problem. A file of
-    more than MAX_VALUES values with its aliases expanded, nested past Python's recursion limit, or
-    drawing more than `max_cells` random cells is refused before it is expanded."""
-    doc = _load_yaml(text, source)
+) -> tuple[Grid, list[str]]:
+    """(the file's Grid, notes); UserError listing every problem. A file of more than
+    sweep_yaml.MAX_VALUES values with its aliases expanded, nested past Python's recursion limit,
+    or drawing more than `max_cells` random cells is refused before it is expanded."""
+    doc = sweep_yaml.read(text, source)
     problems = _Problems()
     method, run_cap, notes = _control(doc, run_cap, problems)
     specs: dict = {}
     _flatten(doc.get("parameters") or {}, "", specs, problems)
-    keys = _parameter_keys(specs, notes, problems)
-    fixed, mode = _script(doc.get("program"), keys, specs, notes, problems)
+    keys = parameter_keys(specs, notes, problems)
+    fixed, mode = script(doc.get("program"), keys, specs, notes, problems)
     mode = _mode(doc, mode, problems)
-    axes: dict = {MODE: mode} if mode != "finetune" else {}
+    axes: dict = {}
+    drawn = search = variants = cap = None
     if method == "random" and run_cap is not None:
         if run_cap > max_cells:
             raise too_many(run_cap, max_cells, source)
-        axes[DRAWN] = _draw(specs, keys, run_cap, text, problems)
+        drawn = _draw(specs, keys, run_cap, text, problems)
     elif method == "bayes" and run_cap is not None:
-        axes[SEARCH] = search_space.space_of({**doc, "run_cap": run_cap}, specs, keys, text, run_cap, problems)
+        search = search_space.space_of({**doc, "run_cap": run_cap}, specs, keys, text, run_cap, problems)
         for full, key in keys.items():
             if set(specs[full]) == {"value"}:  # fixed: a one-valued axis
                 _checked(key, [specs[full]["value"]], full, problems)
@@ -331,45 +200,15 @@ def parse(
                 axes[key] = values
     for key, value in fixed.items():
         axes.setdefault(key, [value])
-    if VARIANTS in doc:
-        axes[VARIANTS] = problems.check(_variants, doc[VARIANTS], axes, source)
+    if "variants" in doc:
+        variants = problems.check(_variants, doc["variants"], axes, source)
     if method == "grid" and run_cap is not None:
-        n = math.prod(len(v) for k, v in axes.items() if k not in SPECIAL) * len(axes.get(VARIANTS) or {"": 0})
+        n = math.prod(len(v) for v in axes.values()) * len(variants or {"": 0})
         if run_cap < n:
-            axes["run_cap"] = run_cap
+            cap = run_cap
             notes.append(f"run_cap: the grid's first {run_cap} of its {n} cells")
     problems.raise_any(source)
-    return axes, notes
-
-
-def program_mode(program) -> str | None:
-    """The mode the original's script `program` runs in (pretrain for its pre-training scripts), or None."""
-    name = None if program is None else Path(str(program)).name
-    if name not in SCRIPTS:
-        return None
-    return "pretrain" if name in PRETRAIN_SCRIPTS else "finetune"
-
-
-def _script(program, keys: dict, specs: dict, notes: list, problems: _Problems) -> tuple[dict, str]:
-    """(the keys the original's script fixes (train_mi.py: one session), the mode it runs in), or a problem."""
-    mode = program_mode(program)
-    if mode is None:
-        if program is not None:
-            notes.append(
-                f"program: {program!r} read and ignored (the original's scripts liftjax runs: {', '.join(SCRIPTS)})"
-            )
-        return {}, "finetune"
-    fixed = SCRIPTS[Path(str(program)).name]
-    for key, value in fixed.items():
-        given = [full for full, k in keys.items() if k == key]
-        values = specs[given[0]].get("values", [specs[given[0]].get("value")]) if given else [value]
-        if values != [value]:
-            problems.append(f"program {program!r} runs {key} = {value}; the file asks {given[0]}: {values}")
-    what = ", ".join(f"{k} = {v}" for k, v in fixed.items())
-    if mode == "pretrain":
-        what = ", ".join(filter(None, ["a pre-training sweep", what]))
-    notes.append(f"program: {program!r}" + (f" ({what})" if what else ""))
-    return fixed, mode
+    return Grid(axes, mode, variants, drawn, search, cap), notes
 
 
 def _draw(specs: dict, keys: dict, n: int, text: str, problems: _Problems) -> list[dict]:
@@ -483,10 +322,10 @@ def _top_level_parts(raw: str) -> list[str]:
     return parts + [raw[start:]]
 
 
-def apply_overrides(axes: dict, overrides: list[str]) -> dict:
+def apply_overrides(grid: Grid, overrides: list[str]) -> Grid:
     """key=value strings (YAML values) replace an axis with that value; key=v1,v2,... (commas
     outside brackets, Hydra's multirun syntax) with those values, as a grid axis."""
-    axes = dict(axes)
+    axes = dict(grid.axes)
     given: dict[str, str] = {}
     for item in overrides:
         key, sep, raw = item.partition("=")
@@ -503,51 +342,44 @@ def apply_overrides(axes: dict, overrides: list[str]) -> dict:
             raise UserError(f"override {item!r}: {name!r} is already set by {given[name]!r}; give it once")
         given[name] = item
         axes[name] = values
-        if axes.get(DRAWN):
-            axes[DRAWN] = [{k: x for k, x in row.items() if k != name} for row in axes[DRAWN]]
-        if axes.get(SEARCH):
-            axes[SEARCH] = search_space.without(axes[SEARCH], name)
-        if VARIANTS in axes:
-            axes[VARIANTS] = {v: {k: x for k, x in fixed.items() if k != name} for v, fixed in axes[VARIANTS].items()}
-    return axes
+        grid = grid.without(name)
+    return dataclasses.replace(grid, axes=axes)
 
 
-def count(axes: dict) -> int:
-    """How many cells `cells(axes)` builds (before `target: all` expands), counted without building them."""
-    grid = [len(v) for k, v in axes.items() if k not in SPECIAL]
-    n = math.prod(grid) * len(axes.get(VARIANTS) or {"": 0}) * len(axes.get(DRAWN) or [None])
-    return min(n, axes.get("run_cap") or n)
+def count(grid: Grid) -> int:
+    """How many cells `cells(grid)` builds (before `target: all` expands), counted without building them."""
+    n = math.prod(len(v) for v in grid.axes.values()) * len(grid.variants or {"": 0}) * len(grid.drawn or [None])
+    return min(n, grid.run_cap or n)
 
 
-def cells(axes: dict, max_cells: int = MAX_CELLS, backend: str | None = None) -> list[dict]:
+def cells(grid: Grid, max_cells: int = MAX_CELLS, backend: str | None = None) -> list[dict]:
     """Every cell of the grid (last axis fastest; a random search's drawn cells in order; per
     variant, in the file's order), each resolved to the full config; a run_cap keeps the first.
     A cell of `target: all` then stands for one cell per person (`programs.expand_targets`, which
     also refuses a target the cell's split does not allow). More than `max_cells` is refused
     before any is built. `backend`: the one whose "auto" values the cells take (default: JAX's)."""
-    if count(axes) > max_cells:
-        raise too_many(count(axes), max_cells, "the sweep")
-    grid = {k: v for k, v in axes.items() if k not in SPECIAL}
-    keys = list(grid)
+    if count(grid) > max_cells:
+        raise too_many(count(grid), max_cells, "the sweep")
+    keys = list(grid.axes)
     combos = (
         {**dict(zip(keys, combo)), **row, **fixed}
-        for fixed in (axes.get(VARIANTS) or {"": {}}).values()
-        for row in (axes.get(DRAWN) or [{}])
-        for combo in itertools.product(*(grid[k] for k in keys))
+        for fixed in (grid.variants or {"": {}}).values()
+        for row in (grid.drawn or [{}])
+        for combo in itertools.product(*(grid.axes[k] for k in keys))
     )
-    out = [schema.resolve(c, backend) for c in itertools.islice(combos, axes.get("run_cap"))]
+    out = [schema.resolve(c, backend) for c in itertools.islice(combos, grid.run_cap)]
     return programs.expand_targets(out)
 
 
-def labels(axes: dict) -> dict:
-    """The axes a sweep's results are labelled by: the grid's, and each key a variant fixes."""
-    grid = {k: v for k, v in axes.items() if k not in SPECIAL}
-    for fixed in list((axes.get(VARIANTS) or {}).values()) + list(axes.get(DRAWN) or []):
+def labels(grid: Grid) -> dict:
+    """The axes a sweep's results are labelled by: the grid's, and each key a variant or a draw fixes."""
+    axes = {k: list(v) for k, v in grid.axes.items()}
+    for fixed in list((grid.variants or {}).values()) + list(grid.drawn or []):
         for k, v in fixed.items():
-            grid.setdefault(k, [])
-            if v not in grid[k]:
-                grid[k].append(v)
-    return grid
+            axes.setdefault(k, [])
+            if v not in axes[k]:
+                axes[k].append(v)
+    return axes
 
 
 @dataclasses.dataclass(frozen=True)
@@ -588,13 +420,13 @@ def load(
         text = path.read_text()
     except UnicodeDecodeError as e:
         raise UserError(f"{path}: not a text file (a sweep file is YAML)") from e
-    axes, notes = parse(text, str(path), max_cells, run_cap)
-    axes = apply_overrides(axes, list(overrides))
-    mode, search = axes.get(MODE, "finetune"), axes.get(SEARCH)
+    grid, notes = parse(text, str(path), max_cells, run_cap)
+    grid = apply_overrides(grid, list(overrides))
+    mode, search = grid.mode, grid.search
     if search is not None and proposals is None:
-        return Sweep([], labels(axes), notes, text, str(path), [], mode, search, tuple(overrides), run_cap)
+        return Sweep([], labels(grid), notes, text, str(path), [], mode, search, tuple(overrides), run_cap)
     if proposals is not None:
-        axes = {**axes, DRAWN: list(proposals)}
-    resolved = cells(axes, max_cells, backend)[:first]
+        grid = dataclasses.replace(grid, drawn=list(proposals))
+    resolved = cells(grid, max_cells, backend)[:first]
     planned = programs.plan(resolved, mode)
-    return Sweep(resolved, labels(axes), notes, text, str(path), planned, mode, search, tuple(overrides), run_cap)
+    return Sweep(resolved, labels(grid), notes, text, str(path), planned, mode, search, tuple(overrides), run_cap)
