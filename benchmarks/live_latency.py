@@ -54,7 +54,7 @@ def main() -> None:
             timeout=60,
             session_samples=args.session_samples,
             save_dir=versions if args.session_samples else None,
-            log=print,
+            echo=print,
         )
     finally:
         proc.terminate()

@@ -32,7 +32,7 @@ from liftjax.errors import UserError
 from liftjax.keys import specs
 from liftjax.lift.decoder import Decoder
 from liftjax.lift.finetune import HParams, SimUser, make_rollout, validation_key
-from liftjax.sweep import decoders, programs, schema, starts
+from liftjax.sweep import decoders, pretrained, programs, schema
 
 __all__ = ["Setup", "evaluate", "hparams", "load_decoder", "results", "users"]
 
@@ -83,7 +83,7 @@ class Setup:
             raise UserError("Setup(): target: all stands for many people; a Setup fine-tunes for one (a sweep: all)")
         programs.expand_targets([self.cell])  # a target the split does not allow is refused, with the valid ones
         self.prepared = programs.prepare(programs.program(0, [0], [self.cell]), [self.cell])  # checks it first
-        self.start, pre = starts.start(self.prepared, Path(cache), log=lambda msg: None)
+        self.start, pre = pretrained.load_or_train(self.prepared, Path(cache), echo=lambda msg: None)
         self.pretrained = pre.meta
         self._compiled = jax.jit(self.prepared.batched)
 

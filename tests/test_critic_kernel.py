@@ -441,7 +441,7 @@ def test_a_named_kernel_that_fails_to_compile_is_a_user_error(tmp_path, monkeypa
     from liftjax.sweep import engine
 
     _failing_mgpu_compile(monkeypatch)
-    monkeypatch.setattr(engine, "_start", lambda *a: (None, None))  # the error comes before any chunk runs
+    monkeypatch.setattr(engine, "_pretrained_start", lambda *a: (None, None))  # the error comes before any chunk runs
     with pytest.raises(UserError, match="critic_kernel: mgpu.*failed to compile.*NVSHMEM is not supported"):
         engine.run(_tiny_sweep(tmp_path, True), tmp_path / "out", echo=lambda m: None)
     assert not (tmp_path / "out" / "results.csv").exists()

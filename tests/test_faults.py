@@ -499,8 +499,8 @@ def test_unwritable_report_and_export_destinations_and_tracker_records(tmp_path,
     t = tracking.Trackers([], tmp_path / "ro", "g")
     warned = []
     monkeypatch.setattr(os, "replace", refuse)
-    t.log(0, {}, "lift", [], [], warn=warned.append)
-    t.log(1, {}, "lift", [], [], warn=warned.append)
+    t.log(0, {}, "lift", [], [], echo=warned.append)
+    t.log(1, {}, "lift", [], [], echo=warned.append)
     assert len(warned) == 1 and "the sweep goes on" in warned[0]
 
 

@@ -191,7 +191,7 @@ def _drift(key, value, drift, bounds):
     return jnp.clip(value + offset + std * jax.random.normal(key), *bounds)
 
 
-KEEP = ("sessions", "last")  # make_finetune's `keep`: the parameters after every session, or the last
+SAVE = ("sessions", "last")  # make_finetune's `save`: the parameters after every session, or the last
 
 
 def _user_policy(cfg: FinetuneConfig, policy: Policy) -> Policy:
@@ -344,16 +344,16 @@ def rounds(cfg: FinetuneConfig, pt_rows: int) -> dict:
     }
 
 
-def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], progress=None, keep: str | None = None):
+def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], progress=None, save: str | None = None):
     """`finetune` for `cfg` and the teacher (policy, its params). progress: None, or a host function
     progress(round, step) that the compiled program calls every PROGRESS_EVERY gradient steps (once
     per batch of cells, not per cell; a program with it is left out of JAX's persistent
-    compilation cache). keep: None, or "sessions" / "last": the metrics then hold "params" too,
+    compilation cache). save: None, or "sessions" / "last": the metrics then hold "params" too,
     the decoder and critic parameters after each session's training (a leading axis of
     n_sessions) or after the last one's (a leading axis of 1): what the next rollout, and after
     the last session the validation, decodes with."""
-    if keep not in (None, *KEEP):
-        raise ValueError(f"keep: expected None or one of {KEEP}, got {keep!r}")
+    if save not in (None, *SAVE):
+        raise ValueError(f"save: expected None or one of {SAVE}, got {save!r}")
     capacity = cfg.samples_per_session * (cfg.n_sessions if cfg.aggregate else 1)
     rollout = make_rollout(cfg, teacher)
 
@@ -395,7 +395,7 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pro
                 k: jnp.where(xs["validation"] > 0, jnp.nan if is_curve(k) else 0, v) for k, v in losses.items()
             }
             out = {**stats, **losses, "diverged": diverged, "b": b, "alpha": alpha}
-            if keep == "sessions":
+            if save == "sessions":
                 out["params"] = params
             b = _drift(k_drift_b, b, cfg.noise_drift, cfg.noise_range)
             alpha = _drift(k_drift_a, alpha, cfg.alpha_drift, cfg.alpha_range)
@@ -412,9 +412,9 @@ def make_finetune(cfg: FinetuneConfig, teacher: tuple[Policy, PolicyParams], pro
         )
         xs = {"keys": round_keys, **{k: jnp.asarray(v, jnp.int32) for k, v in rounds(cfg, pt_x.shape[0]).items()}}
         (params, *_), metrics = jax.lax.scan(session, init, xs)
-        if keep == "sessions":  # the validation round trains nothing: its parameters are the last session's
+        if save == "sessions":  # the validation round trains nothing: its parameters are the last session's
             metrics["params"] = jax.tree_util.tree_map(lambda p: p[: cfg.n_sessions], metrics["params"])
-        elif keep == "last":
+        elif save == "last":
             metrics["params"] = jax.tree_util.tree_map(lambda p: p[None], params)
         return metrics
 

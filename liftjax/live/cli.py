@@ -71,7 +71,7 @@ def _replay(args) -> int:
     if args.speed <= 0:
         raise UserError(f"--speed must be positive, not {args.speed}")
     _lsl_scope(args)
-    n = stream.replay(args.data, args.person, args.stream, args.speed, wait=args.wait, log=_err)
+    n = stream.replay(args.data, args.person, args.stream, args.speed, wait=args.wait, echo=_err)
     _err(f"replayed {n:,} samples")
     return 0
 
@@ -101,7 +101,7 @@ def _run(args) -> int:
         args.stall,
         args.session_samples,
         Path(args.save_dir) if args.session_samples else None,
-        log=_err,
+        echo=_err,
     )
     lat = res["latency_s"] * 1e3
     summary = {

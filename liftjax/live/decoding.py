@@ -59,7 +59,7 @@ def decode_stream(
     stall: float = 2.0,
     session_samples: int | None = None,
     save_dir: Path | None = None,
-    log=lambda msg: None,
+    echo=lambda msg: None,
 ) -> dict:
     """Decodes `source` until `windows` windows or `duration` s (whichever first), or until it sends
     nothing for `stall` s (`stopped` then says so). Returns features (n, 8), actions (n, 3),
@@ -73,7 +73,7 @@ def decode_stream(
     from pylsl.util import LostError
 
     decoder(np.zeros((1, dataset.N_CHANNELS), np.float32))  # compiled before the first window
-    sessions = _Sessions(decoder, session_samples, save_dir, log) if session_samples else None  # compiled too
+    sessions = _Sessions(decoder, session_samples, save_dir, echo) if session_samples else None  # compiled too
     inlet = open_inlet(source, timeout)
     info = lsl.StreamInfo(out_name, "Control", ACTION_CHANNELS, lsl.IRREGULAR_RATE, lsl.cf_float32, out_name)
     out = lsl.StreamOutlet(stream.describe(info, ACTION_LABELS, ACTION_UNIT, "Control"))
@@ -127,13 +127,13 @@ def decode_stream(
 class _Sessions:
     """The blocks of a live run and their LIFT updates, one at a time in a background thread."""
 
-    def __init__(self, decoder, block: int, save_dir: Path | None, log):
+    def __init__(self, decoder, block: int, save_dir: Path | None, echo):
         from liftjax.live.sessions import Environment, SessionUpdate, save_version
 
         self.update = SessionUpdate(decoder, block)
         config = decoder.meta["config"]
         self.env = Environment(config["robot"], config["episode_length"], config["seed"])
-        self.save, self.save_dir, self.log = save_version, save_dir, log
+        self.save, self.save_dir, self.echo = save_version, save_dir, echo
         self.block, self.x, self.obs = block, [], []
         self.version, self.versions, self.thread, self.ready = 0, [], None, None
         if save_dir is not None:
@@ -159,7 +159,7 @@ class _Sessions:
         new, info = self.ready
         self.ready, self.thread = None, None
         if new is None:
-            self.log(f"session update {self.version + 1} failed ({info['error']}): the decoder in use is kept")
+            self.echo(f"session update {self.version + 1} failed ({info['error']}): the decoder in use is kept")
             return decoder
         self.version += 1
         entry = {"version": self.version, **info}
@@ -167,7 +167,7 @@ class _Sessions:
             entry["path"] = str(self.save(self.save_dir, self.version, new, info))
         self.versions.append(entry)
         kept = " (diverged: the decoder in use is kept)" if info["diverged"] else ""
-        self.log(
+        self.echo(
             f"session update {self.version}: {self.update.steps} steps on {self.block} windows in "
             f"{info['seconds']:.1f} s, loss {info['loss']:.4f}{kept}"
         )

@@ -115,7 +115,7 @@ def replay(
     chunk: int = 10,
     wait: float = 30.0,
     linger: float = 3.0,
-    log=print,
+    echo=print,
 ) -> int:
     """Streams the person's recordings, one after another, as an LSL outlet `name` at `speed` x 200
     Hz (chunks of `chunk` samples, each stamped at its samples' time), from when a reader has
@@ -131,9 +131,9 @@ def replay(
     outlet = lsl.StreamOutlet(info, chunk)
     samples = np.concatenate([raw for _, raw in parts])
     classes = np.concatenate([np.full(len(raw), c, np.int32) for c, raw in parts])
-    log(f"replaying {person} ({len(samples):,} samples, {len(samples) / RATE:.0f} s at {speed:g}x) as {name!r}")
+    echo(f"replaying {person} ({len(samples):,} samples, {len(samples) / RATE:.0f} s at {speed:g}x) as {name!r}")
     if not outlet.wait_for_consumers(wait):
-        log(f"no reader connected within {wait:g} s: streaming anyway")
+        echo(f"no reader connected within {wait:g} s: streaming anyway")
     dt = chunk / (RATE * speed)
     start = time.perf_counter()
     for i in range(0, len(samples), chunk):

@@ -7,6 +7,7 @@ device runs its own cells with no communication); the feature bank and the start
 
 from __future__ import annotations
 
+import collections
 import math
 import os
 import threading
@@ -17,6 +18,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from liftjax import compile_cache, determinism
 from liftjax.errors import UserError, first_line
 from liftjax.lift import critic
 from liftjax.lift.finetune import batch_axes
@@ -112,14 +114,34 @@ def _listen() -> None:
         jax.monitoring.register_event_listener(_count_hit)
 
 
+MEMO_SIZE = 8  # compiled programs this process keeps for its later runs
+_memo: collections.OrderedDict = collections.OrderedDict()
+_memo_lock = threading.Lock()
+
+
 def compile_program(prepared, size: int, shardings):
     """(the prepared program's batched function compiled for chunks of `size` cells, its compile
-    seconds, whether it was loaded from the persistent compilation cache)."""
+    seconds, whether it came from a cache: compiled earlier in this process (the last MEMO_SIZE
+    programs, by Prepared.identity, shapes and shardings: a second run in one Python session
+    neither traces nor compiles), or loaded from the persistent compilation cache)."""
     _listen()
     me = threading.get_ident()
     before = _hits.get(me, 0)
     t0 = time.perf_counter()
-    compiled = sharded(prepared.batched, shardings).lower(*input_shapes(prepared, size)).compile()
+    shapes = input_shapes(prepared, size)
+    key = None
+    if prepared.identity is not None:
+        key = (prepared.identity, size, repr(shapes), repr(shardings), compile_cache.in_use(), determinism.in_use())
+        with _memo_lock:
+            if key in _memo:
+                _memo.move_to_end(key)
+                return _memo[key], time.perf_counter() - t0, True
+    compiled = sharded(prepared.batched, shardings).lower(*shapes).compile()
+    if key is not None:
+        with _memo_lock:
+            _memo[key] = compiled
+            while len(_memo) > MEMO_SIZE:
+                _memo.popitem(last=False)
     return compiled, time.perf_counter() - t0, _hits.get(me, 0) > before
 
 
@@ -157,6 +179,6 @@ def fall_back(prepared, cells: list[dict], named: set[str], error: Exception, ec
         ) from error
     echo(f"program {prog.index}: the critic kernel {kernel} failed to compile ({reason}); running it on {to}")
     cells = [{**c, "critic_kernel": to} if i in prog.cells else c for i, c in enumerate(cells)]
-    again = programs.prepare(prog, cells, prepared.progress, prepared.keep, critic_kernel=to)
+    again = programs.prepare(prog, cells, prepared.progress, prepared.save, critic_kernel=to)
     echo(f"program {prog.index}: compiling on {to}")
     return again, cells, {"from": kernel, "to": to, "reason": reason}

@@ -21,15 +21,15 @@ from liftjax.errors import UserError
 from liftjax.lift import checkpoint, pretraining
 from liftjax.lift.decoder import Decoder
 
-# `--save` values -> make_finetune's `keep`
-SAVE = {"decoders": "sessions", "last-decoders": "last"}
+# `--save` values -> make_finetune's `save`
+SAVE_FLAG = {"decoders": "sessions", "last-decoders": "last"}
 WHAT = "saved decoders"
 PER_CELL = "per_cell"  # meta.json's `normalizers`: one a cell (chunks written without it hold the program's one)
 
 
-def sessions_kept(keep: str, n_sessions: int) -> list[int]:
-    """The sessions whose decoders `keep` saves (0-based)."""
-    return list(range(n_sessions)) if keep == "sessions" else [n_sessions - 1]
+def sessions_saved(save: str, n_sessions: int) -> list[int]:
+    """The sessions whose decoders `save` (make_finetune's) saves (0-based)."""
+    return list(range(n_sessions)) if save == "sessions" else [n_sessions - 1]
 
 
 def chunk_path(out: Path, prog: int, chunk: int) -> Path:

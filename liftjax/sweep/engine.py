@@ -2,7 +2,7 @@
 
 `run(sweep, out)` claims and locks the output folder (liftjax/sweep/outdir.py), finds the saved
 chunks, prepares and compiles every program with chunks left in the background
-(liftjax/sweep/compiling.py) while the pre-training (liftjax/sweep/starts.py) and the earlier
+(liftjax/sweep/compiling.py) while the pre-training (liftjax/sweep/pretrained.py) and the earlier
 programs run, then runs each chunk, writing results.csv after each and run.json at the end.
 `dry_run(sweep)` is the plan after every check the run makes before its first write.
 """
@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from liftjax.errors import UserError
 from liftjax.lift.finetune import is_curve
-from liftjax.sweep import compiling, decoders, distributed, estimate, outdir, programs, progress, starts, tracking
+from liftjax.sweep import compiling, decoders, distributed, estimate, outdir, pretrained, programs, progress, tracking
 from liftjax.sweep.columns import column
 
 COMPILE_NOTE_EVERY = 10.0  # seconds between the lines that say a program is still compiling
@@ -111,14 +111,14 @@ class _Run:
     out: Path
     serial: bool
     reuse: Path | None
-    keep: str | None  # what the programs' metrics keep of the parameters (decoders.SAVE's value), or None
+    save: str | None  # the decoders the programs return and it saves (decoders.SAVE_FLAG's value), or None
     echo: callable
     trackers: tracking.Trackers | None
     programs: list[_ProgramRun]
     replicated: object  # the sharding of what every device holds whole (the start)
     timings: dict = dataclasses.field(default_factory=dict)
     # pre-training hash -> (Start on the devices, meta, normaliser)
-    starts: dict = dataclasses.field(default_factory=dict)
+    pretrained: dict = dataclasses.field(default_factory=dict)
 
 
 def run(sweep, out: Path, options: Options = Options(), echo=None) -> dict:
@@ -132,8 +132,8 @@ def run(sweep, out: Path, options: Options = Options(), echo=None) -> dict:
             what = "is not a folder" if not reuse.is_dir() else "holds no pretrained/ folder"
             what = "does not exist" if not reuse.exists() else what
             raise UserError(f"--reuse-pretrained {reuse} {what}: name a sweep folder that pre-trained")
-    if options.save is not None and options.save not in decoders.SAVE:
-        raise UserError(f"--save {options.save!r}: expected one of {', '.join(decoders.SAVE)}")
+    if options.save is not None and options.save not in decoders.SAVE_FLAG:
+        raise UserError(f"--save {options.save!r}: expected one of {', '.join(decoders.SAVE_FLAG)}")
     if options.serial and distributed.multi():
         raise UserError("--serial runs the cells one at a time in one process; start one process for it")
     n_dev = jax.device_count()  # every process's devices: one global mesh
@@ -162,7 +162,7 @@ def run(sweep, out: Path, options: Options = Options(), echo=None) -> dict:
         out,
         options.serial,
         reuse,
-        decoders.SAVE.get(options.save),
+        decoders.SAVE_FLAG.get(options.save),
         echo or (lambda msg: tqdm.write(msg)),
         trackers,
         runs,
@@ -177,7 +177,7 @@ def run(sweep, out: Path, options: Options = Options(), echo=None) -> dict:
 
 def _execute(ctx: _Run, progress_mode: str) -> dict:
     """run's work once the folder is claimed and locked: find the saved chunks (with their
-    decoders where ctx.keep asks for them), prepare and compile in the background, then each chunk
+    decoders where ctx.save asks for them), prepare and compile in the background, then each chunk
     (pre-training first where its program needs it), results.csv after each, run.json at the end."""
     for r in ctx.programs:
         _find_saved(ctx, r)
@@ -205,7 +205,7 @@ def _execute(ctx: _Run, progress_mode: str) -> dict:
             if metrics is not None:
                 r.timings["chunks"].append({"chunk": c, "resumed": True})
             else:
-                start, normalizer = _start(ctx, r)
+                start, normalizer = _pretrained_start(ctx, r)
                 compiled = _compiled(ctx, r)
                 if not r.timings["chunks"] or all(ch.get("resumed") for ch in r.timings["chunks"]):
                     distributed.rendezvous(f"liftjax-program-{r.program.index}")  # before its first collective
@@ -231,12 +231,12 @@ def _execute(ctx: _Run, progress_mode: str) -> dict:
 
 def _find_saved(ctx: _Run, r: _ProgramRun) -> None:
     """r.saved: each chunk's saved metrics, or None where it must be computed (again: its decoders
-    are missing where ctx.keep asks for them)."""
+    are missing where ctx.save asks for them)."""
     p = r.program.index
     r.saved = [outdir.saved_chunk(outdir.chunk_path(ctx.out, p, c), ids, ctx.echo) for c, ids in enumerate(r.chunks)]
-    if ctx.keep is None:
+    if ctx.save is None:
         return
-    sessions = decoders.sessions_kept(ctx.keep, len(r.program.steps))
+    sessions = decoders.sessions_saved(ctx.save, len(r.program.steps))
     for c, ids in enumerate(r.chunks):
         path = decoders.chunk_path(ctx.out, p, c)
         if r.saved[c] is not None and not decoders.has_chunk(path, ids, sessions):
@@ -252,29 +252,29 @@ def _prepare(ctx: _Run, r: _ProgramRun, on_steps) -> None:
         f"{p.static['matmul_dtype']} matmuls"
     )
     t0 = time.perf_counter()
-    r.prepared = programs.prepare(p, ctx.cells, on_steps, ctx.keep)
+    r.prepared = programs.prepare(p, ctx.cells, on_steps, ctx.save)
     r.shardings = compiling.shardings(ctx.serial, r.prepared.axes)
     r.compile_t0 = time.perf_counter()
     r.compiled = compiling.background(compiling.compile_program, r.prepared, r.size, r.shardings)
     r.timings["prepare_s"] = time.perf_counter() - t0
 
 
-def _start(ctx: _Run, r: _ProgramRun):
+def _pretrained_start(ctx: _Run, r: _ProgramRun):
     """(the program's start on the devices, its normaliser): pre-trained (or loaded) once per
     pre-training hash; a program without a shared pre-training (pretrain_hash None) starts from ()."""
     name = r.program.pretrain_hash
     if name is None:
         return (), None
-    if name not in ctx.starts:
+    if name not in ctx.pretrained:
         t0 = time.perf_counter()
         if distributed.primary():  # pre-trains (or loads) and caches; the others then load its cache
-            start, pre = starts.start(r.prepared, ctx.out, ctx.echo, ctx.reuse)
+            start, pre = pretrained.load_or_train(r.prepared, ctx.out, ctx.echo, ctx.reuse)
         distributed.barrier(f"liftjax-pretrained-{name}")
         if not distributed.primary():
-            start, pre = starts.start(r.prepared, ctx.out, ctx.echo, ctx.reuse)
-        ctx.starts[name] = (distributed.put(start, ctx.replicated), pre.meta, pre.normalizer)
+            start, pre = pretrained.load_or_train(r.prepared, ctx.out, ctx.echo, ctx.reuse)
+        ctx.pretrained[name] = (distributed.put(start, ctx.replicated), pre.meta, pre.normalizer)
         r.timings["pretrain_s"] = time.perf_counter() - t0
-    start, r.timings["pretrained"], normalizer = ctx.starts[name]
+    start, r.timings["pretrained"], normalizer = ctx.pretrained[name]
     return start, normalizer
 
 
@@ -345,7 +345,7 @@ def _run_chunk(ctx: _Run, r: _ProgramRun, c: int, compiled, start, normalizer) -
                 [ctx.cells[i] for i in ids],
                 params,
                 [own.get(i, normalizer) for i in ids],
-                decoders.sessions_kept(prepared.keep, len(prog.steps)),
+                decoders.sessions_saved(prepared.save, len(prog.steps)),
                 prog.finetune.loss,
             )
         outdir.save_chunk(outdir.chunk_path(ctx.out, prog.index, c), ids, metrics)
@@ -375,7 +375,7 @@ def _track(ctx: _Run, r: _ProgramRun, ids: list[int], rows: list[dict], metrics:
             cell_rows[0]["method"],
             cell_rows,
             names,
-            warn=ctx.echo,
+            echo=ctx.echo,
             data=data,
             curves=curves,
             curve_every=curve_every,

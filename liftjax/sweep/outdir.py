@@ -4,7 +4,7 @@ sweep.yaml          the sweep file as given          run.json     config, versio
 cells.json          every resolved cell (the sweep's identity; another sweep is refused)
 chunks/pP_cC/       orbax checkpoint of one completed chunk's metrics
 decoders/pP_cC/     its cells' fine-tuned decoders, with --save (liftjax/sweep/decoders.py)
-pretrained/HASH/    cached pre-training (liftjax/sweep/starts.py)
+pretrained/HASH/    cached pre-training (liftjax/sweep/pretrained.py)
 results.csv (+ .parquet)  one row per cell x session
 """
 
@@ -107,7 +107,7 @@ def save_chunk(path: Path, ids: list[int], metrics: dict) -> None:
     checkpoints.write(path, tree, {"cells": ids, "arrays": shapes})
 
 
-def saved_chunk(path: Path, ids: list[int], log) -> dict | None:
+def saved_chunk(path: Path, ids: list[int], echo) -> dict | None:
     """A completed chunk's metrics, or None where there is none to resume: never written, or
     written only in part or damaged (it is then computed again, and says so). A chunk of other
     cells (another --chunk) is the user's to resolve."""
@@ -116,7 +116,7 @@ def saved_chunk(path: Path, ids: list[int], log) -> dict | None:
     try:
         meta = checkpoints.read_meta(path, "sweep chunk", ("cells",))
     except UserError as e:
-        log(f"{e}: computing it again")
+        echo(f"{e}: computing it again")
         return None
     if meta["cells"] != ids:
         raise UserError(
@@ -134,11 +134,11 @@ def saved_chunk(path: Path, ids: list[int], log) -> dict | None:
         if any(v.shape[0] != len(ids) for v in tree.values()):
             raise ValueError(f"arrays of {len(ids)} cells expected")
     except Exception as e:  # orbax raises many types for a damaged directory
-        log(f"sweep chunk {path} is damaged ({type(e).__name__}: {first_line(e)[:200]}): computing it again")
+        echo(f"sweep chunk {path} is damaged ({type(e).__name__}: {first_line(e)[:200]}): computing it again")
         return None
     held = tree.pop(CELL_IDS, None)  # chunks written before the arrays named their cells have none
     if held is not None and held.tolist() != ids:
-        log(f"sweep chunk {path} holds the arrays of cells {held.tolist()[:3]}..., not its own: computing it again")
+        echo(f"sweep chunk {path} holds the arrays of cells {held.tolist()[:3]}..., not its own: computing it again")
         return None
     return {k: v if k != "diverged" else v > 0.5 for k, v in tree.items()}
 

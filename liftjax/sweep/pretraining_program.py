@@ -120,9 +120,9 @@ def _axes(cell, shared) -> tuple:
     return cell, cell, cell, shared
 
 
-def prepare(prog: programs.Program, cells: list[dict], progress=None, keep=None, critic_kernel=None):
+def prepare(prog: programs.Program, cells: list[dict], progress=None, save=None, critic_kernel=None):
     """programs.prepare's for a pre-training program: its function (keys (train, eval), Labelled,
-    PretrainHParams, start ()) -> metrics (cells, 1), with "params" (cells, 1, ...) where `keep`
+    PretrainHParams, start ()) -> metrics (cells, 1), with "params" (cells, 1, ...) where `save`
     asks for the decoders; `progress` is unused (the pre-training has no host callback)."""
     if critic_kernel is not None:
         cells = [{**c, "critic_kernel": critic_kernel} if i in prog.cells else c for i, c in enumerate(cells)]
@@ -139,7 +139,7 @@ def prepare(prog: programs.Program, cells: list[dict], progress=None, keep=None,
         _, stats = rollout(keys[1], params, finetune.SimUser(bank=labelled.bank, b=zero, k=zero, alpha=zero + 1.0))
         out = {"val_mae": history["best_val_mae"], "encoder_mae": stats["mae"], "encoder_reward": stats["reward"]}
         out = {k: v[None] for k, v in out.items()}  # one round: the validation
-        if keep is not None:
+        if save is not None:
             out["params"] = jax.tree_util.tree_map(lambda a: a[None], params)
         return out
 
@@ -177,7 +177,9 @@ def prepare(prog: programs.Program, cells: list[dict], progress=None, keep=None,
         teacher_meta,
         (policy, teacher_params),
         progress,
-        keep,
+        save,
         _axes,
         {i: ps.normalizer for i, (ps, _) in zip(prog.cells, per_cell)},
+        ("pretrain", repr(prog.pretrain), repr(prog.finetune), programs.teacher_digest(teacher_meta, teacher_params))
+        + (save,),
     )

@@ -175,8 +175,8 @@ def target_people(cells: list[dict]) -> list[str]:
 
 def pretrain_hash(cell: dict) -> str:
     """A hash of what the pre-training depends on: the pre-training keys (schema.PRETRAIN_KEYS),
-    those declared off_default only where they are off their defaults (a cell at a key's default
-    shares the cache of a cell without it); under split: shared without the target (one
+    those declared off_default only where the cell sets them off their defaults (at its default
+    such a key leaves the hash as it is without it); under split: shared without the target (one
     pre-training serves every target) and with the split, which split: target leaves out."""
     cell = schema.pretrain_cell(cell)
     keys = {
@@ -224,9 +224,12 @@ class Prepared:
     teacher_meta: dict
     teacher: tuple  # (Policy, its params): what the program's users act with
     progress: callable = None  # the host callback it was built with (make_finetune's), or None
-    keep: str | None = None  # the parameters its metrics hold (make_finetune's keep), or None
+    save: str | None = None  # the parameters its metrics hold (make_finetune's save), or None
     axes: callable = batch_axes  # (cell, shared) -> its argument tree with those leaves (batch_axes's contract)
     normalizers: dict | None = None  # cell -> the normaliser its decoder reads with; None: the start's
+    # what `batched` computes, hashable (its kind, configs, teacher, what it returns): two Prepared
+    # of one identity compile to one program (compiling.compile_program); None: never reused
+    identity: tuple | None = None
 
 
 @functools.lru_cache(maxsize=4)
@@ -307,17 +310,17 @@ def labelled_set(static: dict) -> emg.PretrainingSet:
 
 
 def prepare(
-    prog: Program, cells: list[dict], progress=None, keep: str | None = None, critic_kernel: str | None = None
+    prog: Program, cells: list[dict], progress=None, save: str | None = None, critic_kernel: str | None = None
 ) -> Prepared:
     """The host-side part of `prog` (no pre-training) for the sweep's `cells`: data, teacher, the
-    batched function and its cells' inputs. `progress`, `keep`: make_finetune's (a host callback;
+    batched function and its cells' inputs. `progress`, `save`: make_finetune's (a host callback;
     the parameters to return), or None; `critic_kernel`: another critic than the program's (the
     engine's fallback to XLA), its cells then planned again with it. A pre-training program is
     prepared by liftjax/sweep/pretraining_program.py."""
     if prog.method == "pretrain":
         from liftjax.sweep import pretraining_program
 
-        return pretraining_program.prepare(prog, cells, progress, keep, critic_kernel)
+        return pretraining_program.prepare(prog, cells, progress, save, critic_kernel)
     if critic_kernel is not None:
         cells = [{**c, "critic_kernel": critic_kernel} if i in prog.cells else c for i, c in enumerate(cells)]
         prog = program(prog.index, prog.cells, cells, prog.method)
@@ -325,7 +328,7 @@ def prepare(
     data, split, ps = _training_data(static)
     teacher_params, teacher_meta = users.load(static["teacher"], robot=static["robot"])
     policy = users.Policy.from_meta(teacher_meta)
-    finetune = make_finetune(prog.finetune, (policy, teacher_params), progress, keep)
+    finetune = make_finetune(prog.finetune, (policy, teacher_params), progress, save)
     people = prog.people  # one under split: target
     # several: padded to one shape and stacked; a bank's padding rows are never drawn, so the draws are its own
     n_max = max(max(data.people[n].windows_per_class()) for n in people)
@@ -337,7 +340,19 @@ def prepare(
     start = Start(params, f32(ps.train_x.shape[1]), f32(ps.train_y.shape[1]))
     inputs = cell_inputs([cells[i] for i in prog.cells], bank, people)
     labelled, teacher = (data, split, ps), (policy, teacher_params)
-    return Prepared(prog, batched, inputs, bank, people, start, labelled, teacher_meta, teacher, progress, keep)
+    digest = teacher_digest(teacher_meta, teacher_params)
+    identity = None if progress is not None else ("finetune", repr(prog.finetune), digest, save)
+    return Prepared(
+        prog, batched, inputs, bank, people, start, labelled, teacher_meta, teacher, progress, save, identity=identity
+    )
+
+
+def teacher_digest(meta: dict, params) -> str:
+    """A hash of a teacher: its checkpoint's meta (the policy's settings) and every parameter's bytes."""
+    h = hashlib.sha256(json.dumps(meta, sort_keys=True, default=str).encode())
+    for leaf in jax.tree_util.tree_leaves(params):
+        h.update(np.asarray(leaf).tobytes())
+    return h.hexdigest()
 
 
 def cell_inputs(cells: list[dict], bank: emg.FeatureBank, people: list[str]):

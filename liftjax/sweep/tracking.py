@@ -142,7 +142,7 @@ class Trackers:
         method: str,
         rows: list[dict],
         metric_names: list[str],
-        warn=print,
+        echo=print,
         data=None,
         curves: dict | None = None,
         curve_every: int = 1,
@@ -163,7 +163,7 @@ class Trackers:
                 write = self._wandb if kind == "wandb" else self._tensorboard
                 write(cell_id, cell, method, config, events, summary)
             except Exception as e:  # a tracker's own failure (network, disk) never stops the sweep
-                warn(
+                echo(
                     f"--track {kind} failed at cell {cell_id} ({type(e).__name__}: {e}); results.csv is unaffected, "
                     f"logging to {kind} stops here; rerun with --track {kind} to log the cells it missed"
                 )
@@ -177,7 +177,7 @@ class Trackers:
             atomic_write(self._record, lambda p: p.write_text(json.dumps(record)))
         except UserError as e:  # the record only spares a resume from logging a cell twice
             if not self._record_warned:
-                warn(f"{e}: the sweep goes on; a resumed sweep may log these cells again")
+                echo(f"{e}: the sweep goes on; a resumed sweep may log these cells again")
                 self._record_warned = True
 
     def name(self, cell_id: int, cell: dict, method: str) -> str:

@@ -1,4 +1,4 @@
-"""A program's start: its pre-trained decoder and labelled set, pre-trained once per hash.
+"""A fine-tuning program's pre-trained start (its decoder and labelled set), pre-trained once per hash.
 
 The pre-trained decoder is cached in OUT/pretrained/HASH (HASH: the program's `pretrain_hash`,
 of the keys the pre-training reads); `reuse` names another sweep folder whose cache is tried first.
@@ -15,7 +15,9 @@ from liftjax.lift import checkpoint, pretraining
 from liftjax.lift.finetune import Start
 
 
-def start(prepared, out_dir: Path, log=print, reuse: Path | None = None) -> tuple[Start, pretraining.Pretrained]:
+def load_or_train(
+    prepared, out_dir: Path, echo=print, reuse: Path | None = None
+) -> tuple[Start, pretraining.Pretrained]:
     """(Start, the pre-trained decoder with its normaliser; its meta names the cache) of a
     programs.Prepared: loaded from the cache, or pre-trained and cached."""
     prog = prepared.program
@@ -25,15 +27,15 @@ def start(prepared, out_dir: Path, log=print, reuse: Path | None = None) -> tupl
         if (Path(reuse) / "pretrained" / prog.pretrain_hash / "meta.json").is_file():
             cache = Path(reuse) / "pretrained" / prog.pretrain_hash
         else:
-            log(f"{reuse} holds no pre-trained decoder of this pre-training ({prog.pretrain_hash}): pre-training")
+            echo(f"{reuse} holds no pre-trained decoder of this pre-training ({prog.pretrain_hash}): pre-training")
     if (cache / "meta.json").is_file():
         pre = checkpoint.load(cache, prog.finetune.loss)
-        log(f"pre-trained decoder loaded from {cache} (val MAE {pre.meta['best_val_mae']:.4f})")
+        echo(f"pre-trained decoder loaded from {cache} (val MAE {pre.meta['best_val_mae']:.4f})")
     else:
-        log(f"pre-training on {data.source} ({prog.pretrain.epochs} epochs)...")
+        echo(f"pre-training on {data.source} ({prog.pretrain.epochs} epochs)...")
         pre = pretraining.run(data, split, ps, prog.pretrain, prog.static["pretrain_seed"], prog.static["n_augment"])
         checkpoint.save(cache, pre)
-        log(f"pre-trained in {pre.meta['seconds']:.1f} s, val MAE {pre.meta['best_val_mae']:.4f} -> {cache}")
+        echo(f"pre-trained in {pre.meta['seconds']:.1f} s, val MAE {pre.meta['best_val_mae']:.4f} -> {cache}")
     norm = pre.normalizer
     first = Start(pre.params, jnp.asarray(norm(ps.train_x), jnp.float32), jnp.asarray(ps.train_y, jnp.float32))
     return first, dataclasses.replace(pre, meta={**pre.meta, "cache": str(cache)})
