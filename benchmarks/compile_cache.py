@@ -1,10 +1,13 @@
-"""A sweep end to end through the command line with the compilation cache off, cold and warm.
+"""A sweep end to end through the command line with the compilation cache off, cold, warm, and
+twice in one process.
 
     python benchmarks/compile_cache.py sweeps/smoke.yaml [key=value ...]
 
 Three `liftjax sweep` processes, one after the other, each into its own directory: with
 `--compile-cache off`; with an empty cache; with that cache again (what a rerun, a resumed
-sweep or the same grid with other traced values gets). Per run: the process's wall time and the
+sweep or the same grid with other traced values gets); then one process that runs the sweep twice
+(`again`: the second run's figures, which reuses the program the first compiled in that process:
+compiling.compile_program's memo). Per run: the process's wall time and the
 engine's own timings (run.json: end to end, pre-training, compile, the wait for the compile);
 the cache's entries after it; the lines of JAX's cache warnings in its stderr (an executable that
 could not be written or read back); and its cells' final (validation) intent MAE, with the largest
@@ -31,18 +34,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
 from liftjax.report import figures  # noqa: E402
 
-RUNS = ("off", "cold", "warm")
+RUNS = ("off", "cold", "warm", "again")
+TWICE = """
+import sys
+from liftjax.cli import main
+for out in sys.argv[2:]:
+    assert main(["--compile-cache", sys.argv[1], "sweep", *OVERRIDES, "--out", out]) == 0
+"""
 CACHE_WARNING = re.compile(r"persistent (compilation )?cache", re.IGNORECASE)
 
 
-def _sweep(file: str, overrides: list[str], cache: str, out: Path) -> dict:
+def _sweep(file: str, overrides: list[str], cache: str, out: Path, twice: bool = False) -> dict:
+    """One process's run into `out`; `twice`: the process runs it into out/first, then into `out`."""
     t0 = time.perf_counter()
-    proc = subprocess.run(
-        [sys.executable, "-m", "liftjax.cli", "--compile-cache", cache, "sweep", file, *overrides, "--out", str(out)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    if twice:
+        script = TWICE.replace("OVERRIDES", repr([file, *overrides]))
+        cmd = [sys.executable, "-c", script, cache, str(out.parent / (out.name + "_first")), str(out)]
+    else:
+        cmd = [sys.executable, "-m", "liftjax.cli", "--compile-cache", cache, "sweep", file, *overrides]
+        cmd += ["--out", str(out)]
+    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     wall = time.perf_counter() - t0
     if proc.returncode:
         raise SystemExit(f"liftjax sweep --compile-cache {cache} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
@@ -69,8 +80,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for run in RUNS:
             cache = "off" if run == "off" else str(Path(tmp) / "xla")
-            r = runs[run] = _sweep(args.file, args.overrides, cache, Path(tmp) / run)
-            for other in ("off", "cold") if run == "warm" else ("off",):
+            r = runs[run] = _sweep(args.file, args.overrides, cache, Path(tmp) / run, twice=run == "again")
+            for other in ("off", "cold") if run in ("warm", "again") else ("off",):
                 diff = np.subtract(r["final_mae"], runs[other]["final_mae"])
                 r[f"max_abs_mae_diff_vs_{other}"] = float(np.abs(diff).max())
             print(
@@ -82,6 +93,8 @@ def main() -> None:
             payload = {"sweep": args.file, "overrides": args.overrides, "runs": runs}
             if run == "warm":
                 payload["off_over_warm"] = runs["off"]["total_s"] / r["total_s"]
+            if run == "again":
+                payload["warm_over_again"] = runs["warm"]["total_s"] / r["total_s"]
                 print(
                     f"end to end: off {runs['off']['total_s']:.1f} s, warm {r['total_s']:.1f} s "
                     f"({payload['off_over_warm']:.2f}x)"

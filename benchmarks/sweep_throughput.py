@@ -24,7 +24,7 @@ import jax
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import common  # noqa: E402
 from benchmarks.lift_throughput import peak_tflops  # noqa: E402
-from liftjax.sweep import engine, programs, sweepfile  # noqa: E402
+from liftjax.sweep import engine, kinds, sweepfile  # noqa: E402
 
 
 def _chunk_seconds(timings: dict) -> float:
@@ -77,7 +77,7 @@ def main() -> None:
     cells = sweep.cells
     payload = {"sweep": args.file, "overrides": args.overrides, "cells": len(cells)}
     steps = sum(len(p.cells) * sum(p.steps) for p in sweep.programs)
-    flops = sum(programs.critic_work(p) for p in sweep.programs)
+    flops = sum(kinds.critic_work(p) for p in sweep.programs)
     payload["cell_steps"] = steps
     with tempfile.TemporaryDirectory() as tmp:
         if args.vectorised_run:  # a completed `liftjax sweep` of this file: take its run.json

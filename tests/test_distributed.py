@@ -70,15 +70,10 @@ def _same(a: Path, b: Path) -> None:
 def test_two_processes_equal_one_and_resume_after_a_kill(tmp_path):
     grid = tmp_path / "grid.yaml"
     grid.write_text(GRID)
+    # one process of 4 devices beside two of 2, the two killed (process 1 once the first chunk is
+    # saved, then process 0) and restarted: the restarted pair's rows are the one process's
     one = tmp_path / "one"
-    _wait([_sweep(grid, one, devices=4)])
-
-    two = tmp_path / "two"
-    _wait(_both(grid, two))
-    _same(two, one)
-    assert sorted(p.name for p in two.iterdir() if p.suffix == ".json") == ["cells.json", "run.json"]
-
-    # a kill of process 1 once the first chunk is saved, then of process 0, then a restart of both
+    reference = _sweep(grid, one, devices=4)
     killed = tmp_path / "killed"
     procs = _both(grid, killed)
     first = killed / "chunks" / "p0_c0" / "meta.json"
@@ -91,8 +86,9 @@ def test_two_processes_equal_one_and_resume_after_a_kill(tmp_path):
     procs[0].send_signal(signal.SIGKILL)
     for p in procs:
         p.communicate()
-    _wait(_both(grid, killed))
+    _wait(_both(grid, killed) + [reference])
     _same(killed, one)
+    assert sorted(p.name for p in killed.iterdir() if p.suffix == ".json") == ["cells.json", "run.json"]
     chunks = json.loads((killed / "run.json").read_text())["timings"]["programs"][0]["chunks"]
     assert any(c.get("resumed") for c in chunks) and not all(c.get("resumed") for c in chunks)
 

@@ -109,4 +109,4 @@ def test_a_sweeps_run_enters_the_planning_modules_at_most_twice_each(tiny_saved)
     found = tiny_saved[2]
     for f, pairs in found.items():
         assert len(pairs) <= 2, (f, sorted(pairs))
-    assert ("sweep/engine.py:_prepare", "prepare") in found["sweep/programs.py"]
+    assert ("sweep/kinds.py:prepare", "prepare") in found["sweep/programs.py"]  # engine._prepare's, by its kind

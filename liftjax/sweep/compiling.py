@@ -164,7 +164,7 @@ def fall_back(prepared, cells: list[dict], named: set[str], error: Exception, ec
     sweep's cells with its cells' kernel changed, run.json's `critic_fallback`) for a program that
     failed to compile with `error`; `error` again for a kernel without a fallback, a UserError for
     one the sweep names itself (`named`) rather than `critic_kernel: auto` picked."""
-    from liftjax.sweep import programs
+    from liftjax.sweep import kinds
 
     prog = prepared.program
     kernel = prog.static["critic_kernel"]
@@ -179,6 +179,6 @@ def fall_back(prepared, cells: list[dict], named: set[str], error: Exception, ec
         ) from error
     echo(f"program {prog.index}: the critic kernel {kernel} failed to compile ({reason}); running it on {to}")
     cells = [{**c, "critic_kernel": to} if i in prog.cells else c for i, c in enumerate(cells)]
-    again = programs.prepare(prog, cells, prepared.progress, prepared.save, critic_kernel=to)
+    again = kinds.prepare(prog, cells, prepared.progress, prepared.save, critic_kernel=to)
     echo(f"program {prog.index}: compiling on {to}")
     return again, cells, {"from": kernel, "to": to, "reason": reason}

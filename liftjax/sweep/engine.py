@@ -21,7 +21,18 @@ from tqdm import tqdm
 
 from liftjax.errors import UserError
 from liftjax.lift.finetune import is_curve
-from liftjax.sweep import compiling, decoders, distributed, estimate, outdir, pretrained, programs, progress, tracking
+from liftjax.sweep import (
+    compiling,
+    decoders,
+    distributed,
+    estimate,
+    kinds,
+    outdir,
+    pretrained,
+    programs,
+    progress,
+    tracking,
+)
 from liftjax.sweep.columns import column
 
 COMPILE_NOTE_EVERY = 10.0  # seconds between the lines that say a program is still compiling
@@ -68,7 +79,7 @@ def dry_run(sweep) -> dict:
         }
         for p in sweep.programs
     ]
-    flops = sum(programs.critic_work(p) for p in sweep.programs)
+    flops = sum(kinds.critic_work(p) for p in sweep.programs)
     return {
         "cells": len(sweep.cells),
         "mode": sweep.mode,
@@ -252,7 +263,7 @@ def _prepare(ctx: _Run, r: _ProgramRun, on_steps) -> None:
         f"{p.static['matmul_dtype']} matmuls"
     )
     t0 = time.perf_counter()
-    r.prepared = programs.prepare(p, ctx.cells, on_steps, ctx.save)
+    r.prepared = kinds.prepare(p, ctx.cells, on_steps, ctx.save)
     r.shardings = compiling.shardings(ctx.serial, r.prepared.axes)
     r.compile_t0 = time.perf_counter()
     r.compiled = compiling.background(compiling.compile_program, r.prepared, r.size, r.shardings)

@@ -121,7 +121,7 @@ def _axes(cell, shared) -> tuple:
 
 
 def prepare(prog: programs.Program, cells: list[dict], progress=None, save=None, critic_kernel=None):
-    """programs.prepare's for a pre-training program: its function (keys (train, eval), Labelled,
+    """The Prepared of a pre-training program (programs.prepare's contract): its function (keys (train, eval), Labelled,
     PretrainHParams, start ()) -> metrics (cells, 1), with "params" (cells, 1, ...) where `save`
     asks for the decoders; `progress` is unused (the pre-training has no host callback)."""
     if critic_kernel is not None:

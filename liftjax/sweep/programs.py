@@ -58,14 +58,9 @@ class Program:
     headline: str = "mae"  # the metric whose validation mean a finished chunk's line gives
 
 
-def plan(cells: list[dict], mode: str = "finetune") -> list[Program]:
-    """The programs of a sweep's cells (mode "pretrain": pretraining_program.plan's); UserError,
-    before anything is written, for a cell whose config, data or teacher is bad or whose drifting
-    b or alpha starts outside its range."""
-    if mode == "pretrain":
-        from liftjax.sweep import pretraining_program
-
-        return pretraining_program.plan(cells)
+def plan(cells: list[dict]) -> list[Program]:
+    """The fine-tuning programs of a sweep's cells; UserError, before anything is written, for a
+    cell whose config, data or teacher is bad or whose drifting b or alpha starts outside its range."""
     _check_drift(cells)
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(cells):
@@ -156,10 +151,6 @@ def _saved_flops(static: dict, n_copy: int) -> float:
 
 def critic_work(prog: Program) -> float:
     """The program's critic FLOPs: its cells' InfoNCE over every step (twice where it fine-tunes with one)."""
-    if prog.method == "pretrain":
-        from liftjax.sweep import pretraining_program
-
-        return pretraining_program.critic_work(prog)
     per_step = critic_flops(prog.finetune.loss, prog.finetune.batch_size, 1 if prog.method == "copy_teacher" else 2)
     return per_step * sum(prog.steps) * len(prog.cells)
 
@@ -315,12 +306,7 @@ def prepare(
     """The host-side part of `prog` (no pre-training) for the sweep's `cells`: data, teacher, the
     batched function and its cells' inputs. `progress`, `save`: make_finetune's (a host callback;
     the parameters to return), or None; `critic_kernel`: another critic than the program's (the
-    engine's fallback to XLA), its cells then planned again with it. A pre-training program is
-    prepared by liftjax/sweep/pretraining_program.py."""
-    if prog.method == "pretrain":
-        from liftjax.sweep import pretraining_program
-
-        return pretraining_program.prepare(prog, cells, progress, save, critic_kernel)
+    engine's fallback to XLA), its cells then planned again with it."""
     if critic_kernel is not None:
         cells = [{**c, "critic_kernel": critic_kernel} if i in prog.cells else c for i, c in enumerate(cells)]
         prog = program(prog.index, prog.cells, cells, prog.method)

@@ -21,7 +21,7 @@ import numpy as np
 import yaml
 
 from liftjax.errors import UserError
-from liftjax.sweep import programs, schema, search_space, sweep_yaml
+from liftjax.sweep import kinds, programs, schema, search_space, sweep_yaml
 from liftjax.sweep.limits import MAX_CELLS
 from liftjax.sweep.original import canonical, parameter_keys, program_mode, script
 
@@ -428,5 +428,5 @@ def load(
     if proposals is not None:
         grid = dataclasses.replace(grid, drawn=list(proposals))
     resolved = cells(grid, max_cells, backend)[:first]
-    planned = programs.plan(resolved, mode)
+    planned = kinds.plan(resolved, mode)
     return Sweep(resolved, labels(grid), notes, text, str(path), planned, mode, search, tuple(overrides), run_cap)
