@@ -91,13 +91,16 @@ def main() -> None:
                 flush=True,
             )
             payload = {"sweep": args.file, "overrides": args.overrides, "runs": runs}
-            if run == "warm":
-                payload["off_over_warm"] = runs["off"]["total_s"] / r["total_s"]
+            if "warm" in runs:
+                payload["off_over_warm"] = runs["off"]["total_s"] / runs["warm"]["total_s"]
+            if "again" in runs:
+                payload["warm_over_again"] = runs["warm"]["total_s"] / runs["again"]["total_s"]
             if run == "again":
-                payload["warm_over_again"] = runs["warm"]["total_s"] / r["total_s"]
+                t = {k: runs[k]["total_s"] for k in RUNS}
                 print(
-                    f"end to end: off {runs['off']['total_s']:.1f} s, warm {r['total_s']:.1f} s "
-                    f"({payload['off_over_warm']:.2f}x)"
+                    f"end to end: off {t['off']:.1f} s, cold {t['cold']:.1f} s, warm {t['warm']:.1f} s "
+                    f"({payload['off_over_warm']:.2f}x), again in one process {t['again']:.1f} s "
+                    f"({payload['warm_over_again']:.2f}x over warm)"
                 )
             common.write("compile_cache_" + Path(args.file).stem, payload, args.tag)  # after every run
 
