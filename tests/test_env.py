@@ -118,12 +118,14 @@ def test_determinism(reach):
 
 
 @pytest.mark.slow
-def test_vmap_64_envs(reach):
-    keys = jax.random.split(KEY, 64)
+def test_vmap_8_envs(reach):
+    """vmapped reset and step equal the single env's (8 envs: on this CPU one vmapped arm step of
+    64 envs runs 48 s, of 8 envs 5.8 s; the property is the same)."""
+    keys = jax.random.split(KEY, 8)
     s = reach.vreset(keys)
-    actions = jax.random.uniform(KEY, (64, 3), minval=-1, maxval=1)
+    actions = jax.random.uniform(KEY, (8, 3), minval=-1, maxval=1)
     s = reach.vstep(s, actions)
-    assert s.obs.shape == (64, 16) and s.reward.shape == (64,)
+    assert s.obs.shape == (8, 16) and s.reward.shape == (8,)
     single = reach.step(reach.reset(keys[7]), actions[7])
     np.testing.assert_allclose(s.obs[7], single.obs, atol=1e-5)
 
