@@ -18,7 +18,6 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from liftjax import compile_cache, determinism
 from liftjax.errors import UserError, first_line
 from liftjax.lift import critic
 from liftjax.lift.finetune import batch_axes
@@ -131,7 +130,7 @@ def compile_program(prepared, size: int, shardings):
     shapes = input_shapes(prepared, size)
     key = None
     if prepared.identity is not None:
-        key = (prepared.identity, size, repr(shapes), repr(shardings), compile_cache.in_use(), determinism.in_use())
+        key = (prepared.identity, size, repr(shapes), repr(shardings))
         with _memo_lock:
             if key in _memo:
                 _memo.move_to_end(key)
@@ -179,6 +178,6 @@ def fall_back(prepared, cells: list[dict], named: set[str], error: Exception, ec
         ) from error
     echo(f"program {prog.index}: the critic kernel {kernel} failed to compile ({reason}); running it on {to}")
     cells = [{**c, "critic_kernel": to} if i in prog.cells else c for i, c in enumerate(cells)]
-    again = kinds.prepare(prog, cells, prepared.progress, prepared.save, critic_kernel=to)
+    again = kinds.prepare(kinds.replanned(prog, cells), cells, prepared.progress, prepared.save)
     echo(f"program {prog.index}: compiling on {to}")
     return again, cells, {"from": kernel, "to": to, "reason": reason}

@@ -16,9 +16,16 @@ def plan(cells: list[dict], mode: str = "finetune") -> list[programs.Program]:
     return (pretraining_program if mode == "pretrain" else programs).plan(cells)
 
 
-def prepare(prog: programs.Program, cells: list[dict], progress=None, save=None, critic_kernel=None):
+def replanned(prog: programs.Program, cells: list[dict]) -> programs.Program:
+    """The program planned again for its cells as `cells` now hold them (another critic kernel)."""
+    if prog.method == "pretrain":
+        return pretraining_program.program(prog.index, prog.cells, cells)
+    return programs.program(prog.index, prog.cells, cells, prog.method)
+
+
+def prepare(prog: programs.Program, cells: list[dict], progress=None, save=None):
     """The program's programs.Prepared: its host-side part and batched function."""
-    return _module(prog).prepare(prog, cells, progress, save, critic_kernel)
+    return _module(prog).prepare(prog, cells, progress, save)
 
 
 def critic_work(prog: programs.Program) -> float:

@@ -120,13 +120,10 @@ def _axes(cell, shared) -> tuple:
     return cell, cell, cell, shared
 
 
-def prepare(prog: programs.Program, cells: list[dict], progress=None, save=None, critic_kernel=None):
+def prepare(prog: programs.Program, cells: list[dict], progress=None, save=None):
     """The Prepared of a pre-training program (programs.prepare's contract): its function (keys (train, eval), Labelled,
     PretrainHParams, start ()) -> metrics (cells, 1), with "params" (cells, 1, ...) where `save`
     asks for the decoders; `progress` is unused (the pre-training has no host callback)."""
-    if critic_kernel is not None:
-        cells = [{**c, "critic_kernel": critic_kernel} if i in prog.cells else c for i, c in enumerate(cells)]
-        prog = program(prog.index, prog.cells, cells)
     static = prog.static
     teacher_params, teacher_meta = users.load(static["teacher"], robot=static["robot"])
     policy = users.Policy.from_meta(teacher_meta)

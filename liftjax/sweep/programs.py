@@ -300,16 +300,10 @@ def labelled_set(static: dict) -> emg.PretrainingSet:
     return _training_data(static)[2]
 
 
-def prepare(
-    prog: Program, cells: list[dict], progress=None, save: str | None = None, critic_kernel: str | None = None
-) -> Prepared:
+def prepare(prog: Program, cells: list[dict], progress=None, save: str | None = None) -> Prepared:
     """The host-side part of `prog` (no pre-training) for the sweep's `cells`: data, teacher, the
     batched function and its cells' inputs. `progress`, `save`: make_finetune's (a host callback;
-    the parameters to return), or None; `critic_kernel`: another critic than the program's (the
-    engine's fallback to XLA), its cells then planned again with it."""
-    if critic_kernel is not None:
-        cells = [{**c, "critic_kernel": critic_kernel} if i in prog.cells else c for i, c in enumerate(cells)]
-        prog = program(prog.index, prog.cells, cells, prog.method)
+    the parameters to return), or None."""
     static = prog.static
     data, split, ps = _training_data(static)
     teacher_params, teacher_meta = users.load(static["teacher"], robot=static["robot"])
@@ -326,8 +320,9 @@ def prepare(
     start = Start(params, f32(ps.train_x.shape[1]), f32(ps.train_y.shape[1]))
     inputs = cell_inputs([cells[i] for i in prog.cells], bank, people)
     labelled, teacher = (data, split, ps), (policy, teacher_params)
-    digest = teacher_digest(teacher_meta, teacher_params)
-    identity = None if progress is not None else ("finetune", repr(prog.finetune), digest, save)
+    identity = None
+    if progress is None:
+        identity = ("finetune", repr(prog.finetune), teacher_digest(teacher_meta, teacher_params), save)
     return Prepared(
         prog, batched, inputs, bank, people, start, labelled, teacher_meta, teacher, progress, save, identity=identity
     )
