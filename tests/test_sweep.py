@@ -179,6 +179,18 @@ def test_original_preset_sets_each_key_and_given_keys_win():
     assert grid == sweepfile.Grid({"pretrain_kl_weight": [0.1]})
 
 
+@pytest.mark.parametrize("path", sorted((ROOT / "sweeps").glob("*.yaml")), ids=lambda p: p.stem)
+def test_every_shipped_sweep_file_plans(path, capsys):
+    """Each file under sweeps/ reads and plans as shipped (a dry run, on the synthetic stand-in),
+    in the mode its name promises."""
+    assert main(["sweep", str(path), "--dry-run", "--json"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert plan["cells"] > 0 and plan["programs"]
+    assert plan["mode"] == ("pretrain" if path.stem == "pretraining" else "finetune")
+    if path.stem == "pretraining":  # the paper's encoder over lr x dropout x 4 seeds, one vmapped program
+        assert plan["cells"] == 16 and len(plan["programs"]) == 1
+
+
 @pytest.mark.skipif(not REAL_DATA.is_dir(), reason="needs ../shared/data/MyoArmbandDataset")
 def test_shipped_paper_sweeps_train_the_originals_steps(capsys):
     """With the real data, user_adaptation trains 2000 steps after each of its 5 sessions and
