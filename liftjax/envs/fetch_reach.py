@@ -54,6 +54,18 @@ def load_model(robot: str) -> tuple[mujoco.MjModel, np.ndarray]:
     return model, data.qpos.copy()
 
 
+@functools.lru_cache(maxsize=None)
+def initial_data(robot: str) -> mujoco.MjData:
+    """The state every episode starts from (MuJoCo's forward pass at the settled qpos, at rest),
+    with the mocap target at the welded body: reset's, computed once per process on the host."""
+    model, qpos0 = load_model(robot)
+    data = mujoco.MjData(model)
+    data.qpos[:] = qpos0
+    mujoco.mj_forward(model, data)
+    data.mocap_pos[0] = data.xpos[model.body(ROBOTS[robot][1]).id]
+    return data
+
+
 class FetchReach(Env):
     """Pure-functional FetchReachDense: `reset(rng) -> State`, `step(state, action) -> State`.
 
@@ -72,7 +84,7 @@ class FetchReach(Env):
         self.mj_model = model
         # on this process's own device: in a multi-process run jax.devices()[0], MJX's default, may be another's
         self.sys = mjx.put_model(model, device=jax.local_devices()[0])
-        self._qpos0 = jnp.asarray(qpos0)
+        self._data0 = mjx.put_data(model, initial_data(robot), device=jax.local_devices()[0])
         self._body = model.body(ROBOTS[robot][1]).id
         self._root = int(model.body_rootid[self._body])
         self._site = model.site("grip").id
@@ -93,9 +105,7 @@ class FetchReach(Env):
 
     def reset(self, rng: jax.Array) -> State:
         rng, goal_key = jax.random.split(rng)
-        data = mjx.make_data(self.sys).replace(qpos=self._qpos0)
-        data = mjx.forward(self.sys, data)
-        data = data.replace(mocap_pos=data.xpos[self._body][None])
+        data = self._data0  # a constant: no forward pass is traced
         goal = jnp.asarray(INITIAL_GRIP_POS) + jax.random.uniform(
             goal_key, (3,), minval=-self.target_range, maxval=self.target_range
         )
