@@ -144,7 +144,7 @@ def prepare(prog: programs.Program, cells: list[dict], progress=None, save=None)
     ids = [cells[i] for i in prog.cells]
     sets = {}
     for seed in dict.fromkeys(c["pretrain_seed"] for c in ids):
-        ps = pretraining.training_set(data, split, seed, static["n_augment"], static["augment_distribution"])
+        ps = programs.labelled_set(dict(static, pretrain_seed=seed))
         sets[seed] = (ps, emg.feature_bank(data.people[prog.people[0]], normalize=ps.normalizer))
     per_cell = [sets[c["pretrain_seed"]] for c in ids]
     stack = lambda *a: jnp.stack([jnp.asarray(x, jnp.float32) for x in a])  # noqa: E731

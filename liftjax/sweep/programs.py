@@ -246,7 +246,7 @@ def split_of(static: dict):
     return _split(*_split_keys(static))
 
 
-@functools.lru_cache(maxsize=2)
+@functools.lru_cache(maxsize=8)  # a pre-training sweep's seeds, or a fine-tuning sweep's pre-trainings
 def _pretraining_set(split_keys: tuple, seed, n_augment, distribution):
     data, split = _split(*split_keys)
     return data, split, pretraining.training_set(data, split, seed, n_augment, distribution)

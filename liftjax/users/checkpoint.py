@@ -9,6 +9,7 @@ from liftjax.envs import _mjx  # noqa: F401  (first: brax imports MJX, quietly h
 from pathlib import Path
 
 import jax
+import numpy as np
 from brax.training.acme import running_statistics, specs
 
 from liftjax import checkpoints
@@ -41,11 +42,16 @@ def save(path: str | Path, params: PolicyParams, meta: dict) -> Path:
 
 
 def template(meta: dict) -> PolicyParams:
+    """The checkpoint's tree, zeros of its shapes and dtypes (the networks' shapes by jax.eval_shape:
+    nothing is initialised on a device)."""
     nets = make_networks(meta["obs_size"], meta["hidden"])
-    return PolicyParams(
-        running_statistics.init_state(specs.Array((meta["obs_size"],), jax.numpy.float32)),
-        nets.policy_network.init(jax.random.PRNGKey(0)),
+    shapes = jax.eval_shape(
+        lambda: PolicyParams(
+            running_statistics.init_state(specs.Array((meta["obs_size"],), jax.numpy.float32)),
+            nets.policy_network.init(jax.random.PRNGKey(0)),
+        )
     )
+    return jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), shapes)
 
 
 def load(path: str | Path | None = None, robot: str | None = None, obs_size: int = 18):
