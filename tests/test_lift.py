@@ -188,6 +188,9 @@ def setup():
     return ft, batched, bank
 
 
+N = 4  # cells of every batched call below: one compiled program for the module
+
+
 def _users(bank, b, k=None, alpha=None):
     n = len(b)
     return SimUser(
@@ -201,17 +204,17 @@ def _users(bank, b, k=None, alpha=None):
 @pytest.mark.slow
 def test_vmap_over_users_equals_separate_calls(setup):
     ft, batched, bank = setup
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(3))
-    u = _users(bank, [0.0, 0.5, 1.0], [0.0, 0.5, 0.0], [1.0, 3.0, 1.0])
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(N))
+    u = _users(bank, [0.0, 0.5, 1.0, 0.25], [0.0, 0.5, 0.0, 1.0], [1.0, 3.0, 1.0, 3.0])
     hp = hparams(
-        beta=jnp.array([0.5, 0.0, 0.5]),
-        lam=jnp.array([0.5, 0.5, 0.0]),
-        copy_teacher=jnp.array([0.0, 0.0, 1.0]),
-        lr=jnp.full(3, 1e-3),
+        beta=jnp.array([0.5, 0.0, 0.5, 1.0]),
+        lam=jnp.array([0.5, 0.5, 0.0, 0.0]),
+        copy_teacher=jnp.array([0.0, 0.0, 1.0, 0.0]),
+        lr=jnp.full(N, 1e-3),
     )
     out = batched(keys, u, hp)
     single = jax.jit(ft)
-    for i in range(3):
+    for i in range(N):
         one = single(
             keys[i],
             SimUser(bank=bank, b=u.b[i], k=u.k[i], alpha=u.alpha[i]),
@@ -219,7 +222,7 @@ def test_vmap_over_users_equals_separate_calls(setup):
         )
         for name in ("mae", "reward", "loss", "teacher_mae"):
             np.testing.assert_allclose(out[name][i], one[name], rtol=2e-4, atol=2e-5, err_msg=name)
-    assert out["mae"].shape == (3, SMOKE.n_sessions + 1)
+    assert out["mae"].shape == (N, SMOKE.n_sessions + 1)
 
 
 @pytest.mark.slow
@@ -231,10 +234,10 @@ def test_copy_teacher_program_without_infonce_gives_the_same_numbers(setup):
         make_finetune(dataclasses.replace(SMOKE, finetune_infonce=False), (policy, tparams)), start=ft.keywords["start"]
     )
     batched_copy = jax.jit(jax.vmap(copy_only, in_axes=batch_axes(0, None)[:3]))
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(2))
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(N))
     u, hp = (
-        _users(bank, [0.0, 1.0]),
-        hparams(beta=jnp.full(2, 0.5), lam=jnp.full(2, 0.5), copy_teacher=jnp.ones(2), lr=jnp.full(2, 1e-3)),
+        _users(bank, [0.0, 1.0, 0.5, 0.25]),
+        hparams(beta=jnp.full(N, 0.5), lam=jnp.full(N, 0.5), copy_teacher=jnp.ones(N), lr=jnp.full(N, 1e-3)),
     )
     want, got = batched(keys, u, hp), batched_copy(keys, u, hp)
     for name in ("mae", "reward", "teacher_mae", "loss", "kl", "pt_loss", "pt_mi"):
@@ -245,11 +248,11 @@ def test_copy_teacher_program_without_infonce_gives_the_same_numbers(setup):
 @pytest.mark.slow
 def test_finetuning_lowers_mae_for_misspecified_user(setup):
     _, batched, bank = setup
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(4))
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(N))
     out = batched(
         keys,
-        _users(bank, [1.0] * 4),
-        hparams(beta=jnp.full(4, 0.5), lam=jnp.full(4, 0.5), copy_teacher=jnp.zeros(4), lr=jnp.full(4, 1e-3)),
+        _users(bank, [1.0] * N),
+        hparams(beta=jnp.full(N, 0.5), lam=jnp.full(N, 0.5), copy_teacher=jnp.zeros(N), lr=jnp.full(N, 1e-3)),
     )
     pretrained_mae = np.asarray(out["mae"][:, 0]).mean()  # session 0: the pre-trained decoder
     final_mae = np.asarray(out["mae"][:, -1]).mean()  # the validation rollout
@@ -260,23 +263,20 @@ def test_finetuning_lowers_mae_for_misspecified_user(setup):
 @pytest.mark.slow
 def test_diverged_cell_is_flagged_and_isolated(setup):
     _, batched, bank = setup
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(2))
-    u = _users(bank, [0.5, 0.5])
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(N))
+    u = _users(bank, [0.5] * N)
     good = batched(
-        keys, u, hparams(beta=jnp.full(2, 0.5), lam=jnp.full(2, 0.5), copy_teacher=jnp.zeros(2), lr=jnp.full(2, 1e-3))
+        keys, u, hparams(beta=jnp.full(N, 0.5), lam=jnp.full(N, 0.5), copy_teacher=jnp.zeros(N), lr=jnp.full(N, 1e-3))
     )
-    mixed = batched(
-        keys,
-        u,
-        hparams(beta=jnp.full(2, 0.5), lam=jnp.full(2, 0.5), copy_teacher=jnp.zeros(2), lr=jnp.array([1e-3, 1e38])),
-    )
-    assert bool(mixed["diverged"][1, -1]) and not bool(mixed["diverged"][0, -1])
+    lr = jnp.array([1e-3, 1e38, 1e-3, 1e-3])
+    mixed = batched(keys, u, hparams(beta=jnp.full(N, 0.5), lam=jnp.full(N, 0.5), copy_teacher=jnp.zeros(N), lr=lr))
+    assert bool(mixed["diverged"][1, -1]) and not bool(mixed["diverged"][[0, 2, 3], -1].any())
     flag = np.asarray(mixed["diverged"])
     for name, v in mixed.items():
         v = np.asarray(v, np.float32)
         if not name.startswith("curve_"):  # a curve is NaN past a session's steps by design
             assert np.all(np.isfinite(v) | flag), name  # never a silent NaN
-        np.testing.assert_allclose(v[0], good[name][0], rtol=1e-5, atol=1e-6, err_msg=name)
+        np.testing.assert_allclose(v[[0, 2, 3]], np.asarray(good[name])[[0, 2, 3]], rtol=1e-5, atol=1e-6, err_msg=name)
 
 
 @pytest.mark.slow
@@ -284,16 +284,16 @@ def test_values_outside_the_drift_ranges_are_used_as_given_without_drift(setup):
     """b = 2 and alpha = 5 lie outside noise_range / alpha_range; with zero drift they stay as
     given in every session (they were clipped to 1 and 3 after session 0)."""
     _, batched, bank = setup
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(2))
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(N))
     out = batched(
         keys,
-        _users(bank, [2.0, 0.5], alpha=[5.0, 1.0]),
-        hparams(beta=jnp.full(2, 0.5), lam=jnp.full(2, 0.5), copy_teacher=jnp.zeros(2), lr=jnp.full(2, 1e-3)),
+        _users(bank, [2.0, 0.5, 2.0, 0.5], alpha=[5.0, 1.0, 5.0, 1.0]),
+        hparams(beta=jnp.full(N, 0.5), lam=jnp.full(N, 0.5), copy_teacher=jnp.zeros(N), lr=jnp.full(N, 1e-3)),
     )
-    np.testing.assert_array_equal(out["b"], [[2.0] * 3, [0.5] * 3])
-    np.testing.assert_array_equal(out["alpha"], [[5.0] * 3, [1.0] * 3])
+    np.testing.assert_array_equal(out["b"], [[2.0] * 3, [0.5] * 3] * 2)
+    np.testing.assert_array_equal(out["alpha"], [[5.0] * 3, [1.0] * 3] * 2)
     # the Adam updates applied: max_steps (60) after each session, none after the validation
-    np.testing.assert_array_equal(out["steps"], [[60, 60, 0]] * 2)
+    np.testing.assert_array_equal(out["steps"], [[60, 60, 0]] * N)
 
 
 @pytest.mark.slow
@@ -301,13 +301,14 @@ def test_divergence_beyond_the_bounds_is_flagged(setup):
     """lr = 1e6 keeps every value finite but the decoder broken (the red team's loss 2.9e20, MAE
     1.69): the rule's bounds flag it; the other cell is untouched."""
     _, batched, bank = setup
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(2))
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(N))
+    lr = jnp.array([1e-3, 1e6, 1e-3, 1e-3])
     out = batched(
         keys,
-        _users(bank, [0.5, 0.5]),
-        hparams(beta=jnp.full(2, 0.5), lam=jnp.full(2, 0.5), copy_teacher=jnp.zeros(2), lr=jnp.array([1e-3, 1e6])),
+        _users(bank, [0.5] * N),
+        hparams(beta=jnp.full(N, 0.5), lam=jnp.full(N, 0.5), copy_teacher=jnp.zeros(N), lr=lr),
     )
-    assert bool(out["diverged"][1, -1]) and not bool(out["diverged"][0, -1])
+    assert bool(out["diverged"][1, -1]) and not bool(out["diverged"][[0, 2, 3], -1].any())
 
 
 def test_session_schedule():
