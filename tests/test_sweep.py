@@ -28,6 +28,15 @@ def tiny(tmp_path_factory):
     return path
 
 
+def run_main(capsys, *args) -> tuple[int, str]:
+    """`liftjax ARGS` in this process, as run_cli in its own (a program compiled earlier in this
+    worker is reused: compiling's memo): (exit status, what it printed)."""
+    capsys.readouterr()
+    rc = main([str(a) for a in args])
+    said = capsys.readouterr()
+    return rc, said.out + said.err
+
+
 def run_cli(*args, env=None, cwd=ROOT, **kw):
     return subprocess.run(
         [sys.executable, "-m", "liftjax.cli", *args],
@@ -331,17 +340,21 @@ def test_kill_and_resume_loses_nothing(tiny, reference, tmp_path):
 
 
 @pytest.mark.slow
-def test_resume_from_a_relative_home_or_symlinked_out_recomputes_nothing(tiny, reference, tmp_path):
+def test_resume_from_a_relative_home_or_symlinked_out_recomputes_nothing(
+    tiny, reference, tmp_path, capsys, monkeypatch
+):
     """The same finished run named four ways (relative to the working folder, under ~, through a
     symbolic link, absolute): each rerun resumes every chunk, computes none again, and keeps
     results.csv whole; a --reuse-pretrained that names no sweep folder is refused."""
     run = tmp_path / "run"
     shutil.copytree(reference, run)
     (tmp_path / "link").symlink_to(run, target_is_directory=True)
+    monkeypatch.setenv("HOME", str(tmp_path))
     for out, cwd in (("run", tmp_path), ("~/run", ROOT), (str(tmp_path / "link"), ROOT), (str(run), ROOT)):
-        r = run_cli("sweep", str(tiny), "--out", out, "--chunk", "1", cwd=cwd, env={"HOME": str(tmp_path)})
-        assert r.returncode == 0, r.stderr
-        assert "computing it again" not in r.stdout + r.stderr, out
+        monkeypatch.chdir(cwd)
+        rc, said = run_main(capsys, "sweep", tiny, "--out", out, "--chunk", "1")
+        assert rc == 0, said
+        assert "computing it again" not in said, out
         chunks = json.loads((run / "run.json").read_text())["timings"]["programs"][0]["chunks"]
         assert len(chunks) == 4 and all(c.get("resumed") for c in chunks), out
         pd.testing.assert_frame_equal(pd.read_csv(run / "results.csv"), pd.read_csv(reference / "results.csv"))
@@ -361,8 +374,8 @@ def test_resume_from_a_relative_home_or_symlinked_out_recomputes_nothing(tiny, r
     pd.testing.assert_frame_equal(pd.read_csv(run / "results.csv"), pd.read_csv(reference / "results.csv"))
     (tmp_path / "plain").write_text("x")
     for bad, what in ((tmp_path / "missing", "does not exist"), (tmp_path / "plain", "is not a folder")):
-        r = run_cli("sweep", str(tiny), "--out", str(run), "--chunk", "1", "--reuse-pretrained", str(bad))
-        assert r.returncode == 2 and what in r.stderr, r.stderr
+        rc, said = run_main(capsys, "sweep", tiny, "--out", run, "--chunk", "1", "--reuse-pretrained", bad)
+        assert rc == 2 and what in said, said
 
 
 @pytest.mark.slow
@@ -377,7 +390,7 @@ def test_ctrl_c_says_what_it_kept_in_one_line(tiny, tmp_path):
 
 
 @pytest.mark.slow
-def test_damaged_chunk_is_computed_again(tiny, reference, tmp_path):
+def test_damaged_chunk_is_computed_again(tiny, reference, tmp_path, capsys):
     """A chunk whose arrays are damaged (or whose meta.json is cut short) is computed again on
     resume, and the finished results are the uninterrupted run's; results.csv is never cut."""
     run = tmp_path / "run"
@@ -386,14 +399,14 @@ def test_damaged_chunk_is_computed_again(tiny, reference, tmp_path):
         if f.is_file() and f.stat().st_size > 0:
             f.write_bytes(b"\x00garbage" * 8)
     (run / "chunks" / "p0_c2" / "meta.json").write_text('{"cells": [2')
-    r = run_cli("sweep", str(tiny), "--out", str(run), "--chunk", "1")
-    assert r.returncode == 0, r.stderr
-    assert "computing it again" in r.stderr + r.stdout
+    rc, said = run_main(capsys, "sweep", tiny, "--out", run, "--chunk", "1")
+    assert rc == 0, said
+    assert "computing it again" in said
     pd.testing.assert_frame_equal(pd.read_csv(run / "results.csv"), pd.read_csv(reference / "results.csv"))
 
 
 @pytest.mark.slow
-def test_a_chunk_holding_another_chunks_arrays_is_computed_again(tiny, reference, tmp_path):
+def test_a_chunk_holding_another_chunks_arrays_is_computed_again(tiny, reference, tmp_path, capsys):
     """Two chunks' params folders swapped, each meta.json kept: the arrays name their cells, so
     both are computed again on resume, and the results are the uninterrupted run's."""
     run = tmp_path / "run"
@@ -402,29 +415,29 @@ def test_a_chunk_holding_another_chunks_arrays_is_computed_again(tiny, reference
     a.rename(run / "swap")
     b.rename(a)
     (run / "swap").rename(b)
-    r = run_cli("sweep", str(tiny), "--out", str(run), "--chunk", "1")
-    assert r.returncode == 0, r.stderr
-    assert (r.stderr + r.stdout).count("not its own: computing it again") == 2
+    rc, said = run_main(capsys, "sweep", tiny, "--out", run, "--chunk", "1")
+    assert rc == 0, said
+    assert said.count("not its own: computing it again") == 2
     pd.testing.assert_frame_equal(pd.read_csv(run / "results.csv"), pd.read_csv(reference / "results.csv"))
 
 
 @pytest.mark.slow
-def test_reuse_pretrained_from_another_run(tiny, reference, tmp_path):
+def test_reuse_pretrained_from_another_run(tiny, reference, tmp_path, capsys):
     out = tmp_path / "reused"
-    r = run_cli("sweep", str(tiny), "--out", str(out), "--chunk", "4", "--reuse-pretrained", str(reference))
-    assert r.returncode == 0, r.stderr
-    assert f"pre-trained decoder loaded from {reference}" in r.stdout + r.stderr
+    rc, said = run_main(capsys, "sweep", tiny, "--out", out, "--chunk", "4", "--reuse-pretrained", reference)
+    assert rc == 0, said
+    assert f"pre-trained decoder loaded from {reference}" in said
     assert not (out / "pretrained").exists()
     run = json.loads((out / "run.json").read_text())
     assert run["timings"]["programs"][0]["pretrained"]["cache"].startswith(str(reference))
 
 
 @pytest.mark.slow
-def test_other_sweep_into_same_dir_refused(reference, tmp_path):
+def test_other_sweep_into_same_dir_refused(reference, tmp_path, capsys):
     other = tmp_path / "other.yaml"
     other.write_text(TINY.replace("[0.0, 1.0]", "[0.5]"))
-    r = run_cli("sweep", str(other), "--out", str(reference))
-    assert r.returncode == 2 and "different sweep" in r.stderr
+    rc, said = run_main(capsys, "sweep", other, "--out", reference)
+    assert rc == 2 and "different sweep" in said
 
 
 @pytest.mark.slow
