@@ -2,9 +2,6 @@
 and the people a split lets a sweep evaluate on."""
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import jax
@@ -15,6 +12,7 @@ import pytest
 from conftest import TINY
 
 from liftjax import emg
+from liftjax.cli import main
 from liftjax.emg import pretraining_set
 from liftjax.emg.dataset import EMGData, Person
 from liftjax.lift.finetune import SimUser
@@ -38,12 +36,6 @@ def _uneven_people() -> EMGData:
 @pytest.fixture(scope="module")
 def uneven(tmp_path_factory):
     return emg.dataset.export(_uneven_people(), tmp_path_factory.mktemp("data") / "uneven.npz")
-
-
-def run_cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "liftjax.cli", *args], cwd=ROOT, capture_output=True, text=True, env=dict(os.environ)
-    )
 
 
 def test_shared_split_never_pretrains_or_validates_on_an_evaluation_person():
@@ -81,7 +73,7 @@ def test_a_padded_bank_never_yields_a_padded_row():
 
 
 @pytest.mark.slow
-def test_a_grid_over_two_people_equals_the_two_single_person_runs(uneven, tmp_path):
+def test_a_grid_over_two_people_equals_the_two_single_person_runs(uneven, tmp_path, capsys):
     """One program over two target people (one of them with a padded bank), cell for cell equal to
     two runs with one target each; the chunks mix the people."""
     runs = {}
@@ -93,8 +85,7 @@ def test_a_grid_over_two_people_equals_the_two_single_person_runs(uneven, tmp_pa
         path = tmp_path / f"{name}.yaml"
         path.write_text(SWEEP.replace("DATA", str(uneven)).replace("TARGET", target))
         out = tmp_path / name
-        r = run_cli("sweep", str(path), "--out", str(out), "--chunk", "2")
-        assert r.returncode == 0, r.stderr
+        assert main(["sweep", str(path), "--out", str(out), "--chunk", "2"]) == 0, capsys.readouterr().err
         runs[name] = out
     plan = json.loads((runs["grid"] / "run.json").read_text())
     assert len(plan["programs"]) == 1 and plan["programs"][0]["targets"] == ["eval/Synth1", "eval/Synth2"]
@@ -112,16 +103,19 @@ def test_a_grid_over_two_people_equals_the_two_single_person_runs(uneven, tmp_pa
         pd.testing.assert_frame_equal(part[num], single[num], check_exact=True)
 
 
-def test_target_all_and_bad_people_are_checked_before_anything_runs(tmp_path):
+def test_target_all_and_bad_people_are_checked_before_anything_runs(tmp_path, capsys):
     out = tmp_path / "run"
-    r = run_cli("config", "split=shared", "target=all", "--json")
-    assert r.returncode == 0, r.stderr
-    targets = json.loads(r.stdout)["keys"]["target"]["values"]
+    assert main(["config", "split=shared", "target=all", "--json"]) == 0
+    targets = json.loads(capsys.readouterr().out)["keys"]["target"]["values"]
     assert targets == [f"eval/Synth{i}" for i in range(4)]
     for bad in ("eval/Nobody", "pretrain/Synth0"):  # unknown; a pre-training person under split: shared
-        r = run_cli("sweep", "sweeps/smoke.yaml", "split=shared", f"target={bad}", "--out", str(out))
-        assert r.returncode == 2 and f"target {bad!r}" in r.stderr, r.stderr
-        assert "valid: eval/Synth0, eval/Synth1, eval/Synth2, eval/Synth3 (or all)" in r.stderr
+        assert (
+            main(["sweep", str(ROOT / "sweeps" / "smoke.yaml"), "split=shared", f"target={bad}", "--out", str(out)])
+            == 2
+        )
+        err = capsys.readouterr().err
+        assert f"target {bad!r}" in err, err
+        assert "valid: eval/Synth0, eval/Synth1, eval/Synth2, eval/Synth3 (or all)" in err
         assert not out.exists()
 
 
