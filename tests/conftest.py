@@ -9,7 +9,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+# XLA's CPU backend at optimisation level 1 for every program the suite compiles (its own and its
+# subprocesses'): the suite's programs are small, so compiling dominates; level 1 compiled TINY's
+# fine-tuning program in ~18 s against ~20-22 s at the default, with the same run time and results.
+FAST_COMPILE = "--xla_backend_optimization_level=1"
+os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count=1 {FAST_COMPILE}")
 # The persistent compilation cache (liftjax/compile_cache.py): one per test run, made by the
 # pytest process that starts it and shared by its xdist workers (they inherit the environment), the
 # subprocesses the tests start and the tests themselves, never the user's ~/.cache. A program that
@@ -17,6 +21,16 @@ os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
 if "PYTEST_XDIST_WORKER" not in os.environ:
     os.environ["LIFTJAX_COMPILE_CACHE"] = tempfile.mkdtemp(prefix="liftjax-test-xla-")
     atexit.register(shutil.rmtree, os.environ["LIFTJAX_COMPILE_CACHE"], True)
+
+# The test files that ran longest (--durations), first: xdist's workers take whole files in this
+# order, so the long ones start early and the two workers finish together; the others keep theirs.
+LONGEST_FIRST = ("test_sweep.py", "test_distributed.py", "test_users.py", "test_critic_kernel.py", "test_lift.py")
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file's own order kept
+
 
 import jax  # noqa: E402  (after the environment above)
 import pytest  # noqa: E402

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from conftest import TINY
+from conftest import FAST_COMPILE, TINY
 
 from liftjax import compile_cache
 from liftjax.cli import main
@@ -454,7 +454,7 @@ def test_sharded_over_4_devices_matches_one(tiny, tmp_path):
             str(outs[n]),
             "--chunk",
             "4",
-            env={"XLA_FLAGS": f"--xla_force_host_platform_device_count={n}"},
+            env={"XLA_FLAGS": f"--xla_force_host_platform_device_count={n} {FAST_COMPILE}"},
         )
         assert r.returncode == 0, r.stderr
     run1, run4 = (json.loads((outs[n] / "run.json").read_text()) for n in (1, 4))
