@@ -10,8 +10,8 @@ import tempfile
 from pathlib import Path
 
 # XLA's CPU backend at optimisation level 1 for every program the suite compiles (its own and its
-# subprocesses'): the suite's programs are small, so compiling dominates; level 1 compiled TINY's
-# fine-tuning program in ~18 s against ~20-22 s at the default, with the same run time and results.
+# subprocesses'): the suite's programs are small, so compiling dominates
+# (benchmarks/xla_opt_level.py measures a sweep at both levels).
 FAST_COMPILE = "--xla_backend_optimization_level=1"
 os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count=1 {FAST_COMPILE}")
 # The persistent compilation cache (liftjax/compile_cache.py): one per test run, made by the
